@@ -4,7 +4,8 @@ The true plant (embedded paper fault) starts at the origin of eq. (shift) (Assum
 x(0) = 0).  The controller is ``sim.controllers.passivity_controller(params, "actuated",
 observer=True)``: wells commanding p_inf of eqs. (pinfnom) + (pinf), the fault pressure
 following the actuator dynamics (actdyn), the integral action (integral), everything fed by
-the high-gain observer of the appendix (epsilon = 0.1, xhat(0) = 0) built on the NOMINAL plant
+the high-gain observer of the appendix (xhat(0) = 0; epsilon of the parameter set, 1e-4 s in
+the embedded default, not the paper's 0.1: docs/paper_notes.md #26) built on the NOMINAL plant
 (G0 = 1.1 G, rho0 = 1.1 rho, L_y0 = 1.1 L_y, zeta0 = 0.8 zeta) from the single averaged
 slip-rate sensor, and the reference (ref) with d_max = 0.5 m, t_op = 360 days.
 
@@ -40,10 +41,20 @@ P_TILDE_REL_TOL = 0.05
 """Admitted final |p - p_bar|, relative to max |p| over the run."""
 
 
+ATOL = {"slip": 1e-4, "displacement": 1e-4, "velocity": 1e-6, "controller": 1e-4}
+"""Per-block absolute tolerances (m, m, m/s; controller states: m for the estimate and xi,
+``1e-4 max K_ii`` = 1.1e4 Pa for the fault pressure).  The pressure's is what matters: an
+element that starts a micro slip at v changes p by about lambda_v v (2e3 Pa at 7e-7 m/s); a
+100 Pa tolerance (atol 1e-6) makes the step resolve every micro stick-slip cycle of the deep
+elements (h ~ 3e-5 s at day 102, a 360-day run would take hours), 1.1e4 Pa (0.2 % of the
+final 5 MPa) steps over them.  Converged: with 1e-5 instead of 1e-4 the mean slip differs by
+at most 1e-4 m over the 360 days (docs/experiments.md)."""
+
+
 def options(quick: bool) -> dict[str, Any]:
     """360 days (quick: the first 2 days, where tracking starts)."""
-    return {"t_end_days": 2.0 if quick else 360.0, "rtol": 1e-3, "atol": 1e-6, "h0": 1.0,
-            "method": "timestepping",
+    return {"t_end_days": 2.0 if quick else 360.0, "rtol": 1e-3, "atol": dict(ATOL),
+            "h0": 1.0, "h_max_s": 2e4, "method": "timestepping",
             "law": "actuated", "observer": True}
 
 
@@ -55,7 +66,7 @@ def simulate(params: ParameterSet, opts: dict[str, Any], context: RunContext):
     controller = passivity_controller(params, opts["law"], observer=opts["observer"])
     res = integrate(system, (0.0, opts["t_end_days"] * DAY), shifted_origin(params),
                     controller=controller, method=opts["method"], rtol=opts["rtol"],
-                    atol=opts["atol"], h0=opts["h0"],
+                    atol=opts["atol"], h0=opts["h0"], h_max=opts["h_max_s"],
                     **context.timestepping_options())
     return {"closed_loop": res}, {}
 
@@ -127,6 +138,7 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
         "max_slip_rate_element": int(elem),
         "final_reference_m": float(s["r"][-1]),
         "final_mean_slip_error_m": float(slip_error[-1]),
+        "final_mean_slip_estimate_m": float(np.mean(s["xhat1"][-1])),
         "final_integral_error_m": s["xi"][-1],
         "final_fault_pressure_Pa": s["p"][-1],
         "final_well_pressure_Pa": s["p_inf"][-1],

@@ -15,6 +15,7 @@ reports the appendix's matrix as well.  See ``docs/observer.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -44,6 +45,7 @@ __all__ = [
     "ObserverDesign",
     "UnobservableModes",
     "certify_decay",
+    "certify_dissipation",
     "check_observer_hurwitz",
     "design_observer",
     "nominal_model",
@@ -314,7 +316,10 @@ class DecayCertificate:
     """Largest decay rate ``alpha`` certified for ``A`` through the Lyapunov LMI.
 
     ``status`` PASS means: ``P > 0`` and ``A^T P + P A + 2 alpha P < 0`` were proved for the
-    exact matrix enclosed by ``A`` and its radius, so every eigenvalue has ``Re < -alpha``.
+    exact matrix enclosed by ``A`` and its radius, so every eigenvalue has ``Re < -alpha``; or,
+    with ``alpha = 0`` and ``dissipation`` set (certified ``lambda_min`` of the symmetric part
+    of the error's damping matrix, Pa s/m), that the error energy proves it Hurwitz
+    (:func:`certify_dissipation`).
     """
 
     status: Status
@@ -326,6 +331,7 @@ class DecayCertificate:
     witness: dict[str, Any] | None = field(default=None, repr=False)
     tries: int = 0
     balance_exponents: NDArray[np.int64] | None = field(default=None, repr=False)
+    dissipation: Margin | None = None
 
     @property
     def passed(self) -> bool:
@@ -450,6 +456,63 @@ def certify_decay(A: NDArray[np.float64], A_radius: NDArray[np.float64] | None =
                             balance_exponents=exps)
 
 
+def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = None,
+                        L2: NDArray[np.float64] | None = None, *,
+                        high_gain: bool = True) -> DecayCertificate:
+    """Hurwitz by the error's mechanical energy, for ``L1 = 0`` (no decay rate).
+
+    With ``L1 = 0`` the error obeys ``M0 e3' = -K0^or e2 - D e3``, ``e2' = e3``, with
+    ``D = H0^or + M0 G2 C_m`` (``G2 = lambda2 L2``, or ``L2`` without the high gain).  For
+    ``V = e3^T M0 e3 / 2 + e2^T K0^or e2 / 2`` with ``M0``, ``K0^or`` symmetric positive
+    definite, ``dV/dt = -e3^T D e3``; if the symmetric part of ``D`` is positive definite,
+    ``dV/dt = 0`` forces ``e3 = 0`` and then ``K0^or e2 = 0``, ``e2 = 0`` (LaSalle), so ``A~``
+    is Hurwitz.  All three are proved with Rump's test, the rounding of forming ``D`` enclosed.
+    This certifies ``A~`` when its slowest mode is too slow (relative to its fastest) for the
+    Lyapunov LMI in floating point, as for a very small epsilon, where the averaged-velocity
+    injection overdamps the mean mode (``docs/observer.md``).
+    """
+    G1, L2v = _gains(params, L1, L2)
+    if np.any(G1 != 0):
+        return DecayCertificate(Status.FAIL, math.nan, math.nan,
+                                "error energy: applies to L1 = 0 only")
+    M0 = np.asarray(params.nominal_mass, dtype=float)
+    K0 = np.asarray(params.nominal_stiffness, dtype=float)
+    H0 = np.asarray(params.nominal_viscosity, dtype=float)
+    Cm = np.asarray(params.output, dtype=float)
+    u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+    eps = params.epsilon
+    with np.errstate(over="ignore"):
+        G2 = (L2v / eps) / eps if high_gain else L2v
+    r2 = 3 * u * np.abs(G2) + UNDERFLOW_FLOOR if high_gain else np.zeros_like(G2)
+    B = G2 @ Cm
+    rB = (gamma_bound(params.m + 1) * (np.abs(G2) @ np.abs(Cm)) + r2 @ np.abs(Cm)
+          + u * np.abs(B))
+    MB = M0 @ B
+    g = gamma_bound(params.n + 1)
+    rMB = g * (np.abs(M0) @ np.abs(B)) + np.abs(M0) @ rB + u * np.abs(MB)
+    D = H0 + MB
+    rD = inflate(inflate(rMB + u * np.abs(D)))
+    if not (np.all(np.isfinite(D)) and np.all(np.isfinite(rD))):
+        return DecayCertificate(Status.FAIL, math.nan, math.nan,
+                                "error energy: D = H0^or + M0 lambda2 L2 C_m overflows")
+    tests = (("M0", verify_positive_definite(M0, refine=False)),
+             ("K0^or", verify_positive_definite(K0, refine=False)),
+             ("sym(D)", verify_positive_definite(D, radius=rD, symmetrize=True)))
+    method = ("error energy V = e3^T M0 e3 / 2 + e2^T K0^or e2 / 2, dV/dt = -e3^T D e3 "
+              "(LaSalle); Rump's test on M0, K0^or and the symmetric part of "
+              "D = H0^or + M0 lambda2 L2 C_m, its rounding enclosed")
+    for name, test in tests:
+        if not test.passed:
+            witness = {"matrix": name, "reason": test.reason, **(test.witness or {})}
+            return DecayCertificate(Status.FAIL, math.nan, math.nan,
+                                    f"{method}: {name} not proved positive definite",
+                                    witness=witness)
+    lower = tests[2][1].lower_bound
+    scale = float(np.linalg.norm(D))
+    return DecayCertificate(Status.PASS, 0.0, math.nan, method,
+                            dissipation=Margin(lower, lower / scale, "Pa s/m"))
+
+
 def _fail_check(detail: str, method: str, values: dict[str, Any],
                 witness: dict[str, Any] | None = None,
                 margin: Margin = NO_MARGIN) -> Check:
@@ -504,7 +567,13 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
     results = {}
     for hg in (high_gain, not high_gain):
         enc = observer_error_enclosure(params, L1, L2, high_gain=hg)
-        results[hg] = (enc, certify_decay(enc.value, enc.radius))
+        cert = certify_decay(enc.value, enc.radius)
+        if not cert.passed and math.isfinite(cert.spectral_abscissa):
+            energy = certify_dissipation(params, L1, L2, high_gain=hg)
+            if energy.passed:
+                cert = dataclasses.replace(energy, spectral_abscissa=cert.spectral_abscissa,
+                                           tries=cert.tries)
+        results[hg] = (enc, cert)
     enc, cert = results[high_gain]
     _, other = results[not high_gain]
     name = "eq. (observer) error matrix with lambda1 = 1/eps, lambda2 = 1/eps^2" if high_gain \
@@ -531,12 +600,20 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
         return _fail_check(detail, cert.method, values, cert.witness,
                            Margin(decay, decay / norm if norm > 0 else -math.inf, "1/s"))
     norm = float(np.linalg.norm(enc.value))
-    detail = (f"{name}: certified decay rate alpha = {cert.alpha:.6g} 1/s (spectral abscissa "
-              f"{cert.spectral_abscissa:.6g}); {unobs}; {other_name}: "
-              + (f"alpha = {other.alpha:.6g}" if other.passed else "not certified Hurwitz"))
-    return Check(id=CHECK_ID, status=Status.PASS,
-                 margin=Margin(cert.alpha, cert.alpha / norm if norm > 0 else math.inf, "1/s"),
-                 method=cert.method, detail=detail, values=values)
+    other_text = f"{other_name}: " + (f"alpha = {other.alpha:.6g}" if other.passed
+                                      else "not certified Hurwitz")
+    if cert.dissipation is not None:
+        detail = (f"{name}: certified Hurwitz by the error energy (dissipation "
+                  f"lambda_min(sym D) > {cert.dissipation.absolute:.6g} Pa s/m), no decay rate "
+                  f"certified (spectral abscissa {cert.spectral_abscissa:.6g} 1/s, too close "
+                  f"to 0 against ||A~|| = {norm:.3g} for the LMI); {unobs}; {other_text}")
+        margin = cert.dissipation
+    else:
+        detail = (f"{name}: certified decay rate alpha = {cert.alpha:.6g} 1/s (spectral "
+                  f"abscissa {cert.spectral_abscissa:.6g}); {unobs}; {other_text}")
+        margin = Margin(cert.alpha, cert.alpha / norm if norm > 0 else math.inf, "1/s")
+    return Check(id=CHECK_ID, status=Status.PASS, margin=margin, method=cert.method,
+                 detail=detail, values=values)
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ tests/test_figures.py reuse them); the full runs are ``slow``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -234,34 +235,41 @@ def _controlled_window_checks(s):
 
 def test_controlled_quick_window_full_state(tmp_path):
     """The first two days of the paper's loop (actuator, integral action, eqs. pinfnom + pinf)
-    fed by the true state: the fault starts to follow r(t) and stays aseismic.  (The same
-    window with the observer is the slow test below: the simulator takes minutes for it.)"""
+    fed by the true state: the fault starts to follow r(t) and stays aseismic."""
     out = run(registry.get("controlled"), quick=True, out=tmp_path, write_figures=False,
               cache_root=cache.temp_cache_root(), overrides={"observer": False})
     assert out.summary["feedback"] == "full state (no observer)"
     _controlled_window_checks(out.summary)
 
 
-OBSERVER_OPEN = ("open problem (issues 4/5, docs/experiments.md): the observer-fed loop does not "
-                 "track yet; its estimate slides while the fault stays stuck")
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(reason=OBSERVER_OPEN, strict=False)
 def test_controlled_quick_window_with_observer(quick):
-    """The same two days with the high-gain observer (the paper's loop)."""
+    """The same two days with the high-gain observer (the paper's loop, default epsilon)."""
     s = quick("controlled").summary
     assert s["feedback"] == "high-gain observer"
     _controlled_window_checks(s)
+    assert s["final_mean_slip_estimate_m"] == pytest.approx(s["final_mean_slip"], rel=0.01)
+
+
+def test_paper_epsilon_lets_the_estimate_slide_while_the_fault_stays_stuck(paper, tmp_path):
+    """docs/paper_notes.md #26: with the paper's epsilon = 0.1 the estimate follows r(t) on its
+    own while the real fault does not move (20 days); the default epsilon tracks."""
+    eps = dataclasses.replace(paper, epsilon=0.1)
+    s = run(registry.get("controlled"), eps, quick=True, out=tmp_path, write_figures=False,
+            cache_root=cache.temp_cache_root(), overrides={"t_end_days": 20.0}).summary
+    r = s["final_reference_m"]
+    assert r == pytest.approx(7.875e-4, rel=1e-3)
+    assert s["final_mean_slip_estimate_m"] == pytest.approx(r, rel=0.02)
+    assert s["final_mean_slip"] < 1e-3 * r
+    assert s["verdicts"]["tracking"]["verdict"] == "not confirmed"
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=OBSERVER_OPEN + " (and the 360-day run stalls at day 150, so it is "
-                   "not run)", run=False)
 def test_controlled_full_run_paper_result(tmp_path):
-    """The 360-day run: mean slip reaches d_max = 0.5 m with no seismic slip."""
+    """The 360-day run with the observer: mean slip reaches d_max = 0.5 m, no seismic slip."""
     s = run(registry.get("controlled"), out=tmp_path, write_figures=False).summary
     assert s["status"] == "success"
+    assert s["feedback"] == "high-gain observer"
     assert s["verdicts"]["aseismic"]["verdict"] == "confirmed"
-    assert s["final_mean_slip"] == pytest.approx(0.5, rel=0.05)
+    assert s["verdicts"]["tracking"]["verdict"] == "confirmed"
+    assert s["final_mean_slip"] == pytest.approx(0.5, rel=0.02)
     assert 1e6 < s["max_fault_pressure_Pa"] < 2e7  # a few MPa

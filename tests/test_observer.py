@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from passivity_cert.observer import (
     certify_decay,
+    certify_dissipation,
     check_observer_hurwitz,
     design_observer,
     observer_error_enclosure,
@@ -276,3 +277,60 @@ def test_stiff_oscillator_certified_after_balancing(k):
     cert = certify_decay(A)
     assert cert.passed
     assert 0.99 * 1.5 * np.sqrt(k) <= cert.alpha < 1.5 * np.sqrt(k)
+
+
+def test_overdamped_high_gain_certified_by_error_energy_not_by_the_lmi():
+    # m e'' + (h + lambda2) e' + k e = 0 with m = k = 1, h = 0.1, epsilon = 1e-6:
+    # roots -1e12 and about -1e-12, a ratio the Lyapunov LMI cannot resolve in floating point
+    p = make_params([[1.0]], [[1.0]], [[0.1]], [[1.0]], L1=[0.0], L2=[1.0], epsilon=1e-6)
+    enc = observer_error_enclosure(p, high_gain=True)
+    assert not certify_decay(enc.value, enc.radius).passed
+    check = check_observer_hurwitz(p)
+    assert check.passed
+    assert check.method.startswith("error energy")
+    assert check.values["alpha_certified"] == 0.0
+    assert check.margin.units == "Pa s/m"
+    assert check.margin.absolute == pytest.approx(0.1 + 1e12, rel=1e-5)   # D = h + lambda2
+    assert check.margin.absolute < 0.1 + 1e12
+    assert -1e-9 < check.values["spectral_abscissa"] <= 0.0     # rounding hides the slow root
+
+
+def test_error_energy_refuses_negative_damping_with_a_witness():
+    # no injection (L2 = 0) and h = -0.1: s^2 - 0.1 s + 1 is unstable; sym(D) = -0.1
+    p = make_params([[1.0]], [[1.0]], [[-0.1]], [[1.0]], L1=[0.0], L2=[0.0], epsilon=1e-6)
+    cert = certify_dissipation(p)
+    assert cert.status is Status.FAIL
+    assert cert.witness["matrix"] == "sym(D)" and cert.witness["disproved"]
+    check = check_observer_hurwitz(p)
+    assert check.status is Status.FAIL
+    assert check.witness["eigenvalue"]["re"] == pytest.approx(0.05)
+
+
+def test_error_energy_applies_to_l1_zero_only():
+    p = make_params([[1.0]], [[1.0]], [[0.1]], [[1.0]], L1=[0.5], L2=[1.0], epsilon=1e-6)
+    cert = certify_dissipation(p)
+    assert cert.status is Status.FAIL and "L1 = 0 only" in cert.method
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 4), st.integers(0, 2 ** 32 - 1), st.floats(-1.0, 1.0),
+       st.sampled_from([1e-2, 0.1, 1.0, 10.0]))
+def test_error_energy_is_never_wrong(n, seed, damping_shift, epsilon):
+    # random SPD M0, K0^or, symmetric viscosity that may be indefinite, random injection L2:
+    # whenever the energy argument certifies, every eigenvalue of A~ is in the left half-plane
+    rng = np.random.default_rng(seed)
+    def spd():
+        X = rng.standard_normal((n, n))
+        return X @ X.T + 0.1 * np.eye(n)
+    M, K = spd(), spd()
+    H = spd() + damping_shift * 3 * np.eye(n)
+    Cm = rng.uniform(0.0, 1.0, (1, n))
+    L2 = rng.standard_normal(n) * 1e-3
+    p = make_params(M, K, H, Cm, L1=np.zeros(n), L2=L2, epsilon=epsilon)
+    cert = certify_dissipation(p)
+    D = H + M @ (L2[:, None] / epsilon**2) @ Cm
+    if cert.passed:
+        assert np.max(np.linalg.eigvals(observer_error_matrix(p, high_gain=True)).real) < 0
+        assert cert.dissipation.absolute <= np.linalg.eigvalsh((D + D.T) / 2)[0]
+    elif np.linalg.eigvalsh((D + D.T) / 2)[0] > 1e-6 * np.linalg.norm(D):
+        raise AssertionError("a clearly positive definite dissipation was not certified")
