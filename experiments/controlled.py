@@ -220,7 +220,9 @@ def theorem3_figure(params: ParameterSet, res, s: dict[str, Any], summary, out_d
     ptilde = s["p"] - s["p_bar"]
     v_p = 0.5 * np.einsum("ti,ij,tj->t", ptilde, np.linalg.inv(params.diffusion), ptilde)
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.6), constrained_layout=True)
-    axes[0].semilogy(t, np.maximum(v_p, 1e-300), "k")
+    positive = v_p[v_p > 0]
+    floor = max(float(positive.min()), 1e-12 * float(positive.max())) if positive.size else 1.0
+    axes[0].semilogy(t, np.maximum(v_p, floor), "k")      # V_p(0) = 0: drawn at the floor
     axes[0].set_ylabel(r"$V_p = \frac{1}{2}\tilde p^T C_h^{-1} \tilde p$")
     axes[1].plot(t, ptilde / 1e6, lw=0.9)
     axes[1].set_ylabel(r"$p - \bar p$ per well [MPa]")
