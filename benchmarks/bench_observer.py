@@ -10,6 +10,7 @@ L1 = 0, L2 = 1 as given gains.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import time
 import tomllib
@@ -41,9 +42,10 @@ def bench(label: str, params: ParameterSet, design: bool) -> list[str]:
     t0 = time.perf_counter()
     check = check_observer_hurwitz(params)
     check_s = time.perf_counter() - t0
-    row = [label, str(2 * params.n), str(check.values["unobservable_count"]),
+    how = "energy" if check.margin.units == "Pa s/m" else "LMI"
+    row = [label, f"{params.epsilon:g}", str(2 * params.n), str(check.values["unobservable_count"]),
            f"{check.values['unobservable_decay_bound']:.4g}",
-           f"{check.values.get('alpha_certified', float('nan')):.4g}", f"{check_s:.2f}"]
+           f"{check.values.get('alpha_certified', float('nan')):.4g} ({how})", f"{check_s:.2f}"]
     if design:
         t0 = time.perf_counter()
         d = design_observer(params)
@@ -60,13 +62,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-400-design", action="store_true",
                         help="only time the certificate at n = 400")
+    parser.add_argument("--epsilon", type=float, default=None,
+                        help="observer epsilon (s); default: the file's (1e-4), 0.1 is the paper's")
     args = parser.parse_args()
-    rows = [bench("paper fault 10x10", load_parameters(), True)]
+
+    def with_eps(params: ParameterSet) -> ParameterSet:
+        return params if args.epsilon is None else dataclasses.replace(params,
+                                                                       epsilon=args.epsilon)
+
+    rows = [bench("paper fault 10x10", with_eps(load_parameters()), True)]
     t0 = time.perf_counter()
-    big = fault_20x20()
+    big = with_eps(fault_20x20())
     gen_s = time.perf_counter() - t0
     rows.append(bench("fault 20x20 (cutde)", big, not args.skip_400_design))
-    header = ["fault", "dim A~", "unobs", "unobs bound", "alpha (given L)", "check s",
+    header = ["fault", "eps", "dim A~", "unobs", "unobs bound", "alpha (given L)", "check s",
               "alpha (designed)", "LMI s", "design s", "solver", "max |L|"]
     widths = [max(len(r[k]) for r in [header, *rows]) for k in range(len(header))]
     print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}, "

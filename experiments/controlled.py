@@ -185,6 +185,28 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
     }
 
 
+def _robust_limits(ax, p: np.ndarray, p_inf: np.ndarray) -> str:
+    """Limit the pressure axis to p and the 0.5-99.5 % range of p_inf; name what is cut.
+
+    Eq. (pinfnom) differentiates |x3 - r3|, and C_h^-1 (40 days) amplifies every micro slip
+    into a one-step well-pressure spike that would flatten the curves; the spikes' extremes
+    are reported in the title instead of drawn to scale.
+    """
+    finite = p_inf[np.isfinite(p_inf)]
+    if finite.size == 0:
+        return ""
+    lo_q, hi_q = np.percentile(finite, [0.5, 99.5])
+    lo, hi = min(float(p.min()), lo_q), max(float(p.max()), hi_q)
+    pad = 0.05 * (hi - lo) if hi > lo else 1.0
+    ax.set_ylim(lo - pad, hi + pad)
+    out = []
+    if finite.min() < lo - pad:
+        out.append(f"min {finite.min():.3g} MPa")
+    if finite.max() > hi + pad:
+        out.append(f"max {finite.max():.3g} MPa")
+    return ", ".join(out)
+
+
 def pressure_figure(params: ParameterSet, res, s: dict[str, Any], out_dir: Path
                     ) -> list[Path]:
     """Fig. p: integral error (left), observation error (middle), p and p_inf (right)."""
@@ -204,6 +226,9 @@ def pressure_figure(params: ParameterSet, res, s: dict[str, Any], out_dir: Path
         axes[2].plot(t, s["p"][:, j] / 1e6, color="tab:blue", lw=1.2,
                      label="$p$ (fault)" if j == 0 else None)
     axes[2].set_ylabel("pressure [MPa]")
+    clipped = _robust_limits(axes[2], s["p"] / 1e6, s["p_inf"] / 1e6)
+    if clipped:
+        axes[2].set_title(f"$p_\\infty$ spikes clipped: {clipped}", fontsize=8)
     axes[2].legend(fontsize=8)
     for ax in axes:
         ax.set_xlabel("t [days]")
