@@ -72,6 +72,9 @@ _OVERFLOW = ("the nominal model M0^{-1} K0^or, M0^{-1} H0^or overflows in floati
 # Observable eigenvector bases worse conditioned than this use the orthonormal Kalman form.
 MODAL_CONDITION_LIMIT = 1e6
 _BISECTION_TOLERANCE = 0.005     # stop refining once alpha is known within 0.5 %
+# A decay rate below LMI_RESOLUTION * dim * u * ||A||_F (of the balanced matrix) is lost in the
+# rounding of forming A^T P + P A; the candidates are not tried (they all fail, slowly).
+LMI_RESOLUTION = 16.0
 
 
 def nominal_model(params: ParameterSet) -> tuple[EnclosedMatrix, EnclosedMatrix]:
@@ -404,6 +407,11 @@ def certify_decay(A: NDArray[np.float64], A_radius: NDArray[np.float64] | None =
         return DecayCertificate(Status.FAIL, math.nan, abscissa,
                                 "eigenvalues of A~ (real Schur form): not Hurwitz",
                                 witness=eigen_witness())
+    if -abscissa <= LMI_RESOLUTION * A.shape[0] * UNIT_ROUNDOFF * float(np.linalg.norm(A)):
+        return DecayCertificate(Status.FAIL, math.nan, abscissa,
+                                "eigenvalues of A~ (real Schur form): the spectral abscissa is "
+                                "below what a Lyapunov test can resolve in floating point "
+                                "against ||A~||_F; no candidate tried", witness=eigen_witness())
     top = -abscissa if alpha_max is None else min(-abscissa, alpha_max)
     tries = 0
 
