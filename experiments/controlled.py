@@ -155,6 +155,14 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
         "p_minus_p_bar_final_Pa": ptilde[-1],
         "steps": res.counters.get("steps"), "rejected": res.counters.get("rejected"),
         "verdicts": {
+            **({"observer_error": verdicts.verdict(
+                bool(np.max(obs["xhat1"][late]) <= TRACKING_REL_TOL * r_scale),
+                "the estimate stays close to the fault: every element's slip error "
+                f"|x1 - xhat1| over the second half within {TRACKING_REL_TOL:.0%} of max r",
+                max_slip_error_m=float(np.max(obs["xhat1"][late])),
+                final_slip_error_m=float(np.max(obs["xhat1"][-1])),
+                final_slip_rate_error_m_s=float(np.max(obs["xhat3"][-1])),
+                reference_scale_m=r_scale)} if opts["observer"] else {}),
             "aseismic": verdicts.verdict(
                 bool(speed.max() < ASEISMIC_RATE),
                 f"every element's slip rate stays below {ASEISMIC_RATE:g} m/s",

@@ -261,6 +261,7 @@ def test_paper_epsilon_lets_the_estimate_slide_while_the_fault_stays_stuck(paper
     assert s["final_mean_slip_estimate_m"] == pytest.approx(r, rel=0.02)
     assert s["final_mean_slip"] < 1e-3 * r
     assert s["verdicts"]["tracking"]["verdict"] == "not confirmed"
+    assert s["verdicts"]["observer_error"]["verdict"] == "not confirmed"
 
 
 @pytest.mark.slow
@@ -271,5 +272,6 @@ def test_controlled_full_run_paper_result(tmp_path):
     assert s["feedback"] == "high-gain observer"
     assert s["verdicts"]["aseismic"]["verdict"] == "confirmed"
     assert s["verdicts"]["tracking"]["verdict"] == "confirmed"
+    assert s["verdicts"]["observer_error"]["verdict"] == "confirmed"
     assert s["final_mean_slip"] == pytest.approx(0.5, rel=0.02)
     assert 1e6 < s["max_fault_pressure_Pa"] < 2e7  # a few MPa
