@@ -79,6 +79,24 @@ def filippov_sign(x3: NDArray[np.float64], direction: NDArray[np.float64] | None
     return np.where(x3 != 0.0, np.sign(x3), fallback)
 
 
+def held_abs(x: NDArray[np.float64], selection: NDArray[np.float64] | None
+             ) -> NDArray[np.float64]:
+    """|x| with sign(x) held at ``selection`` (+-1; 0 or None: the plain |x|).
+
+    Inside a mode of the event-driven integrator the sign of a switching function is held
+    fixed, so that |x| = s x is smooth up to the located crossing.
+    """
+    if selection is None:
+        return np.abs(x)
+    return np.where(selection != 0, selection * x, np.abs(x))
+
+
+def held_sign(x: NDArray[np.float64], selection: NDArray[np.float64] | None
+              ) -> NDArray[np.float64]:
+    """sign(x), or the held selection (+-1, or 0: the Filippov sliding value) when given."""
+    return np.sign(x) if selection is None else np.asarray(selection, dtype=float)
+
+
 @dataclass(frozen=True, eq=False)
 class ControlGains:
     """Everything the laws need: C_p, C_t, C_h, the gains, mu_min and the reference."""
@@ -110,36 +128,45 @@ class ControlGains:
         return rdot, rddot
 
     # ------------------------------------------------------------------ laws
-    def regulation(self, x1: NDArray, x3: NDArray) -> NDArray:
-        """eq. (p)."""
+    def regulation(self, x1: NDArray, x3: NDArray, *, abs3: NDArray | None = None
+                   ) -> NDArray:
+        """eq. (p); ``abs3`` replaces |x3| (held signs, ``held_abs``)."""
         cpt = self.relation_matrix.T
-        return -self.lambda_delta * (cpt @ x1) - self.lambda_v * (cpt @ np.abs(x3))
+        abs3 = np.abs(x3) if abs3 is None else abs3
+        return -self.lambda_delta * (cpt @ x1) - self.lambda_v * (cpt @ abs3)
 
     def tracking(self, t: float, x1: NDArray, x3: NDArray, xi: NDArray,
-                 sign3: NDArray) -> NDArray:
-        """eq. (pt) = (ptnom)."""
+                 sign3: NDArray, *, sign_e: NDArray | None = None) -> NDArray:
+        """eq. (pt) = (ptnom); ``sign_e`` holds sign(x3 - r3) (None: from the state)."""
         cp = self.relation_matrix
         r3, _ = self.r3(t)
-        return (-self.lambda_delta * (cp.T @ x1) - self.lambda_v * (cp.T @ np.abs(x3 - r3))
+        return (-self.lambda_delta * (cp.T @ x1)
+                - self.lambda_v * (cp.T @ held_abs(x3 - r3, sign_e))
                 - self.lambda_v * (cp.T @ np.full(x3.size, abs(r3)))
                 + self.lambda_xi * (cp.T @ (sign3 * (cp @ xi))))
 
     def well_pressure(self, t: float, x1: NDArray, x3: NDArray, xi: NDArray, dx3: NDArray,
-                      sign3: NDArray) -> NDArray:
-        """eq. (pinfnom) + (pinf): p_inf = p_bar_inf - mu_min C_p^T |x3|."""
+                      sign3: NDArray, *, sign_e: NDArray | None = None,
+                      abs3: NDArray | None = None) -> NDArray:
+        """eq. (pinfnom) + (pinf): p_inf = p_bar_inf - mu_min C_p^T |x3|.
+
+        ``sign_e`` holds sign(x3 - r3) (0: the Filippov value on the sliding surface
+        x3 = r3, where sign(e) de/dt = d|e|/dt = 0), ``abs3`` replaces |x3|.
+        """
         cp = self.relation_matrix
         ch = self.actuator.diffusion
         r3, dr3 = self.r3(t)
         n = x3.size
         ones = np.ones(n)
-        e3 = x3 - r3
-        rate = (-self.lambda_delta * (cp.T @ np.abs(x3))
-                - self.lambda_v * (cp.T @ (np.sign(e3) * (dx3 - dr3)))
+        abs3 = np.abs(x3) if abs3 is None else abs3
+        rate = (-self.lambda_delta * (cp.T @ abs3)
+                - self.lambda_v * (cp.T @ (held_sign(x3 - r3, sign_e) * (dx3 - dr3)))
                 - self.lambda_v * (cp.T @ (np.sign(r3) * dr3 * ones))
                 + self.lambda_xi * (cp.T @ (sign3 * (cp @ self.integral.derivative(
                     np.full(n, r3), x3)))))
-        p_bar_inf = self.tracking(t, x1, x3, xi, sign3) + np.linalg.solve(ch, rate)
-        return p_bar_inf - self.mu_min * (cp.T @ np.abs(x3))
+        p_bar_inf = (self.tracking(t, x1, x3, xi, sign3, sign_e=sign_e)
+                     + np.linalg.solve(ch, rate))
+        return p_bar_inf - self.mu_min * (cp.T @ abs3)
 
 
 class HighGainObserver:
@@ -199,29 +226,37 @@ class HighGainObserver:
         self._impulse = out.impulse
         return out
 
-    def derivative(self, xhat: NDArray, y: NDArray, pressure: NDArray) -> NDArray:
-        """Right-hand side of eq. (observer), stuck estimates held (Filippov, exact LCP)."""
+    def derivative(self, xhat: NDArray, y: NDArray, pressure: NDArray,
+                   modes: NDArray | None = None) -> NDArray:
+        """Right-hand side of eq. (observer), stuck estimates held (Filippov, exact LCP).
+
+        ``modes`` (n,) holds the friction sign of each estimate (+-1 slipping, 0 stuck:
+        held by the LCP); None takes it from sign(xhat3).
+        """
         n = self.n
         x1, x2, x3 = xhat[:n], xhat[n:2 * n], xhat[2 * n:]
         e = y - self.output @ x3
         nominal = self.nominal
         force = (-nominal.stiffness @ x2 - nominal.viscosity @ x3 + self.load
                  + self.injection_v @ e)
-        acc = held_acceleration(nominal, x1 + self.slip_star, x3, force, pressure)
-        return np.concatenate([np.abs(x3), x3 + self.lambda1 * (self.L1 @ e), acc])
+        acc = held_acceleration(nominal, x1 + self.slip_star, x3, force, pressure, modes)
+        return np.concatenate([held_abs(x3, modes), x3 + self.lambda1 * (self.L1 @ e), acc])
 
 
 def held_acceleration(system: FrictionSystem, slip: NDArray, v: NDArray, force: NDArray,
-                      pressure: NDArray | None) -> NDArray:
+                      pressure: NDArray | None, modes: NDArray | None = None) -> NDArray:
     """dv/dt = M^{-1}(force - F_r) with the friction of eq. (Fr) (Filippov at v_i = 0).
 
     Slipping elements get the kinetic friction; elements with v_i = 0 stay stuck when the
     force they need is within the static threshold (box LCP at acceleration level).
+    ``modes`` (n,) overrides the stick/slip split and the friction signs (+-1 slipping in
+    that direction, 0 stuck) instead of taking them from v.
     """
     kinetic = system.kinetic_friction(slip, pressure)
     minv = system.mass_inverse
-    slipping = v != 0.0
-    base = force - np.where(slipping, np.sign(v) * kinetic, 0.0)
+    direction = np.sign(v) if modes is None else np.asarray(modes, dtype=float)
+    slipping = direction != 0.0
+    base = force - np.where(slipping, direction * kinetic, 0.0)
     stuck = ~slipping
     if not stuck.any():
         return minv @ base
@@ -279,61 +314,109 @@ class PassivityController:
         return np.asarray(slip) - self.origin[0], np.asarray(u) - self.origin[1]
 
     def _command(self, t: float, x1: NDArray, x3: NDArray, xi: NDArray | None,
-                 dx3: NDArray, sign3: NDArray) -> NDArray:
+                 dx3: NDArray, sign3: NDArray, sign_e: NDArray | None = None,
+                 abs3: NDArray | None = None) -> NDArray:
         """The law's output: p (regulation, tracking) or p_inf (actuated)."""
         g = self.gains
         if self.law == "regulation":
-            return g.regulation(x1, x3)
+            return g.regulation(x1, x3, abs3=abs3)
         if self.law == "tracking":
-            return g.tracking(t, x1, x3, xi, sign3)
-        return g.well_pressure(t, x1, x3, xi, dx3, sign3)
+            return g.tracking(t, x1, x3, xi, sign3, sign_e=sign_e)
+        return g.well_pressure(t, x1, x3, xi, dx3, sign3, sign_e=sign_e, abs3=abs3)
 
-    # ------------------------------------------------------ Controller API
-    def pressure(self, t: float, slip: NDArray, u: NDArray, v: NDArray, z: NDArray, *,
-                 direction: NDArray | None = None) -> NDArray[np.float64]:
-        """The fault pressure p (actuated: the actuator state; else the law)."""
-        xhat, xi, p = self._split(np.asarray(z, dtype=float))
-        if p is not None:
-            return p.copy()
+    # ----------------------------------------------------- switching surfaces
+    @property
+    def n_surfaces(self) -> int:
+        """Number of switching functions (``switching_functions``)."""
+        e = self.n if self.law != "regulation" else 0
+        return (self.n if self.observer is not None else 0) + e
+
+    def switching_functions(self, t: float, slip: NDArray, u: NDArray, v: NDArray,
+                            z: NDArray) -> NDArray[np.float64]:
+        """The closed loop's discontinuities inside the controller (``sim.closed_loop``).
+
+        Full state: x3_i - r3 (sign(x3 - r3) of eq. pinfnom, |x3 - r3| of eq. pt), none for
+        the regulation law.  With the observer: first xhat3_i (the observer's own friction
+        sign(xhat3_i) and the laws' sign/|.| of xhat3), then xhat3_i - r3 (tracking,
+        actuated).
+        """
+        r3, _ = self.gains.r3(t)
+        parts = []
+        if self.observer is not None:
+            x3 = np.asarray(z, dtype=float)[2 * self.n:3 * self.n]
+            parts.append(x3)
+        else:
+            x3 = np.asarray(v, dtype=float)
+        if self.law != "regulation":
+            parts.append(x3 - r3)
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def _selections(self, switches: NDArray | None) -> tuple[NDArray | None, NDArray | None]:
+        """(held signs of xhat3 or None, held signs of x3 - r3 or None)."""
+        if switches is None:
+            return None, None
+        s = np.asarray(switches, dtype=float)
+        o = self.n if self.observer is not None else 0
+        return (s[:o] if o else None), (s[o:] if self.law != "regulation" else None)
+
+    def _estimate(self, slip: NDArray, u: NDArray, v: NDArray, xhat: NDArray | None,
+                  direction: NDArray | None, s_v: NDArray | None
+                  ) -> tuple[NDArray, NDArray, NDArray, NDArray | None]:
+        """(x1, x3, sign(x3), |x3| or None) fed to the law (estimate or true state)."""
         if xhat is not None:
             n = self.n
             x1, x3 = xhat[:n], xhat[2 * n:]
-            direction = None
-        else:
-            x1, _ = self._shifted(slip, u)
-            x3 = np.asarray(v, dtype=float)
-        return self._command(t, x1, x3, xi, np.zeros_like(x3), filippov_sign(x3, direction))
+            if s_v is None:
+                return x1, x3, filippov_sign(x3, None), None
+            # a held (sliding) estimate keeps the stuck selection +1 of ``filippov_sign``
+            return x1, x3, np.where(s_v != 0, s_v, 1.0), held_abs(x3, s_v)
+        x1, _ = self._shifted(slip, u)
+        x3 = np.asarray(v, dtype=float)
+        return x1, x3, filippov_sign(x3, direction), None
+
+    # ------------------------------------------------------ Controller API
+    def pressure(self, t: float, slip: NDArray, u: NDArray, v: NDArray, z: NDArray, *,
+                 direction: NDArray | None = None,
+                 switches: NDArray | None = None) -> NDArray[np.float64]:
+        """The fault pressure p (actuated: the actuator state; else the law).
+
+        ``switches`` holds the signs of ``switching_functions`` (event-driven integrator).
+        """
+        xhat, xi, p = self._split(np.asarray(z, dtype=float))
+        if p is not None:
+            return p.copy()
+        s_v, s_e = self._selections(switches)
+        x1, x3, sign3, abs3 = self._estimate(slip, u, v, xhat, direction, s_v)
+        return self._command(t, x1, x3, xi, np.zeros_like(x3), sign3, s_e, abs3)
 
     def state_derivative(self, t: float, slip: NDArray, u: NDArray, v: NDArray, z: NDArray, *,
-                         direction: NDArray | None = None) -> NDArray[np.float64]:
+                         direction: NDArray | None = None,
+                         switches: NDArray | None = None) -> NDArray[np.float64]:
         """dz/dt in continuous time (observer with held stuck estimates)."""
         z = np.asarray(z, dtype=float)
         xhat, xi, p = self._split(z)
         v = np.asarray(v, dtype=float)
-        p_fault = self.pressure(t, slip, u, v, z, direction=direction)
+        p_fault = self.pressure(t, slip, u, v, z, direction=direction, switches=switches)
+        s_v, s_e = self._selections(switches)
+        x1, x3, sign3, abs3 = self._estimate(slip, u, v, xhat, direction, s_v)
         parts = []
         if xhat is not None:
             y = self.observer.output @ v
-            dxhat = self.observer.derivative(xhat, y, p_fault)
+            dxhat = self.observer.derivative(xhat, y, p_fault, s_v)
             parts.append(dxhat)
-            n = self.n
-            x1, x3, dx3, sign3 = xhat[:n], xhat[2 * n:], dxhat[2 * n:], filippov_sign(
-                xhat[2 * n:], None)
+            dx3 = dxhat[2 * self.n:]
+        elif p is not None:
+            _, x2 = self._shifted(slip, u)
+            nominal = self.nominal
+            force = -nominal.stiffness @ x2 - nominal.viscosity @ v + self.load
+            dx3 = held_acceleration(nominal, np.asarray(slip), v, force, p_fault)
         else:
-            x1, x2 = self._shifted(slip, u)
-            x3 = v
-            sign3 = filippov_sign(v, direction)
-            if p is not None:
-                nominal = self.nominal
-                force = -nominal.stiffness @ x2 - nominal.viscosity @ v + self.load
-                dx3 = held_acceleration(nominal, np.asarray(slip), v, force, p_fault)
-            else:
-                dx3 = np.zeros_like(v)
+            dx3 = np.zeros_like(v)
         r3, _ = self.gains.r3(t)
         if xi is not None:
             parts.append(self.gains.integral.derivative(np.full(x3.size, r3), x3))
         if p is not None:
-            p_inf = self._command(t, x1, x3, xi, dx3, sign3)
+            p_inf = self._command(t, x1, x3, xi, dx3, sign3, s_e, abs3)
             parts.append(self.gains.actuator.derivative(p, p_inf))
         return np.concatenate(parts) if parts else np.zeros(0)
 

@@ -41,7 +41,14 @@ from scipy.optimize import brentq
 
 from sim._threads import single_threaded
 from sim.jacobian import mode_jacobian
-from sim.modes import STUCK, ModeDynamics, consistent_modes, transition_name
+from sim.modes import (
+    STUCK,
+    ModeDynamics,
+    consistent_modes,
+    switch_name,
+    switch_selection,
+    transition_name,
+)
 from sim.result import EventRecord, SimulationResult, empty_counters
 from sim.system import FrictionSystem
 
@@ -259,8 +266,8 @@ def _locate(dyn: ModeDynamics, dense: object, t_a: float, t_b: float, g_start: N
     by more than the velocity tolerance, unless it first moved clear of zero (``integrate``).
 
     Returns None (no event; the step is accepted) or ``(t_event, triggered, g_end)`` with
-    ``triggered`` the (2n,) bool mask of the event columns crossing at ``t_event`` (mode
-    conditions, then the controller's switching surfaces).
+    ``triggered`` the (2n + k,) bool mask of the event columns crossing at ``t_event`` (mode
+    conditions, the controller's direction surfaces, then its switching functions).
     """
     h = t_b - t_a
     xs = np.arange(1, samples + 1) / samples
@@ -372,6 +379,25 @@ def _jump_all_stuck(dyn: ModeDynamics, t: float, y: NDArray, t1: float,
     return t1, None
 
 
+def _label(record: EventRecord) -> str:
+    """Element (plant transition) or ``surface j`` (controller switch) of an event record."""
+    if record.transition.startswith("switch") or record.transition == "slide":
+        return f"surface {record.element}"
+    return str(record.element)
+
+
+def _initial_switches(dyn: ModeDynamics, t: float, y: NDArray) -> NDArray:
+    """Signs of the controller's switching functions at the start (Filippov rule where g = 0)."""
+    if not dyn.has_surfaces:
+        return np.zeros(0)
+    g = dyn.switching_values(t, y)[0]
+    out = np.sign(g)
+    for j in np.flatnonzero(g == 0):
+        plus, minus = dyn.surface_rates(t, y, int(j))
+        out[j] = switch_selection(plus, minus, 0.0, can_slide=dyn.uses_switches)
+    return out
+
+
 def integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
               controller: Controller | None = None, *, rtol: float = 1e-6,
               atol: float | ArrayLike | None = None, max_events: int = 100_000,
@@ -450,7 +476,8 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
     atol_full = np.array(np.broadcast_to(np.asarray(atol, dtype=float), y.shape))
     v_tol = atol_full[2 * n:3 * n].copy()
     counters = empty_counters()
-    counters.update(event_evals=0, lu_decompositions=0, switching_surfaces=0)
+    counters.update(event_evals=0, lu_decompositions=0, switching_surfaces=0,
+                    controller_switches=0, sliding=0)
     rec = _Recorder(system, controller,
                     t_eval=None if t_eval is None else np.sort(np.asarray(t_eval, float)))
     events: list[EventRecord] = []
@@ -466,7 +493,8 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
         counters["lcp_solves"] += decision.lcp_solves
     else:
         modes = np.asarray(modes0, dtype=np.int8)
-    dyn = ModeDynamics(system, modes, y, controller, t)
+    switches = _initial_switches(ModeDynamics(system, modes, y, controller, t), t, y)
+    dyn = ModeDynamics(system, modes, y, controller, t, switches)
     rec.add(t, y, modes, dyn, forced=rec.t_eval is None or t in rec.t_eval)
     status, message = "success", ""
     stalls = 0
@@ -474,7 +502,7 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
     spacing = min(max_step, (t1 - t0) / 1000.0)
     min_step = 1e-12 * max(t1 - t0, 1.0)
     while t < t1:
-        dyn = ModeDynamics(system, modes, y, controller, t)
+        dyn = ModeDynamics(system, modes, y, controller, t, switches)
         hit: tuple[float, NDArray] | None = None
         if dyn.all_stuck and controller is None:
             t_next, triggered = _jump_all_stuck(dyn, t, y, t1, spacing)
@@ -492,10 +520,16 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                            first_step=first, jac=lambda tt, xx, d=dyn: mode_jacobian(d, tt, xx))
             g_start = dyn.event_values(t, y)[0]
             collapsed = 0
-            # elements slipping from rest are armed once they move clear of zero velocity
-            unarmed = np.zeros(2 * n, bool)
+            # elements slipping from rest are armed once they move clear of zero velocity,
+            # switching functions restarted on the wrong side by rounding once they move clear
+            ncol = g_start.size
+            unarmed = np.zeros(ncol, bool)
             unarmed[:n] = (modes != STUCK) & (np.abs(y[2 * n:3 * n]) <= v_tol)
-            v_off = np.concatenate([v_tol, np.zeros(n)])
+            v_off = np.concatenate([v_tol, np.zeros(ncol - n)])
+            held = np.flatnonzero(dyn.switches != 0)
+            wrong = held[g_start[2 * n + held] <= 0]
+            v_off[2 * n + wrong] = 2.0 * np.abs(g_start[2 * n + wrong]) + 1e-300
+            unarmed[2 * n + wrong] = True
             while True:
                 t_a = solver.t
                 solver.step()
@@ -548,14 +582,21 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                 break
         # ------------------------------------------------------------ event
         progress = hit[0] > t
-        t, triggered = hit
-        triggered = triggered[:n]  # the switching surfaces (columns n..) only restart the mode
+        t, triggered_all = hit
+        # the direction surfaces (columns n..2n-1) only restart the mode; the controller's
+        # switching functions (columns 2n..) are decided after the plant's modes
+        triggered = triggered_all[:n]
+        crossed = np.flatnonzero(triggered_all[2 * n:])
         y = y_event
         slipping_hit = triggered & (modes != STUCK)
+        # elements released at this very time (still at v = 0) stay released: without this,
+        # a second event at the same time makes them stuck candidates again and the modes
+        # cycle slip <-> stick without time advancing
+        fresh = (modes != STUCK) & (y[2 * n:3 * n] == 0.0) & ~slipping_hit
         y[2 * n + np.flatnonzero(slipping_hit)] = 0.0
         decision = consistent_modes(system, t, y[:n], y[n:2 * n], y[2 * n:3 * n],
                                     dyn.pressure(t, y), modes,
-                                    released=triggered & (modes == STUCK))
+                                    released=(triggered & (modes == STUCK)) | fresh)
         counters["lcp_solves"] += decision.lcp_solves
         new = decision.modes
         for i in np.flatnonzero(new != modes):
@@ -565,9 +606,26 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                                  threshold=float(decision.threshold[i]))
             events.append(record)
             recent.append(record)
+        new_switches = switches.copy()
+        if crossed.size:
+            probe = ModeDynamics(system, new, y, controller, t, switches)
+            for j in crossed:
+                plus, minus = probe.surface_rates(t, y, int(j))
+                new_switches[j] = switch_selection(plus, minus, switches[j],
+                                                   can_slide=probe.uses_switches)
+                if new_switches[j] != switches[j]:
+                    record = EventRecord(time=float(t), element=int(j),
+                                         transition=switch_name(int(new_switches[j])),
+                                         force=plus, threshold=minus)
+                    events.append(record)
+                    recent.append(record)
+                    counters["controller_switches"] += 1
+                    counters["sliding"] += int(new_switches[j] == 0)
         counters["events"] = len(events)
-        stalls = 0 if progress or np.any(new != modes) else stalls + 1
-        restarted = ModeDynamics(system, new, y, controller, t)
+        changed = np.any(new != modes) or not np.array_equal(new_switches, switches)
+        stalls = 0 if progress or changed else stalls + 1
+        switches = new_switches
+        restarted = ModeDynamics(system, new, y, controller, t, switches)
         if not np.array_equal(restarted.direction, dyn.direction):
             counters["switching_surfaces"] += 1
         modes = new
@@ -576,7 +634,7 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
             recent.popleft()
         if len(recent) > chatter_limit:
             status = "chattering"
-            worst = Counter(ev.element for ev in recent).most_common(8)
+            worst = Counter(_label(ev) for ev in recent).most_common(8)
             names = ", ".join(f"{i} ({c})" for i, c in worst)
             message = (f"chattering: {len(recent)} transitions within {window:.6g} s before "
                        f"t = {t:.9g} s (limit {chatter_limit}); elements (transitions): "

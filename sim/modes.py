@@ -37,8 +37,17 @@ from sim.system import FrictionSystem
 if TYPE_CHECKING:
     from sim.closed_loop import Controller
 
-__all__ = ["ModeDecision", "ModeDynamics", "accepts_direction", "consistent_modes",
-           "transition_name"]
+__all__ = [
+    "ModeDecision",
+    "ModeDynamics",
+    "accepts_direction",
+    "accepts_keyword",
+    "consistent_modes",
+    "has_switching_surfaces",
+    "switch_name",
+    "switch_selection",
+    "transition_name",
+]
 
 STUCK, FORWARD, BACKWARD = 0, 1, -1
 
@@ -47,6 +56,9 @@ ACCELERATION_TOL = 1e-12
 
 THRESHOLD_SLACK = 1e-12
 """Relative slack of the stuck-force event: rounding at the verge of slip is not a crossing."""
+
+_FD_STEP = float(np.sqrt(np.finfo(float).eps))
+"""Relative finite-difference step of the switching-surface rates."""
 
 THRESHOLD_TOL = 1e-9
 """Relative distance to F_s within which a released element counts as at its threshold."""
@@ -61,14 +73,50 @@ def transition_name(old: int, new: int) -> str:
     return "reverse+" if new == FORWARD else "reverse-"
 
 
-def accepts_direction(controller: Controller | None) -> bool:
-    """Whether the controller's methods take the Filippov ``direction`` keyword."""
+def accepts_keyword(controller: Controller | None, name: str) -> bool:
+    """Whether the controller's ``pressure`` and ``state_derivative`` take keyword ``name``."""
     if controller is None:
         return False
     try:
-        return "direction" in inspect.signature(controller.pressure).parameters
+        return all(name in inspect.signature(method).parameters
+                   for method in (controller.pressure, controller.state_derivative))
     except (TypeError, ValueError):
         return False
+
+
+def accepts_direction(controller: Controller | None) -> bool:
+    """Whether the controller's methods take the Filippov ``direction`` keyword."""
+    return accepts_keyword(controller, "direction")
+
+
+def has_switching_surfaces(controller: Controller | None) -> bool:
+    """Whether the controller exposes ``switching_functions`` (``sim.closed_loop``)."""
+    return controller is not None and callable(getattr(controller, "switching_functions",
+                                                       None))
+
+
+def switch_name(selection: int) -> str:
+    """Event-log name of a controller switch to ``selection`` (+1, -1, 0 = sliding)."""
+    return {1: "switch+", -1: "switch-", 0: "slide"}[int(selection)]
+
+
+def switch_selection(rate_plus: float, rate_minus: float, old: float,
+                     can_slide: bool = True) -> int:
+    """Filippov decision on a switching surface g = 0 from the rates of g on both sides.
+
+    ``rate_plus`` / ``rate_minus`` are dg/dt with the controller's sign(g) selected +1 / -1.
+    Both pointing into the surface (rate_plus < 0 < rate_minus): sliding (0), if the
+    controller can hold it.  Otherwise the side the field carries the state to (the sign of
+    the mean rate; at a tangency, the side opposite to ``old``, else +1).
+    """
+    if can_slide and rate_plus < 0.0 < rate_minus:
+        return 0
+    total = rate_plus + rate_minus
+    if total > 0.0:
+        return 1
+    if total < 0.0:
+        return -1
+    return -int(np.sign(old)) if old != 0 else 1
 
 
 class ModeDynamics:
@@ -84,6 +132,12 @@ class ModeDynamics:
     s_i for slipping elements, the sign of the force r_i a stuck element carries (the way it
     would slip), fixed for the mode; a stuck force changing sign ends the mode (an event).
 
+    A controller with ``switching_functions`` g (k,) also gets its own selection ``switches``
+    (k,) of sign(g_j), held for the mode: +-1, or 0 on a sliding surface (the controller
+    applies its Filippov equivalent value there).  The mode is valid while s_j g_j > 0 and,
+    on a sliding surface, while the field still points into it from both sides
+    (``sliding_margins``).
+
     Parameters
     ----------
     system : FrictionSystem
@@ -92,10 +146,14 @@ class ModeDynamics:
     y0 : (3n + k,) full state at the start of the mode (fixes the frozen components)
     controller : Controller or None
         Supplies the pressure p (which sets sigma' = sigma - C_p p) and dz/dt.
+    t0 : time at the start of the mode
+    switches : (k,) held signs of the controller's switching functions (None: sign(g) at
+        the start, 0 read as +1)
     """
 
     def __init__(self, system: FrictionSystem, modes: NDArray, y0: NDArray,
-                 controller: Controller | None = None, t0: float = 0.0) -> None:
+                 controller: Controller | None = None, t0: float = 0.0,
+                 switches: ArrayLike | None = None) -> None:
         n = system.n
         self.system = system
         self.controller = controller
@@ -125,6 +183,15 @@ class ModeDynamics:
         self.rhs_evals = 0
         self.uses_direction = accepts_direction(controller)
         self.direction = np.where(self.modes != STUCK, self.sign, 1.0)
+        self.has_surfaces = has_switching_surfaces(controller)
+        self.uses_switches = self.has_surfaces and accepts_keyword(controller, "switches")
+        self.switches = np.zeros(0)
+        self._siblings: dict[tuple[int, int], ModeDynamics] = {}
+        if self.has_surfaces:
+            if switches is None:
+                g = self.switching_values(t0, self.base)[0]
+                switches = np.where(g < 0, -1.0, 1.0)
+            self.switches = np.array(switches, dtype=float).reshape(-1)
         if self.uses_direction and T.size:
             for _ in range(2):  # the stuck forces depend on p, which depends on direction
                 friction = self.forces(t0, self.base)[0][0]
@@ -161,7 +228,10 @@ class ModeDynamics:
         return np.concatenate([atol[n + S], atol[2 * n + S], atol[3 * n:]])
 
     def _ctrl_kw(self) -> dict:
-        return {"direction": self.direction} if self.uses_direction else {}
+        kw = {"direction": self.direction} if self.uses_direction else {}
+        if self.uses_switches:
+            kw["switches"] = self.switches
+        return kw
 
     def pressure(self, t: float, y: NDArray) -> NDArray | None:
         """Fault pressure p (q,) from the controller at a full state (None without one)."""
@@ -231,24 +301,91 @@ class ModeDynamics:
         return friction, system.friction.mu_static(delta) * strength, P
 
     def event_values(self, ts: ArrayLike, Y: NDArray) -> NDArray:
-        """Vectorised event function (m, 2n) at full states ``Y`` (m, size): positive while valid.
+        """Vectorised event function (m, 2n + k) at full states ``Y`` (m, size), > 0 if valid.
 
         Columns 0..n-1: s_i v_i for slipping elements (crosses zero when the velocity does),
         F_s,i - |r_i| for stuck ones (crosses zero when the stuck force reaches the static
-        threshold).  Columns n..2n-1: the controller's switching surfaces, direction_i r_i for
-        the stuck elements when the controller uses the Filippov direction (its sign() terms
-        switch where a stuck force changes sign), +inf otherwise.
+        threshold).  Columns n..2n-1: the controller's Filippov direction surfaces,
+        direction_i r_i for the stuck elements when the controller uses the Filippov
+        direction (its sign() terms switch where a stuck force changes sign), +inf otherwise.
+        Columns 2n..2n+k-1: the controller's switching surfaces, s_j g_j for a held sign
+        s_j = +-1, the sliding margin (``sliding_margins``) where s_j = 0.
         """
         n = self.system.n
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        Y = np.atleast_2d(Y)
         friction, threshold, _ = self.forces(ts, Y)
-        v = self.split(np.atleast_2d(Y))[2]
-        g = np.full((friction.shape[0], 2 * n), np.inf)
+        v = self.split(Y)[2]
+        g = np.full((friction.shape[0], 2 * n + self.switches.size), np.inf)
         g[:, :n] = threshold * (1.0 + THRESHOLD_SLACK) - np.abs(friction)
         g[:, self.slipping] = self.sign[self.slipping] * v[:, self.slipping]
         if self.uses_direction:
             T = self.stuck
             g[:, n + T] = self.direction[T] * friction[:, T]
+        if self.switches.size:
+            g[:, 2 * n:] = self.switching_values(ts, Y) * self.switches
+            for j in np.flatnonzero(self.switches == 0):
+                g[:, 2 * n + j] = [self.sliding_margin(tk, yk, j)
+                                   for tk, yk in zip(ts, Y, strict=True)]
         return g
+
+    # ------------------------------------------------- switching surfaces
+    def switching_values(self, ts: ArrayLike, Y: NDArray) -> NDArray:
+        """The controller's switching functions g (m, k) at full states ``Y`` (m, size)."""
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        Y = np.atleast_2d(Y)
+        rows = [np.asarray(self.controller.switching_functions(t, *self.split(yk)),
+                           dtype=float).reshape(-1) for t, yk in zip(ts, Y, strict=True)]
+        return np.array(rows).reshape(len(rows), -1)
+
+    def sibling(self, j: int, selection: int, t: float) -> ModeDynamics:
+        """The same mode with the sign of switching function j held at ``selection``."""
+        key = (int(j), int(selection))
+        hit = self._siblings.get(key)
+        if hit is None:
+            switches = self.switches.copy()
+            switches[j] = selection
+            hit = ModeDynamics(self.system, self.modes, self.base, self.controller, t,
+                               switches=switches)
+            hit.direction = self.direction
+            self._siblings[key] = hit
+        return hit
+
+    def surface_rate(self, t: float, y: NDArray, j: int) -> float:
+        """dg_j/dt along this mode's field at a full state (finite differences).
+
+        The partial time derivative by a central difference in t, the rest by a forward
+        difference along the field dy/dt (the reduced state mapped affinely to the full one).
+        """
+        g0 = self.switching_values(t, y)[0, j]
+        ht = _FD_STEP * max(1.0, abs(t))
+        dgdt = (self.switching_values(t + ht, y)[0, j]
+                - self.switching_values(t - ht, y)[0, j]) / (2.0 * ht)
+        x = self.reduce(y)
+        xdot = self.rhs(t, x)
+        scale = np.max(np.abs(xdot) / (np.abs(x) + 1e-6), initial=0.0)
+        if scale == 0.0:
+            return float(dgdt)
+        eps = _FD_STEP / scale
+        return float(dgdt + (self.switching_values(t, self.full(x + eps * xdot))[0, j]
+                             - g0) / eps)
+
+    def surface_rates(self, t: float, y: NDArray, j: int) -> tuple[float, float]:
+        """(dg_j/dt with sign(g_j) held at +1, the same at -1) at a full state."""
+        return (self.sibling(j, 1, t).surface_rate(t, y, j),
+                self.sibling(j, -1, t).surface_rate(t, y, j))
+
+    def sliding_margin(self, t: float, y: NDArray, j: int) -> float:
+        """Positive while the field points into surface j from both sides (Filippov sliding).
+
+        min(-dg/dt|_{+1}, dg/dt|_{-1}); a controller may supply its own (cheaper or exact)
+        ``sliding_margins(t, slip, u, v, z, switches)`` (k,), used when present.
+        """
+        hook = getattr(self.controller, "sliding_margins", None)
+        if callable(hook):
+            return float(np.asarray(hook(t, *self.split(y), self.switches), dtype=float)[j])
+        plus, minus = self.surface_rates(t, y, j)
+        return min(-plus, minus)
 
 
 @dataclass(frozen=True)

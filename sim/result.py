@@ -40,9 +40,12 @@ __all__ = [
 ]
 
 STATUSES = ("success", "chattering", "max_events", "interrupted", "failed")
-TRANSITIONS = ("stick", "slip+", "slip-", "reverse+", "reverse-")
+TRANSITIONS = ("stick", "slip+", "slip-", "reverse+", "reverse-", "switch+", "switch-", "slide")
 """Transition names: ``stick`` (slipping -> stuck), ``slip+``/``slip-`` (stuck -> slipping
-forward/backward), ``reverse+``/``reverse-`` (slipping backward -> forward and vice versa)."""
+forward/backward), ``reverse+``/``reverse-`` (slipping backward -> forward and vice versa);
+controller switching surfaces (event-driven integrator): ``switch+``/``switch-`` (the sign of
+switching function ``element`` held at +1/-1 from now on), ``slide`` (Filippov sliding on it).
+For these ``force`` and ``threshold`` are dg/dt with the sign held at +1 and at -1."""
 
 COUNTERS = ("steps", "rejected", "rhs_evals", "jac_evals", "lcp_solves", "events", "switches")
 CUMULATIVE_ENERGY = ("friction_dissipated", "viscous_dissipated", "pressure_work",
