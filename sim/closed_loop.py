@@ -17,6 +17,25 @@ of sign(v_i) for elements with v_i = 0 (the sign of the force the stuck element 
 the direction it would slip if released).  Without it a stuck element counts as +1, the
 loading direction of the paper's fault (see ``sim.controllers`` for why sign(0) = 0 is wrong).
 
+Switching surfaces (event-driven integrator, optional).  A controller whose law contains sign()
+terms of its own (beyond sign(v), which the plant's stick/slip modes already resolve) exposes::
+
+    def switching_functions(self, t, slip, u, v, z) -> NDArray      # g, (k,)
+
+whose sign changes are discontinuities of the closed loop.  If ``pressure`` and
+``state_derivative`` also accept the keyword ``switches`` (k,), the event-driven integrator
+holds each sign(g_j) at ``switches[j]`` inside a mode (+1 or -1, so that the field stays smooth
+up to the located crossing, where Radau restarts) and passes 0 on a surface held in Filippov
+sliding: the controller then applies its equivalent (sliding) value of the switched term.
+The integrator decides at each crossing from dg_j/dt with the sign held at +1 and at -1: both
+pointing into the surface means sliding, otherwise the side the field carries the state to.
+Sliding lasts while the field points into the surface from both sides; a controller may give
+that margin itself (``sliding_margins(t, slip, u, v, z, switches) -> (k,)``, positive while
+the sliding of each surface with ``switches[j] == 0`` is valid), otherwise the integrator
+computes it from the two rates by finite differences.  Without ``switches`` the crossings are
+still located and restart the mode, but no sign is held (no sliding).  Time-stepping ignores
+all of this (its implicit step resolves the sign() terms within the step).
+
 Time-stepping needs a joint implicit step.  A controller may provide the optional hook::
 
     def implicit_step(self, t0, h, theta, z0, plant0, plant1, pressure1) -> (z1, p1)
@@ -48,7 +67,12 @@ __all__ = [
 
 @runtime_checkable
 class Controller(Protocol):
-    """A dynamic output-feedback law: states z, output the fault pressure p (q,)."""
+    """A dynamic output-feedback law: states z, output the fault pressure p (q,).
+
+    Optional (see the module docstring): ``switching_functions(t, slip, u, v, z)`` (k,)
+    with the keyword ``switches`` on ``pressure`` / ``state_derivative``, and
+    ``sliding_margins(t, slip, u, v, z, switches)`` (k,).
+    """
 
     n_states: int
 

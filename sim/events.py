@@ -17,6 +17,16 @@ integrator restarts from there.  An interval where every element is stuck and no
 runs is jumped: without an external force nothing can change, so the run ends; with one, only
 f_ext(t) changes the stuck forces and the first threshold crossing is found on f_ext alone.
 
+A controller with ``switching_functions`` (``sim.closed_loop``) adds k more event columns:
+s_j g_j with s_j the sign of g_j held for the mode (passed to the controller as ``switches``),
+or, on a surface held in Filippov sliding (s_j = 0, the controller's equivalent value), the
+sliding margin min(-dg/dt|+1, dg/dt|-1).  A crossing restarts Radau there; the new s_j is
+decided from dg_j/dt with the sign held at +1 and -1 (``sim.modes.switch_selection``): both
+pointing into the surface gives sliding (logged ``slide``), else the side the field goes to
+(``switch+`` / ``switch-``, element = surface index; ``force``/``threshold`` = the two rates).
+A plant event that carries a held sign across its surface (a stopping element's v set to 0)
+re-decides it too.  Switches count as transitions for the chattering limit.
+
 Chattering / Zeno protection: more than ``chatter_limit`` transitions within a sliding window of
 ``chatter_window`` seconds stops the run with status ``"chattering"``, a message naming the
 elements involved, and everything computed so far (the auto policy of ``sim.policy`` then
@@ -607,6 +617,12 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
             events.append(record)
             recent.append(record)
         new_switches = switches.copy()
+        if switches.size:
+            # a held sign the event itself carried across its surface (a stuck element's
+            # velocity set to 0 jumps x3 - r3 from above r3 to -r3) is decided again too
+            g_now = dyn.switching_values(t, y)[0]
+            jumped = np.flatnonzero((switches != 0) & (switches * g_now < 0))
+            crossed = np.union1d(crossed, jumped)
         if crossed.size:
             probe = ModeDynamics(system, new, y, controller, t, switches)
             for j in crossed:

@@ -101,6 +101,52 @@ def test_sign_law_switches_slides_and_leaves_in_closed_form(tmp_path):
         (e.time, e.transition) for e in res.events]
 
 
+class SpeedPressure:
+    """A stateless law p = -LAM |v - R| (it strengthens the block away from the speed R)."""
+
+    n_states = 0
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def switching_functions(self, t, slip, u, v, z) -> np.ndarray:
+        return np.array([v[0] - R])
+
+    def pressure(self, t, slip, u, v, z, *, switches=None) -> np.ndarray:
+        e = v[0] - R
+        held = abs(e) if switches is None or switches[0] == 0 else switches[0] * e
+        return np.array([-LAM * held])
+
+    def state_derivative(self, t, slip, u, v, z, *, switches=None) -> np.ndarray:
+        return np.zeros(0)
+
+
+LAM, R, MU, F = 1.0, 0.5, 0.5, 1.0
+
+
+def test_block_with_speed_dependent_pressure_switches_at_the_reference_speed():
+    """m dv/dt = F - MU (1 + LAM |v - R|) from rest: v = R (e^{t/2} - 1) until v = R at
+    t1 = 2 ln 2, then v = 1.5 - (1.5 - R) e^{-(t - t1)/2}; the kink is a located switch."""
+    block_ = sim.FrictionSystem(mass=[[1.0]], stiffness=[[0.0]], viscosity=[[0.0]],
+                                friction=sim.Coulomb(MU), normal_stress=1.0,
+                                relation_matrix=[[1.0]],
+                                external_force=lambda t: np.array([F]))
+    res = sim.simulate(block_, (0.0, 4.0), (0.0, 0.0, 0.0), controller=SpeedPressure(),
+                       method="events", rtol=1e-8, atol=1e-10)
+    assert res.status == "success", res.message
+    t1 = 2.0 * np.log(2.0)
+    assert res.modes[0, 0] == 1        # the threshold MU (1 + LAM R) = 0.75 < F at rest
+    assert [(e.transition, e.element) for e in res.events] == [("switch+", 0)]
+    assert res.events[0].time == pytest.approx(t1, abs=1e-9)
+    assert res.events[0].force == pytest.approx(0.5, rel=1e-6)   # transversal: same rate
+    assert res.events[0].threshold == pytest.approx(0.5, rel=1e-6)
+    t = res.t
+    exact = np.where(t < t1, R * (np.exp(t / 2) - 1.0), 1.5 - (1.5 - R) * np.exp(-(t - t1) / 2))
+    # 1.2e-10 measured; integrating through the kink unlocated gives 1.2e-9 at this rtol
+    np.testing.assert_allclose(res.velocity[:, 0], exact, atol=5e-10)
+    assert res.counters["steps"] < 150
+
+
 def test_unheld_sign_law_stops_cleanly():
     """Without held signs the discontinuity sits inside every step: a clean failed stop."""
     res = sim.simulate(stuck_block(), (0.0, 2.0), (0.0, 0.0, 0.0), controller=UnheldSignLaw(),
