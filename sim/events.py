@@ -617,18 +617,20 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
             events.append(record)
             recent.append(record)
         new_switches = switches.copy()
+        jumped = np.zeros(0, int)
         if switches.size:
             # a held sign the event itself carried across its surface (a stuck element's
-            # velocity set to 0 jumps x3 - r3 from above r3 to -r3) is decided again too
+            # velocity set to 0 jumps x3 - r3 from above r3 to -r3) takes the new side's sign
             g_now = dyn.switching_values(t, y)[0]
-            jumped = np.flatnonzero((switches != 0) & (switches * g_now < 0))
-            crossed = np.union1d(crossed, jumped)
-        if crossed.size:
+            jumped = np.setdiff1d(np.flatnonzero((switches != 0) & (switches * g_now < 0)),
+                                  crossed)
+        if crossed.size or jumped.size:
             probe = ModeDynamics(system, new, y, controller, t, switches)
-            for j in crossed:
+            for j in np.union1d(crossed, jumped):
                 plus, minus = probe.surface_rates(t, y, int(j))
-                new_switches[j] = switch_selection(plus, minus, switches[j],
-                                                   can_slide=probe.uses_switches)
+                new_switches[j] = (np.sign(g_now[j]) if j in jumped else
+                                   switch_selection(plus, minus, switches[j],
+                                                    can_slide=probe.uses_switches))
                 if new_switches[j] != switches[j]:
                     record = EventRecord(time=float(t), element=int(j),
                                          transition=switch_name(int(new_switches[j])),
