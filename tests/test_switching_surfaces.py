@@ -52,6 +52,13 @@ class SignLaw:
         return np.array([-C * s])
 
 
+class SignLawWithMargin(SignLaw):
+    """The same law giving its sliding margin in closed form: C - |dr/dt| (hook)."""
+
+    def sliding_margins(self, t, slip, u, v, z, switches) -> np.ndarray:
+        return np.array([C - abs(2.0 * A * t)])
+
+
 class UnheldSignLaw(SignLaw):
     """The same law evaluating sign(z - r) from the state: it cannot be held in a mode."""
 
@@ -145,6 +152,16 @@ def test_block_with_speed_dependent_pressure_switches_at_the_reference_speed():
     # 1.2e-10 measured; integrating through the kink unlocated gives 1.2e-9 at this rtol
     np.testing.assert_allclose(res.velocity[:, 0], exact, atol=5e-10)
     assert res.counters["steps"] < 150
+
+
+def test_sliding_margin_hook_gives_the_exact_exit():
+    """With the controller's own margin the exit is located to the event tolerance."""
+    res = sim.simulate(stuck_block(), (0.0, 2.0), (0.0, 0.0, 0.0),
+                       controller=SignLawWithMargin(), method="events", rtol=1e-10, atol=1e-12)
+    assert res.status == "success", res.message
+    assert [e.transition for e in res.events] == ["slide", "switch-"]
+    assert res.events[1].time == pytest.approx(T_EXIT, abs=1e-11)
+    np.testing.assert_allclose(res.controller_state[:, 0], sign_law_exact(res.t), atol=1e-9)
 
 
 def test_unheld_sign_law_stops_cleanly():
