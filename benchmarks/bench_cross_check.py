@@ -88,6 +88,7 @@ class Difference:
     mean_slip_end : |mean slip_ts - mean slip_ev| at the end of the interval (m)
     max_velocity : max |v_ts - v_ev| (m/s)
     pressure_end : max over wells of |p_ts - p_ev| at the end (Pa), None without controller
+    until : end of the compared interval (s)
     """
 
     max_slip: float
@@ -95,6 +96,7 @@ class Difference:
     mean_slip_end: float
     max_velocity: float
     pressure_end: float | None
+    until: float
 
 
 @dataclass(frozen=True)
@@ -108,6 +110,7 @@ class Row:
     wall_s: float
     moved: float
     note: str = ""
+    stopped: str = ""
     difference: Difference | None = None
 
     @property
@@ -134,30 +137,37 @@ def interpolate(res: SimulationResult, times: NDArray) -> dict[str, NDArray]:
 
 
 def difference(ts: SimulationResult, ev: SimulationResult) -> Difference:
-    """Compare ``ts`` with ``ev`` at the event-driven output times (``ev`` must be covered)."""
-    if ts.t[0] > ev.t[0] or ts.t[-1] < ev.t[-1] * (1 - 1e-12):
-        raise ValueError(f"ts: covers [{ts.t[0]:g}, {ts.t[-1]:g}] s, expected "
-                         f"[{ev.t[0]:g}, {ev.t[-1]:g}] s")
-    at = interpolate(ts, ev.t)
-    slip = np.abs(at["slip"] - ev.slip)
+    """Compare ``ts`` with ``ev`` at the event-driven output times that ``ts`` covers."""
+    keep = (ev.t >= ts.t[0]) & (ev.t <= ts.t[-1] * (1 + 1e-12))
+    if not keep.any():
+        raise ValueError(f"ts: covers [{ts.t[0]:g}, {ts.t[-1]:g}] s, none of the event-driven "
+                         f"times in [{ev.t[0]:g}, {ev.t[-1]:g}] s")
+    times = ev.t[keep]
+    at = interpolate(ts, times)
+    slip = np.abs(at["slip"] - ev.slip[keep])
     p_end = (None if ev.pressure is None
-             else float(np.max(np.abs(at["pressure"][-1] - ev.pressure[-1]))))
+             else float(np.max(np.abs(at["pressure"][-1] - ev.pressure[keep][-1]))))
     return Difference(max_slip=float(slip.max()), mean_slip=float(slip.mean()),
-                      mean_slip_end=float(abs(at["slip"][-1].mean() - ev.slip[-1].mean())),
-                      max_velocity=float(np.max(np.abs(at["velocity"] - ev.velocity))),
-                      pressure_end=p_end)
+                      mean_slip_end=float(abs(at["slip"][-1].mean()
+                                              - ev.slip[keep][-1].mean())),
+                      max_velocity=float(np.max(np.abs(at["velocity"] - ev.velocity[keep]))),
+                      pressure_end=p_end, until=float(times[-1]))
 
 
 def events_capped(system: sim.FrictionSystem, window: tuple[float, float], x0: tuple,
                   controller: Any, options: dict[str, Any], *, wall_cap: float,
-                  max_events: int, first_chunk: float) -> tuple[SimulationResult, str]:
-    """The event-driven run over ``window`` in chunks of doubling length, under caps.
+                  max_events: int, first_chunk: float, chunk_steps: int = 500
+                  ) -> tuple[SimulationResult, str]:
+    """The event-driven run over ``window`` in chunks, under a wall-clock cap.
 
     Each chunk continues from the previous one's last state, modes and controller state (a
-    restart of Radau at a point where the state is continuous, as after an event).  Stops at
-    the end of the window, at a status other than success, after ``max_events`` transitions,
-    or when the wall clock passes ``wall_cap`` s (SIGALRM interrupts the running chunk, which
-    is discarded).  Returns the joined result and the reason it stopped ("" if it finished).
+    restart of Radau where the state is continuous, as after an event).  A chunk covers at
+    most ``chunk_steps`` Radau steps (the integrator keeps what it computed when its step
+    budget runs out) and at most ``first_chunk`` s, doubling after every chunk that reached its
+    end.  Stops at the end of the window, at any other status than success or an exhausted
+    step budget, after ``max_events`` events, or when the wall clock passes ``wall_cap`` s
+    (checked between chunks; SIGALRM cuts a running chunk, which is then discarded).  Returns
+    the joined result and the reason it stopped ("" if it reached the end of the window).
     """
     def alarm(signum: int, frame: object) -> None:
         raise WallClockCap
@@ -178,19 +188,25 @@ def events_capped(system: sim.FrictionSystem, window: tuple[float, float], x0: t
             try:
                 res = sim.simulate(system, (t, t_next), state, controller=controller,
                                    method="events", max_events=max_events - used,
-                                   **options, **extra)
+                                   max_steps=chunk_steps, **options, **extra)
             except WallClockCap:
-                reason = f"wall-clock cap {wall_cap:g} s (chunk from t = {t:.6g} s cut)"
+                reason = f"wall-clock cap {wall_cap:g} s (chunk from t = {t:.9g} s cut)"
                 break
             finally:
                 signal.setitimer(signal.ITIMER_REAL, 0.0)
             pieces.append(res)
             used += len(res.events)
-            if res.status != "success":
-                reason = f"{res.status}: {res.message}"
+            budget = res.status == "failed" and res.message.startswith("step budget")
+            if (res.status != "success" and not budget) or res.t[-1] <= t:
+                reason = f"{res.status}: {res.message} [{used} events in all]"
                 break
-            t, length = float(res.t[-1]), 2.0 * length
-            state = (res.slip[-1], res.displacement[-1], res.velocity[-1])
+            if not budget:
+                length *= 2.0
+            t = float(res.t[-1])
+            # the event-driven output can carry an accumulated slip of -1 ulp (a forward
+            # slipping element whose velocity reverses inside the velocity tolerance), which
+            # its own input check rejects: continue from the slip clamped at zero
+            state = (np.maximum(res.slip[-1], 0.0), res.displacement[-1], res.velocity[-1])
             extra = {"modes0": res.modes[-1]}
             if res.controller_state is not None:
                 extra["controller_state0"] = res.controller_state[-1]
@@ -214,7 +230,9 @@ def moved(res: SimulationResult) -> float:
 
 
 def tolerance_label(opts: dict[str, Any]) -> str:
-    return f"rtol {opts['rtol']:g} atol {opts['atol']:g}"
+    """rtol, atol (and a non-default Newton tolerance) of a run."""
+    label = f"rtol {opts['rtol']:g} atol {opts['atol']:g}"
+    return label + (f" newton {opts['newton_tol']:g}" if "newton_tol" in opts else "")
 
 
 def compare_earthquake(params: ParameterSet, t_end: float, events_opts: dict[str, Any],
@@ -235,13 +253,14 @@ def compare_earthquake(params: ParameterSet, t_end: float, events_opts: dict[str
 
 
 def compare_control(params: ParameterSet, law: str, t_end: float, events_opts: dict[str, Any],
-                    ts_opts: dict[str, Any], *, wall_cap: float, max_events: int,
+                    ts_tolerances: list[dict[str, Any]], *, wall_cap: float, max_events: int,
                     first_chunk: float = 1.0, day_opts: dict[str, Any] | None = None
                     ) -> list[Row]:
     """Windows (b), (c): control law ``law`` (full state) from x(0) = 0 on [0, t_end].
 
-    The event-driven run is capped (``events_capped``); time-stepping with ``ts_opts`` runs
-    over the interval it reached and is compared at its output times.  With ``day_opts`` a
+    The event-driven run is capped (``events_capped``); time-stepping with each of
+    ``ts_tolerances`` runs over the interval it reached and is compared at its output times
+    (on the part it covers, if its ``max_steps`` stopped it earlier).  With ``day_opts`` a
     time-stepping run over the whole window is added (no difference: nothing to compare it
     with beyond the reached interval).
     """
@@ -249,7 +268,7 @@ def compare_control(params: ParameterSet, law: str, t_end: float, events_opts: d
 
     system = sim.FrictionSystem.from_parameters(params)
     x0 = shifted_origin(params)
-    name = f"{law}, [0, {t_end / DAY:g} d]"
+    name = f"{law}, [0, {t_end:g} s]"
 
     def controller() -> Any:
         return passivity_controller(params, law, observer=False)
@@ -260,11 +279,18 @@ def compare_control(params: ParameterSet, law: str, t_end: float, events_opts: d
     reached = float(ev.t[-1])
     p_end = np.array2string(ev.pressure[-1], precision=4)
     rows = [Row(name, "events", tolerance_label(events_opts), ev, wall, moved(ev),
-                note=(f"stopped: {reason}; " if reason else "") + f"final p {p_end} Pa")]
-    ts, wall = timed(lambda: sim.simulate(system, (0.0, reached), x0, controller=controller(),
-                                          method="timestepping", **ts_opts))
-    rows.append(Row(name, "timestepping", tolerance_label(ts_opts), ts, wall, moved(ts),
-                    note=f"on [0, {reached:.6g}] s", difference=difference(ts, ev)))
+                note=(f"stopped: {reason}; " if reason else "") + f"final p {p_end} Pa",
+                stopped=reason)]
+    for opts in ts_tolerances:
+        ts, wall = timed(lambda o=opts: sim.simulate(system, (0.0, reached), x0,
+                                                     controller=controller(),
+                                                     method="timestepping", **o))
+        d = difference(ts, ev)
+        note = f"on [0, {d.until:.6g}] s, status {ts.status}"
+        rows.append(Row(name, "timestepping", tolerance_label(opts), ts, wall, moved(ts),
+                        note=note + (f": {ts.message}" if ts.message else "")
+                        + f"; final p {np.array2string(ts.pressure[-1], precision=4)} Pa",
+                        difference=d))
     if day_opts is not None:
         day, wall = timed(lambda: sim.simulate(system, (0.0, t_end), x0, controller=controller(),
                                                method="timestepping", **day_opts))
@@ -279,15 +305,17 @@ def fmt(x: float | None) -> str:
     return f"{'-':>9s}" if x is None else f"{x:9.2e}"
 
 
-def print_table(rows: list[Row]) -> None:
-    head = (f"{'window':22s} {'method':12s} {'tolerances':24s} {'wall s':>7s} {'steps':>6s} "
+def print_table(rows: list[Row], header: bool = True) -> None:
+    """Print ``rows`` (with the column header if ``header``), flushing at the end."""
+    head = (f"{'window':22s} {'method':12s} {'tolerances':34s} {'wall s':>7s} {'steps':>6s} "
             f"{'trans':>6s} {'switch':>6s} {'t end s':>10s} {'moved m':>9s} {'max|dS| m':>9s} "
             f"{'mean|dS|':>9s} {'d mean S':>9s} {'max|dv|':>9s} {'|dp| Pa':>9s}")
-    print(head)
-    print("-" * len(head))
+    if header:
+        print(head)
+        print("-" * len(head))
     for r in rows:
         d = r.difference
-        print(f"{r.window:22s} {r.method:12s} {r.tolerance:24s} {r.wall_s:7.2f} "
+        print(f"{r.window:22s} {r.method:12s} {r.tolerance:34s} {r.wall_s:7.2f} "
               f"{r.result.counters['steps']:6d} {r.transitions:6d} {r.switches:6d} "
               f"{r.result.t[-1]:10.4g} "
               f"{r.moved:9.2e} {fmt(d and d.max_slip)} {fmt(d and d.mean_slip)} "
@@ -295,6 +323,7 @@ def print_table(rows: list[Row]) -> None:
               f"{fmt(d and d.pressure_end)}")
         if r.note:
             print(f"{'':22s}   {r.note[:150]}")
+    sys.stdout.flush()
 
 
 def main() -> None:
@@ -317,23 +346,28 @@ def main() -> None:
     ts_quake = [{"rtol": 1e-4, "atol": 1e-8}]
     if not args.quick:
         ts_quake += [{"rtol": 1e-5, "atol": 1e-9}, {"rtol": 1e-6, "atol": 1e-10}]
-    rows = compare_earthquake(params, EARTHQUAKE[1], EVENTS_EARTHQUAKE, ts_quake)
-    ts_control = {"rtol": 1e-5, "atol": 1e-9, "h0": 1e-3}
-    for law in ("actuated", "tracking"):
-        rows += compare_control(params, law, DAY, EVENTS_CONTROL, ts_control, wall_cap=cap,
-                                max_events=max_events, day_opts=TIMESTEPPING_DAY)
     print(f"\nIntegrator cross-check on the paper fault (n = {params.n}); differences are "
           f"time-stepping minus the event-driven run above it, at the event-driven output "
           f"times\n")
-    print_table(rows)
+    print_table(compare_earthquake(params, EARTHQUAKE[1], EVENTS_EARTHQUAKE, ts_quake),
+                header=True)
+    ts_control = [{"rtol": 1e-5, "atol": 1e-9, "h0": 1e-3},
+                  {"rtol": 1e-5, "atol": 1e-9, "h0": 1e-3, "newton_tol": 1e-20,
+                   "max_steps": 600 if args.quick else 3000}]
+    for law in ("actuated", "tracking"):
+        print_table(compare_control(params, law, DAY, EVENTS_CONTROL, ts_control,
+                                    wall_cap=cap, max_events=max_events,
+                                    day_opts=TIMESTEPPING_DAY), header=False)
     print("\nmoved: largest element slip over the interval; dS: per-element slip difference; "
           "d mean S: mean-slip difference at the end; |dp|: max final fault-pressure "
           "difference over the wells.")
     print("(b), (c) use the full-state laws: the high-gain observer's sign(xhat3) terms are not "
           "handled as switching surfaces by the event-driven integrator, so the observer-fed "
           "loop is not cross-checked here.")
-    print(f"event-driven control runs: chunks doubling from 1 s, wall-clock cap {cap:g} s, "
-          f"{max_events} transitions, chattering stop disabled; "
+    print("events counted on (a) are the sticks only: the initial mode set (every element "
+          "slipping) is decided at t0, not logged; time-stepping logs those 100 slip+ too.")
+    print(f"event-driven control runs: chunks of <= 500 Radau steps (lengths doubling from 1 s), "
+          f"wall-clock cap {cap:g} s, {max_events} events, chattering stop disabled; "
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
 
 
