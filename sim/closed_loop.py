@@ -57,6 +57,7 @@ from numpy.typing import NDArray
 __all__ = [
     "Actuator",
     "Controller",
+    "ControllerStepFailure",
     "ImplicitController",
     "IntegralAction",
     "PlantState",
@@ -120,14 +121,20 @@ class ImplicitController(Controller, Protocol):
         ...
 
 
+class ControllerStepFailure(RuntimeError):
+    """The controller's implicit step has no solution at this h (the integrator shrinks h)."""
+
+
 def implicit_step_backward_euler(controller: Controller, t0: float, h: float,
                                  z0: NDArray[np.float64], plant1: PlantState, *,
                                  tol: float = 1e-12, max_iter: int = 20,
                                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Backward Euler z1 = z0 + h f(t1, x1, z1) by Newton with a finite-difference Jacobian.
 
-    The fallback for controllers without ``implicit_step``.  Raises ``RuntimeError`` when
-    Newton does not converge (the integrator then rejects the step and halves h).
+    The fallback for controllers without ``implicit_step``.  Raises
+    ``ControllerStepFailure`` when Newton does not converge or its Jacobian is singular (the
+    integrator then rejects the step and shrinks h, and ends the run with status "failed" at
+    h_min).
     """
     t1 = t0 + h
     z0 = np.asarray(z0, dtype=float)
@@ -148,9 +155,13 @@ def implicit_step_backward_euler(controller: Controller, t0: float, h: float,
             zp = z.copy()
             zp[j] += dz
             jac[:, j] = (residual(zp) - r) / dz
-        z = z - np.linalg.solve(jac, r)
+        try:
+            z = z - np.linalg.solve(jac, r)
+        except np.linalg.LinAlgError:
+            raise ControllerStepFailure("controller state: singular Jacobian in the backward "
+                                        "Euler Newton") from None
     else:
-        raise RuntimeError("controller state: backward Euler Newton did not converge")
+        raise ControllerStepFailure("controller state: backward Euler Newton did not converge")
     return z, np.asarray(controller.pressure(t1, plant1.slip, plant1.u, plant1.v, z), dtype=float)
 
 

@@ -48,7 +48,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from sim._threads import single_threaded
-from sim.closed_loop import Controller, PlantState, controller_step
+from sim.closed_loop import Controller, ControllerStepFailure, PlantState, controller_step
 from sim.lcp import solve_box_lcp
 from sim.result import EventRecord, SimulationResult, empty_counters
 from sim.system import FrictionSystem
@@ -396,7 +396,10 @@ class _Integrator:
             mech = self.plant_step(st, h, p)
             plant1 = PlantState(st.t + h, mech.slip, mech.u, mech.v, mech.direction,
                                 (mech.v - st.v) / h)
-            z1, p_cmd = controller_step(ctrl, st.t, h, self.theta, st.z, plant0, plant1, p)
+            try:
+                z1, p_cmd = controller_step(ctrl, st.t, h, self.theta, st.z, plant0, plant1, p)
+            except ControllerStepFailure as exc:
+                raise StepFailure(str(exc)) from None
             return np.asarray(p_cmd, dtype=float) - p, mech, np.asarray(z1, dtype=float)
 
         p = np.array(st.pressure, dtype=float)
@@ -623,8 +626,9 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
                     accepted = [(new, inc)]
                 else:
                     h = min(h, h_max, t_end - st.t)
-                    if t_end - (st.t + h) < 1e-12 * max(abs(t_end), 1.0):
-                        h = t_end - st.t
+                    t_target = st.t + h
+                    if t_end - t_target < 1e-12 * max(abs(t_end), 1.0):
+                        h, t_target = t_end - st.t, t_end
                     try:
                         accepted, err, slip_ok = _doubling_step(integ, st, h, weights, rtol,
                                                                 max_slip_step)
@@ -642,6 +646,10 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
                         continue
                     if err > 1.0:
                         counters["forced_steps"] += 1
+                    # two half steps need not add up to h in floating point: land on the
+                    # target exactly (else the last step before t_end can stall at a t that
+                    # h = t_end - t no longer moves)
+                    accepted[-1][0].t = t_target
                     factor = 4.0 if err == 0.0 else min(4.0, max(0.2, 0.9 * err ** -expo))
                     h_next = h * factor
                 for new, inc in accepted:

@@ -228,3 +228,32 @@ def test_paper_fault_360_days_observer_actuator_integral_with_printed_d_c():
     assert error.max() < 5e-3
     assert np.mean(res.slip[-1] - x0[0]) == pytest.approx(params.d_max, abs=5e-3)
     assert res.counters["steps"] < 2000
+
+
+class _Relay:
+    """dz/dt = -sign(z - 0.5) from z = 1, p = 0: backward Euler has no solution once z
+    reaches 0.5 with a step that would overshoot (no implicit_step, so the generic Newton
+    fallback runs)."""
+
+    n_states = 1
+
+    def initial_state(self):
+        return np.array([1.0])
+
+    def pressure(self, t, slip, u, v, z):
+        return np.zeros(1)
+
+    def state_derivative(self, t, slip, u, v, z):
+        return -np.sign(np.asarray(z) - 0.5)
+
+
+def test_controller_newton_failure_is_a_rejected_step_not_a_traceback():
+    p = params2()
+    system = FrictionSystem.from_parameters(p)
+    res = integrate(system, (0.0, 2.0), shifted_origin(p), controller=_Relay(), h0=0.1,
+                    h_min=1e-6)
+    # the run ends cleanly where z meets the relay surface, with the controller named
+    assert res.status == "failed" and "controller state" in res.message
+    assert res.t[-1] == pytest.approx(0.5, abs=1e-6)
+    assert res.controller_state[:, 0].min() >= 0.5 - 1e-6
+    assert res.counters["rejected"] > 0

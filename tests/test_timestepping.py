@@ -125,3 +125,20 @@ def test_paper_fault_uncontrolled_earthquake():
     assert np.all(res.modes[-1] == 0)
     scale = res.energy["elastic"][0]
     assert np.max(np.abs(res.energy_balance_error())) < 1e-12 * scale
+
+
+def test_last_step_lands_on_t_end_exactly():
+    """Two half steps need not add up to h in floating point; the run must still end at t_end
+    (the paper's actuated loop on (0, 1.2) with h0 = 1e-3 reached 1.1999999999999997 and then
+    repeated steps of h = 2.2e-16 that did not move t)."""
+    import passivity_cert as pc
+    from sim.controllers import passivity_controller
+    from sim.system import shifted_origin
+
+    params = pc.load_parameters()
+    system = FrictionSystem.from_parameters(params)
+    res = integrate(system, (0.0, 1.2), shifted_origin(params),
+                    controller=passivity_controller(params, "actuated"), h0=1e-3, max_steps=200)
+    assert res.status == "success"
+    assert res.t[-1] == 1.2
+    assert res.counters["steps"] < 50
