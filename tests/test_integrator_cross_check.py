@@ -54,19 +54,22 @@ def test_actuated_control_first_seconds_agree(params):
 
     The plant stays stuck (the event-driven run's first slip is at 1.1760 s); what moves is the
     controller: the integral state xi ~ t^3 drives the fault pressure p from 0 to 2.303e-10 Pa
-    (measured, event-driven).  Time-stepping resolves it only when its joint-step Newton
-    tolerance (``newton_tol`` x max sigma' = 4.3e-13 Pa here) is below p: at the default 1e-7
-    (4.3 Pa) the applied pressure stays 0 while the actuator state moves.  With 1e-20 the final
-    pressures differ by 2.2e-13 Pa (relative 1e-3).
+    (measured, event-driven).  Time-stepping applies the pressure of its joint-step Newton
+    iterate, accurate to ``newton_tol`` x max sigma' (= 4.3e-12 Pa at newton_tol = 1e-19):
+    measured final difference 2.4e-12 Pa, 1 % of p.  At the default newton_tol = 1e-7 (4.3 Pa)
+    the applied pressure stays exactly 0 while the actuator state moves, and this test fails.
     """
+    newton_tol = 1e-19
     ev, ts = compare_control(params, "actuated", 1.17, EVENTS_CONTROL,
-                             [{"rtol": 1e-5, "atol": 1e-9, "h0": 1e-3, "newton_tol": 1e-20}],
+                             [{"rtol": 1e-5, "atol": 1e-9, "h0": 1e-3,
+                               "newton_tol": newton_tol}],
                              wall_cap=60.0, max_events=100)
     assert ev.stopped == "" and ts.result.status == "success"
     assert ev.result.t[-1] == pytest.approx(1.17)
     assert ev.transitions == 0 and ts.transitions == 0
     assert np.all(ev.result.modes[-1] == 0) and np.all(ts.result.modes[-1] == 0)
     assert ts.difference.max_slip == 0.0 and ts.difference.max_velocity == 0.0
+    bound = newton_tol * np.max(params.normal_stress)
     p_ev = ev.result.pressure[-1]
-    assert np.all(p_ev > 1e-10)  # the pressure moved by far more than the bound below
-    assert ts.difference.pressure_end < 3e-3 * np.max(np.abs(p_ev))
+    assert np.all(p_ev > 20 * bound)  # the pressure moved by far more than the bound
+    assert ts.difference.pressure_end < bound
