@@ -351,10 +351,13 @@ def main() -> None:
           f"times\n")
     print_table(compare_earthquake(params, EARTHQUAKE[1], EVENTS_EARTHQUAKE, ts_quake),
                 header=True)
-    ts_control = [{"rtol": 1e-5, "atol": 1e-9, "h0": 1e-3},
-                  {"rtol": 1e-5, "atol": 1e-9, "h0": 1e-3, "newton_tol": 1e-20,
-                   "max_steps": 600 if args.quick else 3000}]
-    for law in ("actuated", "tracking"):
+    # time-stepping on the reached interval: default Newton tolerance, and one below the
+    # pressures involved; on the tracking law the latter rejects every step once (measured:
+    # 600 steps, 599 rejected, 31 s for 1.15 s), so it gets a step budget there
+    for law, budget in (("actuated", 3000), ("tracking", 300)):
+        ts_control = [{"rtol": 1e-5, "atol": 1e-9, "h0": 1e-3},
+                      {"rtol": 1e-5, "atol": 1e-9, "h0": 1e-3, "newton_tol": 1e-20,
+                       "max_steps": budget}]
         print_table(compare_control(params, law, DAY, EVENTS_CONTROL, ts_control,
                                     wall_cap=cap, max_events=max_events,
                                     day_opts=TIMESTEPPING_DAY), header=False)
@@ -362,8 +365,8 @@ def main() -> None:
           "d mean S: mean-slip difference at the end; |dp|: max final fault-pressure "
           "difference over the wells.")
     print("(b), (c) use the full-state laws: the high-gain observer's sign(xhat3) terms are not "
-          "handled as switching surfaces by the event-driven integrator, so the observer-fed "
-          "loop is not cross-checked here.")
+          "handled as switching surfaces by the event-driven integrator (docs/simulator.md), "
+          "so the observer-fed loop is not cross-checked here.")
     print("events counted on (a) are the sticks only: the initial mode set (every element "
           "slipping) is decided at t0, not logged; time-stepping logs those 100 slip+ too.")
     print(f"event-driven control runs: chunks of <= 500 Radau steps (lengths doubling from 1 s), "
