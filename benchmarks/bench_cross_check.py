@@ -364,9 +364,10 @@ def main() -> None:
     print("\nmoved: largest element slip over the interval; dS: per-element slip difference; "
           "d mean S: mean-slip difference at the end; |dp|: max final fault-pressure "
           "difference over the wells.")
-    print("(b), (c) use the full-state laws: the high-gain observer's sign(xhat3) terms are not "
-          "handled as switching surfaces by the event-driven integrator (docs/simulator.md), "
-          "so the observer-fed loop is not cross-checked here.")
+    print("(b), (c) use the full-state laws: the event-driven integrator takes the observer's "
+          "sign(xhat3) terms as switching surfaces (docs/simulator.md), but with epsilon = "
+          "1e-4 s it had not finished 10 simulated seconds in 6 minutes, so the observer-fed "
+          "loop is not cross-checked here.")
     print("events counted on (a) are the sticks only: the initial mode set (every element "
           "slipping) is decided at t0, not logged; time-stepping logs those 100 slip+ too.")
     print(f"event-driven control runs: chunks of <= 500 Radau steps (lengths doubling from 1 s), "
