@@ -216,7 +216,9 @@ class ModeDynamics:
         X = x.T if cols else x[None, :]
         Y = np.repeat(self.base[None, :], X.shape[0], axis=0)
         u_s = X[:, :ns]
-        Y[:, S] = self.base[S] + self.sign[S] * (u_s - self.base[n + S])
+        # d(delta)/dt = |v| >= 0: a slipping velocity that reverses within the velocity
+        # tolerance (before the reversal is an event) must not give back slip
+        Y[:, S] = self.base[S] + np.maximum(self.sign[S] * (u_s - self.base[n + S]), 0.0)
         Y[:, n + S] = u_s
         Y[:, 2 * n + S] = X[:, ns:2 * ns]
         Y[:, 3 * n:] = X[:, 2 * ns:]

@@ -265,3 +265,17 @@ def test_threshold_follows_the_controller_state():
 def test_bad_simulate_options_name_the_field(kwargs, field):
     with pytest.raises((TypeError, ValueError), match=f"^{field}: "):
         sim.simulate(block(sim.Coulomb(1.0)), (0.0, 1.0), (0.0, 0.0, 1.0), **kwargs)
+
+
+def test_slip_never_decreases_inside_a_mode():
+    """d(delta)/dt = |v|: a slipping element whose displacement backs off within the velocity
+    tolerance (before the reversal becomes an event) keeps its slip."""
+    system = sim.FrictionSystem([[1.0]], [[1.0]], [[0.0]], sim.Coulomb(0.5), 1.0)
+    dyn = ModeDynamics(system, np.array([1]), np.array([0.1, 0.0, 1e-3]))
+    back = dyn.full(np.array([-2.2e-16, -2.2e-16]))        # u below the mode's start
+    ahead = dyn.full(np.array([3e-3, 1e-3]))
+    assert back[0] == 0.1
+    assert ahead[0] == pytest.approx(0.103, abs=1e-15)
+    backward = ModeDynamics(system, np.array([-1]), np.array([0.1, 0.0, -1e-3]))
+    assert backward.full(np.array([-3e-3, -1e-3]))[0] == pytest.approx(0.103)
+    assert backward.full(np.array([1e-16, 1e-16]))[0] == 0.1
