@@ -1,4 +1,5 @@
-"""Command line: ``python -m experiments NAME [--out DIR] [--quick] [--params FILE]``.
+"""Command line: ``python -m experiments NAME [--out DIR] [--quick] [--params FILE]
+[--param SECTION.KEY=VALUE] [--set KEY=VALUE]``.
 
 Exit status: 0 when the simulations succeeded and every verdict is ``confirmed``, 1 when a
 simulation failed (including an exception inside the simulator, reported in one line with
@@ -9,14 +10,13 @@ invalid input (unknown experiment, unreadable or invalid parameter file, bad opt
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import traceback
 from pathlib import Path
 
 from experiments.registry import NAMES, get
 from experiments.runner import ExperimentError, human_summary, run
-from passivity_cert.parameters import ParameterError
+from passivity_cert.parameters import ParameterError, load_parameters, parse_assignments
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -30,6 +30,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--quick", action="store_true", help="coarser, shorter variant")
     ap.add_argument("--params", type=Path, default=None,
                     help="parameter file (TOML); default: the experiment's own default")
+    ap.add_argument("--param", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override an entry of the parameter file (JSON value), e.g. "
+                         "--param observer.epsilon=0.1 (the paper's observer gain)")
     ap.add_argument("--no-cache", action="store_true", help="recompute even if cached")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
     ap.add_argument("--progress", action="store_true", help="show the simulator's progress bar")
@@ -41,27 +44,19 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _overrides(items: list[str]) -> dict[str, object]:
-    out: dict[str, object] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ExperimentError(f"--set {item}: expected KEY=VALUE")
-        try:
-            out[key] = json.loads(text)
-        except json.JSONDecodeError:
-            out[key] = text
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
     try:
         experiment = get(args.name)
-        output = run(experiment, args.params, out=args.out, quick=args.quick,
+        params = args.params
+        if args.param:
+            params = load_parameters(args.params or experiment.default_parameters,
+                                     parse_assignments(args.param, "--param"))
+        output = run(experiment, params, out=args.out, quick=args.quick,
                      use_cache=not args.no_cache, progress=args.progress,
-                     write_figures=not args.no_figures, overrides=_overrides(args.set))
+                     write_figures=not args.no_figures,
+                     overrides=parse_assignments(args.set, "--set"))
     except (ExperimentError, ParameterError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

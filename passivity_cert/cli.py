@@ -21,7 +21,13 @@ from typing import Any
 import numpy as np
 
 from passivity_cert.certify import certify
-from passivity_cert.parameters import DEFAULT_PARAMETERS, ParameterError, load_parameters
+from passivity_cert.parameters import (
+    DEFAULT_PARAMETERS,
+    ParameterError,
+    apply_overrides,
+    load_parameters,
+    parse_assignments,
+)
 from passivity_cert.report import render_certificate, to_toml
 
 __all__ = ["main"]
@@ -61,17 +67,23 @@ def _write(path: str, text: str) -> None:
         raise _OutputError(f"cannot write {path!r}: {exc.strerror}") from None
 
 
-def _source_document(file: str | None) -> dict[str, Any]:
-    """The parameter file as written (before the [fault] generator expands), already valid."""
-    if file is None:
+def _load(args: argparse.Namespace):
+    """The parameter set of FILE (or the embedded default) with the ``--param`` overrides."""
+    return load_parameters(args.file, parse_assignments(args.param, "--param"))
+
+
+def _source_document(args: argparse.Namespace) -> dict[str, Any]:
+    """The parameter file as written (before the [fault] generator expands), already valid,
+    with the ``--param`` overrides."""
+    if args.file is None:
         text = resources.files("passivity_cert.data").joinpath(DEFAULT_PARAMETERS).read_text()
     else:
-        text = Path(file).read_text()
-    return tomllib.loads(text)
+        text = Path(args.file).read_text()
+    return apply_overrides(tomllib.loads(text), parse_assignments(args.param, "--param"))
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    params = load_parameters(args.file)
+    params = _load(args)
     cert = certify(params)
     if args.out:
         _write(args.out, cert.to_json() + "\n")
@@ -83,14 +95,14 @@ def _cmd_check(args: argparse.Namespace) -> int:
 def _cmd_design(args: argparse.Namespace) -> int:
     from passivity_cert.observer import design_observer
 
-    params = load_parameters(args.file)
+    params = _load(args)
     try:
         design = design_observer(params)
     except np.linalg.LinAlgError as exc:
         raise ParameterError("observer.nominal_mass",
                              f"expected a nonsingular matrix (default plant.mass); M_0^-1 "
                              f"failed: {exc}") from None
-    document = _source_document(args.file)
+    document = _source_document(args)
     observer = dict(document.get("observer", {}))
     observer["L1"] = design.L1.tolist()
     observer["L2"] = design.L2.tolist()
@@ -108,7 +120,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from passivity_cert.export import export_npz
 
-    params = load_parameters(args.file)
+    params = _load(args)
     try:
         export_npz(params, args.out)
     except OSError as exc:
@@ -125,10 +137,14 @@ def _parser() -> argparse.ArgumentParser:
                     "passivity-based control paper (A2-A6, cond1, Lemma 1, observer).")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     file_help = f"parameter set (TOML); default: the embedded {DEFAULT_PARAMETERS}"
+    param_help = ("replace an entry of the parameter set (JSON value), e.g. --param "
+                  "observer.epsilon=0.1; repeatable")
 
     check = sub.add_parser("check", help="run every check; exit 0 all pass, 1 any fails, "
                                          "2 invalid input")
     check.add_argument("file", nargs="?", metavar="FILE", help=file_help)
+    check.add_argument("--param", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help=param_help)
     check.add_argument("--json", action="store_true", help="print the certificate as JSON")
     check.add_argument("--out", metavar="PATH", help="also write the JSON certificate to PATH")
     check.set_defaults(func=_cmd_check)
@@ -136,12 +152,16 @@ def _parser() -> argparse.ArgumentParser:
     design = sub.add_parser("design", help="synthesise observer gains L1, L2 (LMI) and write "
                                            "the parameter set with them")
     design.add_argument("file", nargs="?", metavar="FILE", help=file_help)
+    design.add_argument("--param", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help=param_help)
     design.add_argument("--out", metavar="PATH", required=True,
                         help="TOML file to write (the input with [observer] L1, L2 replaced)")
     design.set_defaults(func=_cmd_design)
 
     export = sub.add_parser("export", help="write the expanded parameter set as .npz (SI)")
     export.add_argument("file", nargs="?", metavar="FILE", help=file_help)
+    export.add_argument("--param", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help=param_help)
     export.add_argument("--out", metavar="PATH.npz", required=True, help="the .npz to write")
     export.set_defaults(func=_cmd_export)
     return parser

@@ -7,8 +7,9 @@ formulas are undefined); whether the paper's assumptions hold is the certificate
 
 from __future__ import annotations
 
+import json
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -19,8 +20,8 @@ from numpy.typing import NDArray
 
 from passivity_cert.friction import LAWS, FrictionLaw
 
-__all__ = ["DEFAULT_PARAMETERS", "ParameterError", "ParameterSet", "load_parameters",
-           "parameters_from_dict"]
+__all__ = ["DEFAULT_PARAMETERS", "ParameterError", "ParameterSet", "apply_overrides",
+           "load_parameters", "parameters_from_dict", "parse_assignments"]
 
 DEFAULT_PARAMETERS = "paper_fault.toml"
 
@@ -123,13 +124,17 @@ class ParameterSet:
         return self.friction.mu_static(self.initial_slip) * self.area * self.normal_stress
 
 
-def load_parameters(path: str | Path | None = None) -> ParameterSet:
+def load_parameters(path: str | Path | None = None,
+                    overrides: Mapping[str, Any] | None = None) -> ParameterSet:
     """Load and validate a parameter set from a TOML file.
 
     Parameters
     ----------
     path : str, Path or None
         The TOML file; ``None`` loads the embedded default (the paper's fault).
+    overrides : mapping or None
+        ``{"section.key": value}`` replacing entries of the file before validation (e.g.
+        ``{"observer.epsilon": 0.1}``); see :func:`apply_overrides`.
 
     Returns
     -------
@@ -154,7 +159,49 @@ def load_parameters(path: str | Path | None = None) -> ParameterSet:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError("file", f"not valid TOML ({exc})") from None
+    if overrides:
+        raw = apply_overrides(raw, overrides)
+        source += " with " + ", ".join(f"{k} = {v!r}" for k, v in overrides.items())
     return parameters_from_dict(raw, source=source)
+
+
+def parse_assignments(items: Sequence[str], flag: str) -> dict[str, Any]:
+    """``["KEY=VALUE", ...]`` from a command line into a dict; VALUE is read as JSON when it
+    parses (numbers, true/false, lists), else kept as a string.  ``flag`` names the option in
+    the error (``ParameterError``)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ParameterError(flag, f"expected KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(text)
+        except json.JSONDecodeError:
+            out[key] = text
+    return out
+
+
+def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy of the parsed TOML ``raw`` with ``{"section.key": value}`` entries replaced.
+
+    The result is validated like any file (an unknown key or a bad value is a
+    ``ParameterError`` naming it); here only the ``section.key`` form is checked.
+    """
+    out = {key: dict(value) if isinstance(value, Mapping) else value
+           for key, value in raw.items()}
+    for dotted, value in overrides.items():
+        section, sep, key = str(dotted).partition(".")
+        if not sep or not key or "." in key:
+            raise ParameterError(str(dotted), "expected SECTION.KEY=VALUE, e.g. "
+                                              "observer.epsilon=0.1")
+        if section not in SECTIONS and section != "fault":
+            raise ParameterError(str(dotted), f"unknown section {section!r}; expected one of "
+                                              f"fault, {', '.join(SECTIONS)}")
+        table = out.setdefault(section, {})
+        if not isinstance(table, dict):
+            raise ParameterError(section, "expected a table")
+        table[key] = value
+    return out
 
 
 def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> ParameterSet:

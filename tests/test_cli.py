@@ -212,3 +212,31 @@ def test_bad_out_is_rejected_before_the_observer_synthesis(capsys, tmp_path, mon
                         (tmp_path, "is a directory")):
         code, out_text, err = run(capsys, "design", DATA / "valid_two_block.toml", "--out", out)
         assert code == 2 and out_text == "" and reason in err
+
+
+def test_param_overrides_an_entry_of_the_set(capsys):
+    # the paper's printed epsilon: the LMI certifies a decay rate (the default needs the energy)
+    assert main(["check", "--json", "--param", "observer.epsilon=0.1"]) == 0
+    cert = json.loads(capsys.readouterr().out)
+    obs = next(c for c in cert["checks"] if c["id"] == "observer_hurwitz")
+    assert obs["margin"]["units"] == "1/s"
+    assert obs["margin"]["absolute"] == pytest.approx(0.0094, rel=0.01)
+    assert main(["check", "--json"]) == 0
+    obs = next(c for c in json.loads(capsys.readouterr().out)["checks"]
+               if c["id"] == "observer_hurwitz")
+    assert obs["margin"]["units"] == "Pa s/m"
+    # a gain below its (cond1) bound fails, naming the check
+    assert main(["check", "--param", "control.lambda_delta=1e8"]) == 1
+    assert "cond1_lambda_delta" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("item, message", [
+    ("observer.epsilon", "--param: expected KEY=VALUE"),
+    ("epsilon=0.1", "epsilon: expected SECTION.KEY=VALUE"),
+    ("wells.count=2", "unknown section 'wells'"),
+    ("observer.epsilon=-1", "observer.epsilon: expected a positive number"),
+    ("control.lambda_delta=\"big\"", "control.lambda_delta"),
+])
+def test_bad_param_exits_2_naming_it(capsys, item, message):
+    assert main(["check", "--param", item]) == 2
+    assert message in capsys.readouterr().err

@@ -130,6 +130,12 @@ def test_cli_rejects_bad_input(tmp_path, capsys):
     assert "name: expected a string" in capsys.readouterr().err
     assert experiments_main(["uncontrolled", "--params", str(tmp_path / "missing.toml")]) == 2
     assert "cannot read" in capsys.readouterr().err
+    assert experiments_main(["controlled", "--quick", "--param", "observer.eps=0.1"]) == 2
+    assert "observer.eps: unknown key" in capsys.readouterr().err
+    assert experiments_main(["controlled", "--quick", "--param", "observer.epsilon=0"]) == 2
+    assert "observer.epsilon: expected a positive number" in capsys.readouterr().err
+    assert experiments_main(["controlled", "--quick", "--set", "observer"]) == 2
+    assert "--set: expected KEY=VALUE" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------------ uncontrolled

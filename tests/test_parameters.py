@@ -114,3 +114,16 @@ def test_toml_round_trip(tmp_path):
     p = load_parameters(path)
     assert p.name == "file-set" and p.source == str(path)
     np.testing.assert_array_equal(p.mass, TWO_ELEMENTS["plant"]["mass"])
+
+
+def test_overrides_replace_entries_without_touching_the_source():
+    from passivity_cert.parameters import apply_overrides, parse_assignments
+
+    raw = {"observer": {"epsilon": 0.1}, "name": "x"}
+    out = apply_overrides(raw, parse_assignments(["observer.epsilon=1e-4", "reference.d_max=2"],
+                                                 "--param"))
+    assert out["observer"]["epsilon"] == 1e-4 and out["reference"]["d_max"] == 2
+    assert raw == {"observer": {"epsilon": 0.1}, "name": "x"}
+    p = load_parameters(overrides={"observer.epsilon": 0.1, "friction.d_c": 0.2})
+    assert p.epsilon == 0.1
+    assert p.source.endswith("with observer.epsilon = 0.1, friction.d_c = 0.2")
