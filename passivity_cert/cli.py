@@ -24,6 +24,7 @@ from passivity_cert.certify import certify
 from passivity_cert.parameters import (
     DEFAULT_PARAMETERS,
     ParameterError,
+    ParameterSet,
     apply_overrides,
     load_parameters,
     parse_assignments,
@@ -67,7 +68,7 @@ def _write(path: str, text: str) -> None:
         raise _OutputError(f"cannot write {path!r}: {exc.strerror}") from None
 
 
-def _load(args: argparse.Namespace):
+def _load(args: argparse.Namespace) -> ParameterSet:
     """The parameter set of FILE (or the embedded default) with the ``--param`` overrides."""
     return load_parameters(args.file, parse_assignments(args.param, "--param"))
 

@@ -142,6 +142,29 @@ def _gains(params: ParameterSet, L1: NDArray[np.float64] | None,
     return out[0], out[1]
 
 
+def _injection(params: ParameterSet, L1: NDArray[np.float64] | None,
+               L2: NDArray[np.float64] | None, high_gain: bool
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                          NDArray[np.float64]]:
+    """``G1 C_m``, its error bound, ``G2 C_m``, its error bound, with ``G = (lambda1 L1,
+    lambda2 L2)`` (``high_gain``) or ``(L1, L2)``: the rounding of the gains (L/eps: one,
+    L/eps/eps: two) and of the products enclosed."""
+    L1, L2 = _gains(params, L1, L2)
+    Cm = np.asarray(params.output, dtype=float)
+    if high_gain:
+        u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+        eps = params.epsilon
+        with np.errstate(over="ignore"):          # an overflow is reported by the check
+            G1, G2 = L1 / eps, (L2 / eps) / eps
+        r1 = u * np.abs(G1) + UNDERFLOW_FLOOR
+        r2 = 3 * u * np.abs(G2) + UNDERFLOW_FLOOR
+    else:
+        G1, G2, r1, r2 = L1, L2, np.zeros_like(L1), np.zeros_like(L2)
+    g = gamma_bound(params.m + 1)
+    return (G1 @ Cm, g * (np.abs(G1) @ np.abs(Cm)) + r1 @ np.abs(Cm),
+            G2 @ Cm, g * (np.abs(G2) @ np.abs(Cm)) + r2 @ np.abs(Cm))
+
+
 def observer_error_enclosure(params: ParameterSet, L1: NDArray[np.float64] | None = None,
                              L2: NDArray[np.float64] | None = None, *,
                              high_gain: bool = False) -> EnclosedMatrix:
@@ -157,25 +180,14 @@ def observer_error_enclosure(params: ParameterSet, L1: NDArray[np.float64] | Non
         Multiply L1 by ``lambda1 = 1/epsilon`` and L2 by ``lambda2 = 1/epsilon^2`` (the error
         dynamics of eq. observer); False gives the appendix's A~.
     """
-    L1, L2 = _gains(params, L1, L2)
     K0, H0 = nominal_model(params)
-    n, m = params.n, params.m
-    Cm = np.asarray(params.output, dtype=float)
-    eps = params.epsilon
+    n = params.n
     u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
-    # the effective gains and their rounding (L/eps: one rounding, L/eps/eps: two)
-    if high_gain:
-        with np.errstate(over="ignore"):          # an overflow is reported by the check
-            G1, G2 = L1 / eps, (L2 / eps) / eps
-        r1 = u * np.abs(G1) + UNDERFLOW_FLOOR
-        r2 = 3 * u * np.abs(G2) + UNDERFLOW_FLOOR
-    else:
-        G1, G2, r1, r2 = L1, L2, np.zeros_like(L1), np.zeros_like(L2)
-    g = gamma_bound(m + 1)
-    B12 = np.eye(n) - G1 @ Cm
-    B22 = -H0.value - G2 @ Cm
-    rad12 = g * (np.abs(G1) @ np.abs(Cm)) + r1 @ np.abs(Cm) + u * np.abs(B12)
-    rad22 = g * (np.abs(G2) @ np.abs(Cm)) + r2 @ np.abs(Cm) + H0.radius + u * np.abs(B22)
+    G1C, r1C, G2C, r2C = _injection(params, L1, L2, high_gain)
+    B12 = np.eye(n) - G1C
+    B22 = -H0.value - G2C
+    rad12 = r1C + u * np.abs(B12)
+    rad22 = r2C + H0.radius + u * np.abs(B22)
     value = np.block([[np.zeros((n, n)), B12], [-K0.value, B22]])
     radius = np.block([[np.zeros((n, n)), rad12], [K0.radius, rad22]])
     return EnclosedMatrix(value, inflate(inflate(radius)))
@@ -479,22 +491,15 @@ def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = N
     Lyapunov LMI in floating point, as for a very small epsilon, where the averaged-velocity
     injection overdamps the mean mode (``docs/observer.md``).
     """
-    G1, L2v = _gains(params, L1, L2)
-    if np.any(G1 != 0):
+    if np.any(_gains(params, L1, L2)[0] != 0):
         return DecayCertificate(Status.FAIL, math.nan, math.nan,
                                 "error energy: applies to L1 = 0 only")
     M0 = np.asarray(params.nominal_mass, dtype=float)
     K0 = np.asarray(params.nominal_stiffness, dtype=float)
     H0 = np.asarray(params.nominal_viscosity, dtype=float)
-    Cm = np.asarray(params.output, dtype=float)
     u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
-    eps = params.epsilon
-    with np.errstate(over="ignore"):
-        G2 = (L2v / eps) / eps if high_gain else L2v
-    r2 = 3 * u * np.abs(G2) + UNDERFLOW_FLOOR if high_gain else np.zeros_like(G2)
-    B = G2 @ Cm
-    rB = (gamma_bound(params.m + 1) * (np.abs(G2) @ np.abs(Cm)) + r2 @ np.abs(Cm)
-          + u * np.abs(B))
+    _, _, B, rB = _injection(params, L1, L2, high_gain)
+    rB = rB + u * np.abs(B)
     MB = M0 @ B
     g = gamma_bound(params.n + 1)
     rMB = g * (np.abs(M0) @ np.abs(B)) + np.abs(M0) @ rB + u * np.abs(MB)

@@ -387,6 +387,11 @@ class PassivityController:
             return p.copy()
         s_v, s_e = self._selections(switches)
         x1, x3, sign3, abs3 = self._estimate(slip, u, v, xhat, direction, s_v)
+        return self._law_pressure(t, x1, x3, xi, sign3, s_e, abs3)
+
+    def _law_pressure(self, t: float, x1: NDArray, x3: NDArray, xi: NDArray | None,
+                      sign3: NDArray, s_e: NDArray | None, abs3: NDArray | None) -> NDArray:
+        """p of eq. (p) or (pt) from the (estimated) state (no actuator)."""
         return self._command(t, x1, x3, xi, np.zeros_like(x3), sign3, s_e, abs3)
 
     def state_derivative(self, t: float, slip: NDArray, u: NDArray, v: NDArray, z: NDArray, *,
@@ -396,9 +401,10 @@ class PassivityController:
         z = np.asarray(z, dtype=float)
         xhat, xi, p = self._split(z)
         v = np.asarray(v, dtype=float)
-        p_fault = self.pressure(t, slip, u, v, z, direction=direction, switches=switches)
         s_v, s_e = self._selections(switches)
         x1, x3, sign3, abs3 = self._estimate(slip, u, v, xhat, direction, s_v)
+        p_fault = p.copy() if p is not None else self._law_pressure(t, x1, x3, xi, sign3, s_e,
+                                                                   abs3)
         parts = []
         if xhat is not None:
             y = self.observer.output @ v
