@@ -4,18 +4,29 @@ Both integrators run on the same windows of the paper fault (embedded default pa
 
 (a) the uncontrolled earthquake, [0, 15] s from the group's perturbed start
     u(0) = (1 + 1e-5) u* (as ``experiments/uncontrolled.py``);
-(b) the first day of control from x(0) = 0 with the full-state actuated law
+(b) the first day of control by eq. (p) (Theorem 1, ``experiments/stabilization.py``) from
+    the same perturbed start: the earthquake is prevented, 16 elements creep to rest with
+    slip rates decaying from 1e-10 m/s at 30 s to 1e-15 m/s at 120 s, the last sticks at
+    145 s, then the fault is held for the rest of the day;
+(c) the first day of control from x(0) = 0 with the full-state actuated law
     ``passivity_controller(params, "actuated", observer=False)`` (eqs. pinfnom + pinf, actuator
     of eq. actdyn, integral action);
-(c) the first day from x(0) = 0 with the full-state tracking law (eq. pt).
+(d) the first day from x(0) = 0 with the full-state tracking law (eq. pt).
 
-The event-driven run is the reference on each window.  On a day of control it may creep in
-micro stick-slip, so it runs in chunks of doubling length under a wall-clock cap and a
-transition budget; the table says how far it got, and the differences are measured on the
-common interval [t0, t_reached]: the time-stepping run is integrated over that interval and
-its accepted steps are interpolated (linearly, per element, as its own ``t_eval`` does) at the
-event-driven output times.  On (b) and (c) a
-time-stepping run over the whole day at the controlled experiment's tolerances is listed too.
+The event-driven run is the reference on each window; on (a) and (b) it covers the window.
+On (c) and (d) it creeps in micro stick-slip (docs/simulator.md, "Current limitations"), so
+it runs in chunks of doubling length under a wall-clock cap and a transition budget; the
+table says how far it got, and the differences are measured on the common interval
+[t0, t_reached].  The time-stepping run is integrated over the compared interval and its
+accepted steps are interpolated (linearly, per element, as its own ``t_eval`` does) at the
+event-driven output times.  On (c) and (d) a time-stepping run over the whole day at the
+controlled experiment's tolerances is listed too.
+
+On (b) time-stepping runs with ``newton_tol`` = 1e-10 (7.5e-3 Pa): the creeping elements
+change the pressure of eq. (p) by lambda_v |x3| / 25 ~ 1e-2 Pa, below the default tolerance
+(1e-7 x max sigma' = 7.5 Pa), at which the joint Newton accepts a step that sticks them
+early and the final mean slip misses the reference by 1.0e-10 m (0.3 %) at every rtol; the
+table lists that run too.
 
 Columns: wall time, accepted steps, friction transitions (stick/slip/reverse), the controller's
 switching-surface events (switch+/switch-/slide, event-driven only), the time reached, the
@@ -66,8 +77,14 @@ FRICTION_TRANSITIONS = frozenset({"stick", "slip+", "slip-", "reverse+", "revers
 EVENTS_EARTHQUAKE = {"rtol": 1e-10, "atol": 1e-13}
 """Reference on (a); at rtol 1e-8 the final mean slip differs from it by ~1e-12 m."""
 
+EVENTS_THEOREM1 = {"rtol": 1e-9, "atol": 1e-12}
+"""Reference on (b), the stabilization experiment's tolerances."""
+
+THEOREM1_NEWTON_TOL = 1e-10
+"""Joint-step Newton tolerance of time-stepping on (b) (relative to max sigma')."""
+
 EVENTS_CONTROL = {"rtol": 1e-8, "atol": 1e-11, "chatter_limit": 10**9}
-"""Reference on (b), (c); the chattering stop is disabled so that the run goes as far as its
+"""Reference on (c), (d); the chattering stop is disabled so that the run goes as far as its
 transition budget and wall-clock cap let it."""
 
 TIMESTEPPING_DAY = {"rtol": 1e-3, "atol": 1e-6, "h0": 1.0}
@@ -235,28 +252,53 @@ def tolerance_label(opts: dict[str, Any]) -> str:
     return label + (f" newton {opts['newton_tol']:g}" if "newton_tol" in opts else "")
 
 
-def compare_earthquake(params: ParameterSet, t_end: float, events_opts: dict[str, Any],
-                       ts_tolerances: list[dict[str, Any]]) -> list[Row]:
-    """Window (a) on [0, t_end]: the event-driven reference and time-stepping runs."""
+def compare_window(name: str, params: ParameterSet, t_end: float, x0: tuple,
+                   controller: Callable[[], Any] | None, events_opts: dict[str, Any],
+                   ts_tolerances: list[dict[str, Any]]) -> list[Row]:
+    """One window [0, t_end] that the event-driven run covers whole: it, then time-stepping.
+
+    ``controller`` builds a fresh controller for each run (None: the open-loop fault).
+    """
     system = sim.FrictionSystem.from_parameters(params)
-    x0 = released_state(params, PERTURBATION)
     window = (0.0, t_end)
-    name = f"earthquake [0, {t_end:g}] s"
-    ev, wall = timed(lambda: sim.simulate(system, window, x0, method="events", **events_opts))
+
+    def run(method: str, opts: dict[str, Any]) -> tuple[SimulationResult, float]:
+        return timed(lambda: sim.simulate(system, window, x0, method=method,
+                                          controller=controller and controller(), **opts))
+
+    ev, wall = run("events", events_opts)
     rows = [Row(name, "events", tolerance_label(events_opts), ev, wall, moved(ev))]
     for opts in ts_tolerances:
-        ts, wall = timed(lambda o=opts: sim.simulate(system, window, x0, method="timestepping",
-                                                     **o))
+        ts, wall = run("timestepping", opts)
         rows.append(Row(name, "timestepping", tolerance_label(opts), ts, wall, moved(ts),
                         difference=difference(ts, ev)))
     return rows
+
+
+def compare_earthquake(params: ParameterSet, t_end: float, events_opts: dict[str, Any],
+                       ts_tolerances: list[dict[str, Any]]) -> list[Row]:
+    """Window (a) on [0, t_end]: the uncontrolled fault from the perturbed verge of slip."""
+    return compare_window(f"earthquake [0, {t_end:g}] s", params, t_end,
+                          released_state(params, PERTURBATION), None, events_opts,
+                          ts_tolerances)
+
+
+def compare_theorem1(params: ParameterSet, t_end: float, events_opts: dict[str, Any],
+                     ts_tolerances: list[dict[str, Any]]) -> list[Row]:
+    """Window (b) on [0, t_end]: eq. (p) (Theorem 1) from the same perturbed verge of slip."""
+    from sim.controllers import passivity_controller
+
+    return compare_window(f"eq. p, [0, {t_end:g} s]", params, t_end,
+                          released_state(params, PERTURBATION),
+                          lambda: passivity_controller(params, "regulation"), events_opts,
+                          ts_tolerances)
 
 
 def compare_control(params: ParameterSet, law: str, t_end: float, events_opts: dict[str, Any],
                     ts_tolerances: list[dict[str, Any]], *, wall_cap: float, max_events: int,
                     first_chunk: float = 1.0, day_opts: dict[str, Any] | None = None
                     ) -> list[Row]:
-    """Windows (b), (c): control law ``law`` (full state) from x(0) = 0 on [0, t_end].
+    """Windows (c), (d): control law ``law`` (full state) from x(0) = 0 on [0, t_end].
 
     The event-driven run is capped (``events_capped``); time-stepping with each of
     ``ts_tolerances`` runs over the interval it reached and is compared at its output times
@@ -329,7 +371,7 @@ def print_table(rows: list[Row], header: bool = True) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true",
-                    help="looser time-stepping on (a), smaller caps on (b), (c)")
+                    help="looser time-stepping on (a), (b), smaller caps on (c), (d)")
     ap.add_argument("--cap", type=float, default=None,
                     help="wall-clock cap (s) of each event-driven control run "
                          "(default 120, quick 20)")
@@ -351,6 +393,12 @@ def main() -> None:
           f"times\n")
     print_table(compare_earthquake(params, EARTHQUAKE[1], EVENTS_EARTHQUAKE, ts_quake),
                 header=True)
+    ts_theorem1 = [{"rtol": 1e-4, "atol": 1e-8, "newton_tol": THEOREM1_NEWTON_TOL}]
+    if not args.quick:
+        ts_theorem1 += [{"rtol": 1e-5, "atol": 1e-9, "newton_tol": THEOREM1_NEWTON_TOL},
+                        {"rtol": 1e-6, "atol": 1e-10, "newton_tol": THEOREM1_NEWTON_TOL},
+                        {"rtol": 1e-5, "atol": 1e-9}]
+    print_table(compare_theorem1(params, DAY, EVENTS_THEOREM1, ts_theorem1), header=False)
     # time-stepping on the reached interval: default Newton tolerance, and one below the
     # pressures involved; on the tracking law the latter rejects every step once (measured:
     # 600 steps, 599 rejected, 31 s for 1.15 s), so it gets a step budget there
@@ -364,12 +412,13 @@ def main() -> None:
     print("\nmoved: largest element slip over the interval; dS: per-element slip difference; "
           "d mean S: mean-slip difference at the end; |dp|: max final fault-pressure "
           "difference over the wells.")
-    print("(b), (c) use the full-state laws: the event-driven integrator takes the observer's "
+    print("(c), (d) use the full-state laws: the event-driven integrator takes the observer's "
           "sign(xhat3) terms as switching surfaces (docs/simulator.md), but with epsilon = "
           "1e-4 s it had not finished 10 simulated seconds in 6 minutes, so the observer-fed "
           "loop is not cross-checked here.")
-    print("events counted on (a) are the sticks only: the initial mode set (every element "
-          "slipping) is decided at t0, not logged; time-stepping logs those 100 slip+ too.")
+    print("events counted on (a), (b) are the sticks only: the initial mode set (every element "
+          "slipping) is decided at t0, not logged; time-stepping logs a slip+ for each element "
+          "its first step moves (100 on (a); 20 on (b), where the other 80 stick within 8 ms).")
     print(f"event-driven control runs: chunks of <= 500 Radau steps (lengths doubling from 1 s), "
           f"wall-clock cap {cap:g} s, {max_events} events, chattering stop disabled; "
           f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")

@@ -15,7 +15,15 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-from bench_cross_check import EVENTS_CONTROL, compare_control, compare_earthquake
+from bench_cross_check import (
+    DAY,
+    EVENTS_CONTROL,
+    EVENTS_THEOREM1,
+    THEOREM1_NEWTON_TOL,
+    compare_control,
+    compare_earthquake,
+    compare_theorem1,
+)
 
 from passivity_cert import load_parameters
 
@@ -47,6 +55,35 @@ def test_earthquake_nucleation_agrees_and_converges(params):
     assert d.mean_slip_end < 3e-4
     assert d.max_velocity < 1.5e-3
     assert loose.difference.max_slip / d.max_slip > 2.5  # converges at the expected order
+
+
+def test_theorem1_first_day_of_control_agrees_and_converges(params):
+    """The first day of eq. (p) (Theorem 1) from u(0) = (1 + 1e-5) u*: the earthquake is held.
+
+    Measured (event-driven rtol 1e-9, 422 steps, 3 s): 80 elements stick within 8 ms, the
+    other 20 creep to rest (16 of them still at 1e-10 m/s at 30 s, the last sticks at 145 s),
+    largest element slip 4.7e-7 m, mean slip 3.158e-8 m, final pressures -200 / -431.5 Pa.
+    Time-stepping with newton_tol = 1e-10: at rtol 1e-4 max |slip difference| 2.2e-8 m,
+    mean-slip difference at the end 5.6e-12 m, pressures 0.12 Pa; at rtol 1e-5: 3.2e-9 m,
+    6.4e-13 m, 1.2e-2 Pa.  At the default newton_tol (7.5 Pa, above the ~1e-2 Pa that the
+    creeping elements contribute to p) the mean slip misses by 1.0e-10 m, 160x more.
+    """
+    nt = THEOREM1_NEWTON_TOL
+    ev, loose, tight, default = compare_theorem1(
+        params, DAY, EVENTS_THEOREM1,
+        [{"rtol": 1e-4, "atol": 1e-8, "newton_tol": nt},
+         {"rtol": 1e-5, "atol": 1e-9, "newton_tol": nt}, {"rtol": 1e-5, "atol": 1e-9}])
+    runs = (ev, loose, tight, default)
+    assert [r.result.status for r in runs] == ["success"] * 4
+    assert all(r.result.t[-1] == pytest.approx(DAY) for r in runs)
+    assert all(np.all(r.result.modes[-1] == 0) for r in runs)  # held for the rest of the day
+    assert ev.moved > 4e-7
+    d = tight.difference
+    assert d.max_slip < 1e-8
+    assert d.mean_slip_end < 2e-12
+    assert d.pressure_end < 0.05
+    assert loose.difference.max_slip / d.max_slip > 3  # converges in rtol
+    assert default.difference.mean_slip_end > 30 * d.mean_slip_end  # the Newton floor
 
 
 def test_actuated_control_first_seconds_agree(params):
