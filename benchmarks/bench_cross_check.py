@@ -87,8 +87,11 @@ EVENTS_CONTROL = {"rtol": 1e-8, "atol": 1e-11, "chatter_limit": 10**9}
 """Reference on (c), (d); the chattering stop is disabled so that the run goes as far as its
 transition budget and wall-clock cap let it."""
 
-TIMESTEPPING_DAY = {"rtol": 1e-3, "atol": 1e-6, "h0": 1.0}
-"""The controlled experiment's tolerances (``experiments/controlled.py``)."""
+TIMESTEPPING_DAY = ({"rtol": 1e-4, "atol": 1e-7, "h0": 1.0},
+                    {"rtol": 1e-3, "atol": 1e-6, "h0": 1.0})
+"""Whole-day time-stepping runs on (c), (d): a tighter one as the reference of the second, the
+controlled experiment's tolerances (``experiments/controlled.py``); rtol 1e-5 with the
+actuated law did not finish the day in 300 s."""
 
 
 class WallClockCap(Exception):
@@ -296,15 +299,15 @@ def compare_theorem1(params: ParameterSet, t_end: float, events_opts: dict[str, 
 
 def compare_control(params: ParameterSet, law: str, t_end: float, events_opts: dict[str, Any],
                     ts_tolerances: list[dict[str, Any]], *, wall_cap: float, max_events: int,
-                    first_chunk: float = 1.0, day_opts: dict[str, Any] | None = None
+                    first_chunk: float = 1.0, day_opts: tuple[dict[str, Any], ...] = ()
                     ) -> list[Row]:
     """Windows (c), (d): control law ``law`` (full state) from x(0) = 0 on [0, t_end].
 
     The event-driven run is capped (``events_capped``); time-stepping with each of
     ``ts_tolerances`` runs over the interval it reached and is compared at its output times
-    (on the part it covers, if its ``max_steps`` stopped it earlier).  With ``day_opts`` a
-    time-stepping run over the whole window is added (no difference: nothing to compare it
-    with beyond the reached interval).
+    (on the part it covers, if its ``max_steps`` stopped it earlier).  Each of ``day_opts``
+    adds a time-stepping run over the whole window, compared with the first of them (the
+    event-driven run does not get that far).
     """
     from sim.controllers import passivity_controller
 
@@ -333,13 +336,19 @@ def compare_control(params: ParameterSet, law: str, t_end: float, events_opts: d
                         note=note + (f": {ts.message}" if ts.message else "")
                         + f"; final p {np.array2string(ts.pressure[-1], precision=4)} Pa",
                         difference=d))
-    if day_opts is not None:
-        day, wall = timed(lambda: sim.simulate(system, (0.0, t_end), x0, controller=controller(),
-                                               method="timestepping", **day_opts))
+    reference = None
+    for opts in day_opts:
+        day, wall = timed(lambda o=opts: sim.simulate(system, (0.0, t_end), x0,
+                                                     controller=controller(),
+                                                     method="timestepping", **o))
         r = mean_slip(day.slip, x0[0])[-1]
-        rows.append(Row(name, "timestepping", tolerance_label(day_opts), day, wall, moved(day),
-                        note=f"whole window, status {day.status}: mean slip {r:.4g} m, final "
-                             f"p {np.array2string(day.pressure[-1], precision=4)} Pa"))
+        rows.append(Row(name, "timestepping", tolerance_label(opts), day, wall, moved(day),
+                        note=f"whole window, status {day.status}: mean slip {r:.5g} m, final "
+                             f"p {np.array2string(day.pressure[-1], precision=4)} Pa"
+                             + ("" if reference is None else "; against the first whole run"),
+                        difference=None if reference is None else difference(day, reference)))
+        if reference is None:
+            reference = day
     return rows
 
 
