@@ -131,14 +131,18 @@ class SpeedPressure:
 LAM, R, MU, F = 1.0, 0.5, 0.5, 1.0
 
 
+def speed_block(force: float) -> sim.FrictionSystem:
+    """A free unit block with Coulomb friction MU (sigma - p), pushed by a constant force."""
+    return sim.FrictionSystem(mass=[[1.0]], stiffness=[[0.0]], viscosity=[[0.0]],
+                              friction=sim.Coulomb(MU), normal_stress=1.0,
+                              relation_matrix=[[1.0]],
+                              external_force=lambda t: np.array([force]))
+
+
 def test_block_with_speed_dependent_pressure_switches_at_the_reference_speed():
     """m dv/dt = F - MU (1 + LAM |v - R|) from rest: v = R (e^{t/2} - 1) until v = R at
     t1 = 2 ln 2, then v = 1.5 - (1.5 - R) e^{-(t - t1)/2}; the kink is a located switch."""
-    block_ = sim.FrictionSystem(mass=[[1.0]], stiffness=[[0.0]], viscosity=[[0.0]],
-                                friction=sim.Coulomb(MU), normal_stress=1.0,
-                                relation_matrix=[[1.0]],
-                                external_force=lambda t: np.array([F]))
-    res = sim.simulate(block_, (0.0, 4.0), (0.0, 0.0, 0.0), controller=SpeedPressure(),
+    res = sim.simulate(speed_block(F), (0.0, 4.0), (0.0, 0.0, 0.0), controller=SpeedPressure(),
                        method="events", rtol=1e-8, atol=1e-10)
     assert res.status == "success", res.message
     t1 = 2.0 * np.log(2.0)
@@ -152,6 +156,38 @@ def test_block_with_speed_dependent_pressure_switches_at_the_reference_speed():
     # 1.2e-10 measured; integrating through the kink unlocated gives 1.2e-9 at this rtol
     np.testing.assert_allclose(res.velocity[:, 0], exact, atol=5e-10)
     assert res.counters["steps"] < 150
+
+
+@pytest.mark.parametrize("method", ["events", "timestepping"])
+def test_creep_at_the_reference_speed_attracts_from_above_and_repels_from_below(method):
+    """The mechanism of micro stick-slip under eq. (pt) (docs/simulator.md), in closed form.
+
+    With the push equal to the friction at p = 0 (F = MU), dv/dt = -MU LAM |v - R|: from
+    v(0) = R + D the block creeps down to R, v = R + D e^{-t/2}, and never reaches it; from
+    v(0) = R - D it runs away, R - v = D e^{t/2}, sticks at t* = 2 ln(R / D) and stays stuck
+    (its threshold at rest, MU (1 + LAM R) = 0.75, exceeds the push 0.5).  Measured: events
+    (rtol 1e-9) velocity error 3.7e-12, t* to 7.8e-10, final slip to 7e-11 relative;
+    time-stepping (rtol 1e-6, first order, the run-away amplifying its error) 4.2e-6, 3.1e-2,
+    3.0e-3 (at rtol 1e-5: 1.3e-5, 9.8e-2, 9.4e-3).
+    """
+    D, t_end = 1e-3, 20.0
+    t_stick = 2.0 * np.log(R / D)
+    if method == "events":
+        opts, v_tol, t_tol, slip_tol = {"rtol": 1e-9, "atol": 1e-12}, 5e-11, 1e-8, 1e-9
+    else:
+        opts, v_tol, t_tol, slip_tol = {"rtol": 1e-6, "atol": 1e-10}, 1.5e-5, 0.1, 1e-2
+    above = sim.simulate(speed_block(MU), (0.0, t_end), (0.0, 0.0, R + D),
+                         controller=SpeedPressure(), method=method, **opts)
+    below = sim.simulate(speed_block(MU), (0.0, t_end), (0.0, 0.0, R - D),
+                         controller=SpeedPressure(), method=method, **opts)
+    assert above.status == "success" and below.status == "success"
+    assert len(above.events) == 0 and above.modes[-1, 0] == 1
+    np.testing.assert_allclose(above.velocity[:, 0], R + D * np.exp(-above.t / 2), atol=v_tol)
+    assert [e.transition for e in below.events] == ["stick"]
+    assert below.events[0].time == pytest.approx(t_stick, abs=t_tol)
+    assert below.modes[-1, 0] == 0 and below.velocity[-1, 0] == 0.0
+    assert below.slip[-1, 0] == pytest.approx(R * t_stick - 2 * D * (np.exp(t_stick / 2) - 1),
+                                              rel=slip_tol)
 
 
 def test_sliding_margin_hook_gives_the_exact_exit():
