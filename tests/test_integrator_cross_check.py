@@ -1,4 +1,4 @@
-"""Cross-check of the two exact integrators on short windows of the paper fault (issue 4).
+"""Cross-check of the two exact integrators on windows of the paper fault (issue 4).
 
 The event-driven Radau run (tight tolerances) is the reference; the Moreau-Jean time-stepping
 run is compared with it at the event-driven output times by the functions of
