@@ -520,7 +520,10 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
         ending at or after each time); None saves every accepted step
     max_slip_step : optional limit on the slip of any element in one step (m)
     max_steps : safety limit on accepted steps (status "failed" beyond it)
-    newton_tol, max_newton : joint-step Newton tolerance (relative to max sigma') and budget
+    newton_tol, max_newton : joint-step Newton tolerance (relative to max sigma') and budget.
+        The applied pressure is resolved to ``newton_tol * max sigma'`` (7.5 Pa on the paper
+        fault at the default): pressure effects below that, e.g. of elements creeping at
+        1e-10 m/s under eq. (p), are not resolved (docs/simulator.md, cross-check (b)).
     exact_slip : slip-dependent thresholds solved exactly at the end of each step (active-set
         Newton, ``theta_step``) or taken at the slip of a predictor LCP pass.  None (default):
         exact without a controller, predictor with one: inside the joint step the plant step
