@@ -267,7 +267,8 @@ def compare_window(name: str, params: ParameterSet, t_end: float, x0: tuple,
 
     def run(method: str, opts: dict[str, Any]) -> tuple[SimulationResult, float]:
         return timed(lambda: sim.simulate(system, window, x0, method=method,
-                                          controller=controller and controller(), **opts))
+                                          controller=None if controller is None else controller(),
+                                          **opts))
 
     ev, wall = run("events", events_opts)
     rows = [Row(name, "events", tolerance_label(events_opts), ev, wall, moved(ev))]
