@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "Coulomb",
     "FrictionLaw",
+    "FrictionLawError",
     "LinearSlipWeakening",
     "SlipWeakening",
     "StaticKinetic",
@@ -39,10 +40,38 @@ def _as_param(value: ArrayLike) -> float | NDArray[np.float64]:
     return arr
 
 
+class FrictionLawError(ValueError):
+    """A friction law that no physical interface has, or that cannot be evaluated reliably.
+
+    ``key`` names the offending parameter of the law (e.g. ``"dmu"``); the loader reports it
+    as ``friction.<key>``.
+    """
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(message)
+        self.key = key
+
+
 class FrictionLaw(ABC):
     """A rate-independent friction coefficient mu(delta) >= 0 of the accumulated slip delta >= 0."""
 
     name: ClassVar[str]
+
+    def check_physical(self, initial_slip: ArrayLike, *,
+                       allow_strengthening: bool = False) -> None:
+        """Refuse a law that is not physical on [delta_0, infinity) (``FrictionLawError``).
+
+        Parameters
+        ----------
+        initial_slip : array_like
+            delta_0 per element: the law is used for delta >= delta_0.
+        allow_strengthening : bool
+            Accept a coefficient that grows with the slip (``friction.allow_strengthening``).
+        """
+        lower = np.asarray(self.mu_lower_bound(), dtype=float)
+        if not np.all(lower > 0):
+            raise FrictionLawError("law", f"the coefficient of law {self.name!r} reaches "
+                                          f"{float(np.min(lower)):g} <= 0 for some slip")
 
     @abstractmethod
     def mu(self, slip: ArrayLike) -> NDArray[np.float64]:

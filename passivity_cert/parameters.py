@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from passivity_cert.friction import LAWS, FrictionLaw
+from passivity_cert.friction import LAWS, FrictionLaw, FrictionLawError
 
 __all__ = ["DEFAULT_PARAMETERS", "ParameterError", "ParameterSet", "apply_overrides",
            "load_parameters", "parameters_from_dict", "parse_assignments"]
@@ -35,7 +35,7 @@ LAW_KEYS: dict[str, tuple[str, ...]] = {
 
 SECTIONS: dict[str, tuple[str, ...]] = {
     "plant": ("mass", "stiffness", "viscosity"),
-    "friction": ("law", "area", "normal_stress", "initial_slip",
+    "friction": ("law", "area", "normal_stress", "initial_slip", "allow_strengthening",
                  *sorted({k for keys in LAW_KEYS.values() for k in keys})),
     "actuation": ("relation_matrix", "diffusion"),
     "control": ("lambda_delta", "lambda_v", "lambda_xi", "mu_min", "l_delta", "l_v",
@@ -236,6 +236,14 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
     if not np.all(initial_slip >= 0):
         raise ParameterError("friction.initial_slip", "expected non-negative accumulated slips "
                                                       "(m): delta = integral of |v| >= 0")
+    allow_strengthening = sec["friction"].get("allow_strengthening", False)
+    if not isinstance(allow_strengthening, bool):
+        raise ParameterError("friction.allow_strengthening",
+                             f"expected true or false, got {allow_strengthening!r}")
+    try:
+        friction.check_physical(initial_slip, allow_strengthening=allow_strengthening)
+    except FrictionLawError as exc:
+        raise ParameterError(f"friction.{exc.key}", str(exc)) from None
 
     relation_matrix = _matrix(sec, "actuation", "relation_matrix", (n, None))
     q = relation_matrix.shape[1]
@@ -407,7 +415,8 @@ def _friction_law(sec: Mapping[str, Any], n: int) -> FrictionLaw:
         if key.startswith("mu") and not np.all(arr >= 0):
             raise ParameterError(f"friction.{key}", "expected a non-negative coefficient")
         values.append(float(arr) if arr.ndim == 0 else arr)
-    extra = set(sec) - set(LAW_KEYS[law]) - {"law", "area", "normal_stress", "initial_slip"}
+    extra = set(sec) - set(LAW_KEYS[law]) - {"law", "area", "normal_stress", "initial_slip",
+                                             "allow_strengthening"}
     if extra:
         key = sorted(extra)[0]
         raise ParameterError(f"friction.{key}", f"not a parameter of law {law!r} (expected "

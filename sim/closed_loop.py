@@ -220,6 +220,20 @@ class Actuator:
         E = self.propagator(h)
         return E @ np.asarray(p0) + (np.eye(self.q) - E) @ np.asarray(p_inf)
 
+    def held_input(self, target0: NDArray[np.float64], target1: NDArray[np.float64],
+                   h: float) -> NDArray[np.float64]:
+        """The p_inf that, held over a step of h, carries p from ``target0`` to ``target1``.
+
+        ``(I - E)^{-1} (target1 - E target0)``, E = expm(-C_h h): the exact sampled-data form of
+        ``target + C_h^{-1} d(target)/dt`` (the nominal input of eq. pinfnom), so that with
+        ``p0 = target0 + e0`` and ``p_inf = held_input + w`` the step gives
+        ``p1 = target1 + E e0 + (I - E) w`` exactly: the error obeys the discrete form of
+        dp~/dt = C_h (p~_inf - p~) whatever h is.
+        """
+        E = self.propagator(h)
+        return np.linalg.solve(np.eye(self.q) - E,
+                               np.asarray(target1) - E @ np.asarray(target0))
+
 
 @dataclass(frozen=True, eq=False)
 class IntegralAction:

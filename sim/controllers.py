@@ -23,11 +23,13 @@ Decisions (documented in the report and ``docs/simulator.md``):
   the law continuous across stick <-> forward slip, so stick/slip is a switching surface of the
   plant only and the implicit step converges instead of chattering.  sign(x3 - r3) and
   sign(r3) use the ordinary sign (they multiply terms that vanish with their argument).
-* eq. (pinfnom) needs dx3/dt.  In the implicit step it is the scheme's acceleration at the end
-  of the step, (x3(t1) - x3(t0)) / h, of the estimate (observer: the nominal model's
-  acceleration with output injection) or of the measured state (full-state feedback).  In
-  ``state_derivative`` (continuous-time right-hand side) it is the nominal model's
-  acceleration with stuck elements held (Filippov).
+* eq. (pinfnom) needs d(p_bar)/dt, with dx3/dt inside it.  In the implicit step the held well
+  pressure is the sampled-data form of eq. (pinfnom): the input that carries p_bar of eq.
+  (ptnom) from the start of the step to its end (``ControlGains.sampled_well_pressure``), so
+  no acceleration is needed and p - p_bar follows Theorem 3's error dynamics exactly.  In
+  ``state_derivative`` (continuous-time right-hand side) dx3/dt is the nominal model's
+  acceleration with stuck elements held (Filippov).  A stuck estimate takes the selection
+  sign(0) = +1 in the laws (the loading direction), at both ends of a step.
 * A pressure that would make an element's effective stress sigma' - C_p p negative is applied
   clamped (the element becomes frictionless); the integrator counts such steps in the
   counter ``stress_clamped``.
@@ -167,6 +169,24 @@ class ControlGains:
         p_bar_inf = (self.tracking(t, x1, x3, xi, sign3, sign_e=sign_e)
                      + np.linalg.solve(ch, rate))
         return p_bar_inf - self.mu_min * (cp.T @ abs3)
+
+    def sampled_well_pressure(self, h: float, p_bar0: NDArray, p_bar1: NDArray,
+                              x3: NDArray) -> NDArray:
+        """eq. (pinfnom) + (pinf) for a well pressure held over a step of h (sampled data).
+
+        ``p_bar_inf = p_bar + C_h^{-1} d(p_bar)/dt`` (eq. pinfnom) is the input under which the
+        actuator (actdyn) reproduces p_bar exactly.  Held over [t0, t0 + h], the input that
+        does so is ``(I - E)^{-1} (p_bar1 - E p_bar0)``, E = expm(-C_h h)
+        (:meth:`~sim.closed_loop.Actuator.held_input`), with ``p_bar0``, ``p_bar1`` eq.
+        (ptnom) at the two ends of the step; eq. (pinf) adds ``-mu_min C_p^T |x3|`` at the end.
+        The difference from ``well_pressure`` evaluated at one point is O(h d^2 p_bar/dt^2),
+        which lambda_xi C_p^T C_p amplifies into tens of MPa of p - p_bar at h ~ 1e4 s
+        (``docs/paper_notes.md`` #28); with this form p - p_bar obeys the discrete form of
+        dp~/dt = C_h (p~_inf - p~) exactly.
+        """
+        cp = self.relation_matrix
+        return (self.actuator.held_input(p_bar0, p_bar1, h)
+                - self.mu_min * (cp.T @ np.abs(x3)))
 
 
 class HighGainObserver:
@@ -429,7 +449,13 @@ class PassivityController:
     def implicit_step(self, t0: float, h: float, theta: float, z0: NDArray,
                       plant0: PlantState, plant1: PlantState, pressure1: NDArray
                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Joint implicit step of observer, integral and actuator with the plant's step."""
+        """Joint implicit step of observer, integral and actuator with the plant's step.
+
+        The actuated law is applied in its sampled-data form
+        (:meth:`ControlGains.sampled_well_pressure`): the held p_inf carries p_bar of eq.
+        (ptnom) from its value at the start of the step to its value at the end, so that
+        p - p_bar obeys the discrete form of Theorem 3's error dynamics exactly.
+        """
         z0 = np.asarray(z0, dtype=float)
         xhat0, xi0, p0 = self._split(z0)
         t1 = t0 + h
@@ -438,30 +464,35 @@ class PassivityController:
         if xhat0 is not None:
             y_theta = self.observer.output @ ((1.0 - theta) * plant0.v + theta * plant1.v)
             est = self.observer.step(h, theta, xhat0, y_theta, pressure1)
+            x1_0, x3_0 = xhat0[:n], xhat0[2 * n:]
+            sign3_0 = filippov_sign(x3_0, None)
             x1 = est.slip - self.observer.slip_star
             x3 = est.v
             x3_theta = est.v_theta
-            dx3 = (est.v - xhat0[2 * n:]) / h
-            sign3 = filippov_sign(x3, est.direction)
+            sign3 = filippov_sign(x3, None)
             parts.append(np.concatenate([x1, est.u, x3]))
         else:
+            x1_0, _ = self._shifted(plant0.slip, plant0.u)
+            x3_0 = plant0.v
+            sign3_0 = filippov_sign(x3_0, plant0.direction)
             x1, _ = self._shifted(plant1.slip, plant1.u)
             x3 = plant1.v
             x3_theta = (1.0 - theta) * plant0.v + theta * plant1.v
-            dx3 = plant1.acceleration
             sign3 = filippov_sign(x3, plant1.direction)
+        g = self.gains
         xi1 = None
         if xi0 is not None:
-            g = self.gains
             r_inc = (reference(t1, g.d_max, g.t_op)[0] - reference(t0, g.d_max, g.t_op)[0])
             xi1 = g.integral.step(xi0, r_inc, x3_theta, h)
             parts.append(xi1)
-        command = self._command(t1, x1, x3, xi1, dx3, sign3)
-        if p0 is not None:
-            p1 = self.gains.actuator.step(p0, command, h)
-            parts.append(p1)
-            command = p1
-        return np.concatenate(parts) if parts else np.zeros(0), command
+        if p0 is None:
+            command = self._command(t1, x1, x3, xi1, np.zeros_like(x3), sign3)
+            return np.concatenate(parts) if parts else np.zeros(0), command
+        p_bar0 = g.tracking(t0, x1_0, x3_0, xi0, sign3_0)
+        p_bar1 = g.tracking(t1, x1, x3, xi1, sign3)
+        p1 = g.actuator.step(p0, g.sampled_well_pressure(h, p_bar0, p_bar1, x3), h)
+        parts.append(p1)
+        return np.concatenate(parts), p1
 
 
 def passivity_controller(params: ParameterSet, law: str = "actuated", *,
