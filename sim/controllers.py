@@ -178,7 +178,8 @@ class ControlGains:
         actuator (actdyn) reproduces p_bar exactly.  Held over [t0, t0 + h], the input that
         does so is ``(I - E)^{-1} (p_bar1 - E p_bar0)``, E = expm(-C_h h)
         (:meth:`~sim.closed_loop.Actuator.held_input`), with ``p_bar0``, ``p_bar1`` eq.
-        (ptnom) at the two ends of the step; eq. (pinf) adds ``-mu_min C_p^T |x3|`` at the end.
+        (ptnom) at the two ends of the step with sign(x3) held at its end value (the
+        law omits d sign(x3)/dt); eq. (pinf) adds ``-mu_min C_p^T |x3|`` at the end.
         The difference from ``well_pressure`` evaluated at one point is O(h d^2 p_bar/dt^2),
         which lambda_xi C_p^T C_p amplifies into tens of MPa of p - p_bar at h ~ 1e4 s
         (``docs/paper_notes.md`` #28); with this form p - p_bar obeys the discrete form of
@@ -454,7 +455,10 @@ class PassivityController:
         The actuated law is applied in its sampled-data form
         (:meth:`ControlGains.sampled_well_pressure`): the held p_inf carries p_bar of eq.
         (ptnom) from its value at the start of the step to its value at the end, so that
-        p - p_bar obeys the discrete form of Theorem 3's error dynamics exactly.
+        p - p_bar obeys the discrete form of Theorem 3's error dynamics exactly.  As in eq.
+        (pinfnom) ("the time derivative of sign(x3) is equal to zero"), sign(x3) is held at
+        its end-of-step selection at both ends: where it flips, p_bar jumps and p - p_bar
+        with it, then decays through the actuator (``docs/paper_notes.md`` #28).
         """
         z0 = np.asarray(z0, dtype=float)
         xhat0, xi0, p0 = self._split(z0)
@@ -465,7 +469,6 @@ class PassivityController:
             y_theta = self.observer.output @ ((1.0 - theta) * plant0.v + theta * plant1.v)
             est = self.observer.step(h, theta, xhat0, y_theta, pressure1)
             x1_0, x3_0 = xhat0[:n], xhat0[2 * n:]
-            sign3_0 = filippov_sign(x3_0, None)
             x1 = est.slip - self.observer.slip_star
             x3 = est.v
             x3_theta = est.v_theta
@@ -474,7 +477,6 @@ class PassivityController:
         else:
             x1_0, _ = self._shifted(plant0.slip, plant0.u)
             x3_0 = plant0.v
-            sign3_0 = filippov_sign(x3_0, plant0.direction)
             x1, _ = self._shifted(plant1.slip, plant1.u)
             x3 = plant1.v
             x3_theta = (1.0 - theta) * plant0.v + theta * plant1.v
@@ -488,7 +490,8 @@ class PassivityController:
         if p0 is None:
             command = self._command(t1, x1, x3, xi1, np.zeros_like(x3), sign3)
             return np.concatenate(parts) if parts else np.zeros(0), command
-        p_bar0 = g.tracking(t0, x1_0, x3_0, xi0, sign3_0)
+        # sign(x3) held at its end-of-step value: eq. (pinfnom) omits its derivative
+        p_bar0 = g.tracking(t0, x1_0, x3_0, xi0, sign3)
         p_bar1 = g.tracking(t1, x1, x3, xi1, sign3)
         p1 = g.actuator.step(p0, g.sampled_well_pressure(h, p_bar0, p_bar1, x3), h)
         parts.append(p1)
