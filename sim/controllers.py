@@ -28,8 +28,9 @@ Decisions (documented in the report and ``docs/simulator.md``):
   (ptnom) from the start of the step to its end (``ControlGains.sampled_well_pressure``), so
   no acceleration is needed and p - p_bar follows Theorem 3's error dynamics exactly.  In
   ``state_derivative`` (continuous-time right-hand side) dx3/dt is the nominal model's
-  acceleration with stuck elements held (Filippov).  A stuck estimate takes the selection
-  sign(0) = +1 in the laws (the loading direction), at both ends of a step.
+  acceleration with stuck elements held (Filippov).  Within a step sign(x3) is held at its
+  end-of-step selection (a stuck estimate or element: the sign of the force it carries), at
+  both ends, as eq. (pinfnom) omits d sign(x3)/dt.
 * A pressure that would make an element's effective stress sigma' - C_p p negative is applied
   clamped (the element becomes frictionless); the integrator counts such steps in the
   counter ``stress_clamped``.
@@ -472,7 +473,7 @@ class PassivityController:
             x1 = est.slip - self.observer.slip_star
             x3 = est.v
             x3_theta = est.v_theta
-            sign3 = filippov_sign(x3, None)
+            sign3 = filippov_sign(x3, est.direction)
             parts.append(np.concatenate([x1, est.u, x3]))
         else:
             x1_0, _ = self._shifted(plant0.slip, plant0.u)
