@@ -11,23 +11,31 @@ ptilde (q,) the pressure error of the actuator (Pa).  Forces are per unit fault 
   V_p = 1/2 ptilde^T C_h^{-1} ptilde, dptilde/dt = C_h (ptilde_inf - ptilde),
   ptilde_inf = -mu_min C_p^T |x3| (eq. pinf), e1^T y1 = -x3^T b C_p ptilde.
 
-The Lemma-1 check reduces the search exactly to one slip per element (see
-:func:`lemma1_element_margin`) and verifies every witness on the full n-element map.
+The Lemma-1 check reduces the condition exactly to one slip per element (see
+:func:`lemma1_element_margin`) and proves inf over x1 > 0 of psi_i >= 0 with interval arithmetic
+from the friction law's closed form (``FrictionLaw.margin_infimum``); its witnesses are proved
+in interval arithmetic as well and re-evaluated on the full n-element map.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar
+import math
+from dataclasses import dataclass
+from fractions import Fraction
 
+import numpy as np
+from flint import arb
+from numpy.typing import NDArray
+
+from passivity_cert.enclosure import PRECISION, lower, nearest, point, precision, upper
 from passivity_cert.parameters import ParameterSet
 from passivity_cert.results import Check, Margin, Status
 from passivity_cert.sector import (
+    ElementGroup,
     FrictionBounds,
+    element_groups,
     friction_bounds,
     mu_area,
-    onset_friction,
     sector_chord,
     slip_scale,
 )
@@ -128,47 +136,108 @@ def lemma1_element_margin(params: ParameterSet,
             - sector_chord(params, x1))
 
 
-def _slip_candidates(params: ParameterSet) -> NDArray[np.float64]:
-    """Slips searched: a log grid over 13 decades and a fine linear grid up to 4 slip scales."""
-    scale = max(slip_scale(params), float(np.max(params.initial_slip)), 1e-12)
-    reach = 4.0 * max(scale, abs(params.d_max))
-    grid = np.concatenate([scale * np.logspace(-9.0, 4.0, 1301),
-                           np.linspace(0.0, reach, 8001)[1:]])
-    return np.unique(grid)
+def _outer_nonnegative(c_p: NDArray[np.float64]) -> bool:
+    """C_p C_p^T >= 0 entrywise, exactly (immediate for C_p >= 0, else in rationals)."""
+    if np.all(c_p >= 0):
+        return True
+    rows = [[Fraction(float(v)) for v in row] for row in c_p]
+    return all(sum((a * b for a, b in zip(ri, rj, strict=True)), Fraction(0)) >= 0
+               for i, ri in enumerate(rows) for rj in rows[i:])
 
 
-def _refine(params: ParameterSet, i: int, lo: float, hi: float) -> tuple[float, float]:
-    """Local minimisation of psi_i on [lo, hi] (bounded Brent); returns (x1, psi)."""
-    def psi(x: float) -> float:
-        slips = np.full(params.n, x)
-        return float(lemma1_element_margin(params, slips)[i])
+@dataclass(frozen=True)
+class _Element:
+    """The enclosed reduction for one group of identical elements."""
 
-    res = minimize_scalar(psi, bounds=(lo, hi), method="bounded",
-                          options={"xatol": 1e-12 * max(hi, 1e-300)})
-    return float(res.x), float(res.fun)
+    group: ElementGroup
+    gain: arb            # c_ii lambda_delta A
+    quad: arb            # c_ii lambda_v A
+    psi: arb             # inf over x1 > 0 of psi_i (not finite with a static drop)
+    at: float            # where (0.0: x1 -> 0+, inf: x1 -> inf, nan: anywhere)
+    load: arb            # F_s*_i = mu_static(delta_0) A sigma' (the reduction needs >= 0)
+    mu_low: arb          # inf over x1 >= 0 of mu A (the reduction needs >= 0)
 
 
-def _lemma1_witness(params: ParameterSet, i: int, x1_i: float, phi: float, *,
+def _reduction(params: ParameterSet) -> tuple[list[_Element], NDArray[np.intp]]:
+    """inf over x1 > 0 of psi_i, enclosed, for every distinct element."""
+    law = params.friction
+    groups, inverse = element_groups(params, extra=params.relation_matrix)
+    lam_d, lam_v, w = point(params.lambda_delta), point(params.lambda_v), point(
+        params.storage_weight)
+    out = []
+    with precision():
+        for g in groups:
+            c_ii = sum((point(v) * point(v) for v in g.extra), arb(0))
+            gain = c_ii * lam_d * g.area
+            inf = law.margin_infimum(g.prm, g.delta0, gain, g.stress)
+            psi = inf.value - w if inf.bounded else arb.neg_inf()
+            load = law.mu_static_enclosure(g.prm, g.delta0) * g.stress
+            mu_low = law.margin_infimum(g.prm, g.delta0, g.area, arb(0)).value
+            out.append(_Element(g, gain, c_ii * lam_v * g.area, psi, inf.at, load, mu_low))
+    return out, inverse
+
+
+def _psi_ball(params: ParameterSet, e: _Element, x1: float) -> arb:
+    """psi_i(x1) = gain mu(delta_0 + x1) - w - A sigma' drop(x1)/x1, enclosed (x1 > 0)."""
+    law, g, slip = params.friction, e.group, point(x1)
+    return (e.gain * law.mu_enclosure(g.prm, g.delta0 + slip) - point(params.storage_weight)
+            - g.stress * law.drop_enclosure(g.prm, g.delta0, slip) / slip)
+
+
+def _witness_slip(params: ParameterSet, e: _Element) -> float:
+    """A slip where psi_i < 0 is proved: the law's minimiser, or the best of a 2^k ladder."""
+    scale = max(slip_scale(params), 1e-300)
+    if e.at > 0 and math.isfinite(e.at):
+        ladder = [e.at]
+    elif e.at == 0:
+        ladder = [math.ldexp(scale, -k) for k in range(0, 1075, 4)]
+    else:
+        ladder = [math.ldexp(scale, k) for k in range(0, 1000, 4)]
+    ladder = [x for x in ladder if 0 < x < math.inf]
+    best = ladder[0]
+    for x1 in ladder:
+        psi = _psi_ball(params, e, x1)
+        if psi < 0:
+            return x1
+        if nearest(psi) < nearest(_psi_ball(params, e, best)):
+            best = x1
+    return best
+
+
+def _lemma1_witness(params: ParameterSet, e: _Element, i: int, x1_i: float, *,
                     backward: bool = False) -> dict[str, object]:
-    """Full-state witness: only element i moves, at slip x1_i, with a small rate.
+    """Full-state witness: only element i moves, at slip x1_i, with a small rate s.
 
-    phi = x1_i psi_i(x1_i) < 0 (force per unit area), or the onset value at x1 = 0; the rate
-    s is small enough that the quadratic lambda_v term cannot compensate (forward unless
-    ``backward``), and e2^T y2 is re-evaluated on the full map.
+    With phi = x1 psi_i(x1) < 0 (or the onset force at x1 = 0), e2^T y2 = s phi + s^2 quad
+    mu A: s is small enough that the quadratic lambda_v term cannot compensate (large when
+    lambda_v < 0).  ``violated`` is proved in interval arithmetic; ``e2_y2`` is the full map
+    re-evaluated in floating point.
     """
-    n = params.n
-    mu_a = float(mu_area(params, x1_i)[i])
-    quad = float(np.sum(params.relation_matrix[i] ** 2)) * params.lambda_v * mu_a
-    s = 1e-3 if quad <= 0 else min(1e-3, 0.5 * -phi / quad)
-    if params.lambda_v < 0:
-        s = 2.0 * (abs(phi) + 1.0) / (-quad) if quad < 0 else 1.0
-    x1 = np.zeros(n)
-    x3 = np.zeros(n)
+    law, g = params.friction, e.group
+    with precision():
+        slip = point(x1_i)
+        if x1_i > 0:
+            phi = slip * _psi_ball(params, e, x1_i)
+        else:
+            sign = -1 if backward else 1
+            phi = (sign * law.mu_enclosure(g.prm, g.delta0)
+                   - law.mu_static_enclosure(g.prm, g.delta0)) * g.stress
+        quad = e.quad * law.mu_enclosure(g.prm, g.delta0 + slip)
+        q, f = nearest(quad), nearest(phi)
+        if params.lambda_v < 0:
+            s = 2.0 * (abs(f) + 1.0) / (-q) if q < 0 else 1.0
+        else:
+            s = 1e-3 if not q > 0 or not f < 0 else min(1e-3, 0.5 * -f / q)
+        rate = point(s)
+        ball = rate * phi + rate * rate * quad
+        violated = bool(ball < 0)
+    x1 = np.zeros(params.n)
+    x3 = np.zeros(params.n)
     x1[i], x3[i] = x1_i, -s if backward else s
-    value = float(lemma1_map(params, x1, x3))
-    return {"element": i, "x1": x1_i, "x3": float(x3[i]), "e2_y2": value,
-            "violated": bool(value < 0),
-            "other_elements": "x1 = x3 = 0"}
+    return {"element": i, "x1": x1_i, "x3": float(x3[i]),
+            "e2_y2": float(lemma1_map(params, x1, x3)), "e2_y2_enclosure": [lower(ball),
+                                                                           upper(ball)],
+            "violated": violated, "other_elements": "x1 = x3 = 0"}
 
 
 def _sampled_full_states(params: ParameterSet, rng: np.random.Generator,
@@ -206,11 +275,13 @@ def check_lemma1_passivity_map(params: ParameterSet, bounds: FrictionBounds | No
                                *, seed: int = 0) -> Check:
     """lemma1_passivity_map: e2^T y2 >= 0 for the true friction and the gains of eq. (p).
 
-    Method: the exact per-element reduction of :func:`lemma1_element_margin`, minimised over a
-    log + linear slip grid and refined by bounded Brent around the best grid points; the limit
-    x1 -> 0 (static drop) and a random sample of full states as cross-checks.  A failure always
-    carries a witness state re-evaluated on the full map.  Numerical (not a proof); when
-    (cond1), A4, A5 and A6 pass as well, Lemma 1's proof covers the same claim.
+    Method: the exact per-element reduction of :func:`lemma1_element_margin` (valid for
+    lambda_delta, lambda_v >= 0, A > 0, C_p C_p^T >= 0 entrywise, sigma' >= 0), and a proof
+    that inf over x1 > 0 of psi_i >= 0 for every element from an interval enclosure of the
+    infimum (``FrictionLaw.margin_infimum``, which states its case analysis); the backward
+    onset (mu + mu_static) A sigma' >= 0 is proved the same way.  A random sample of full
+    states is a cross-check.  A failure carries a witness state whose violation is proved in
+    interval arithmetic (``violated``) and re-evaluated on the full map.
 
     Parameters
     ----------
@@ -223,39 +294,36 @@ def check_lemma1_passivity_map(params: ParameterSet, bounds: FrictionBounds | No
     Returns
     -------
     Check
-        Margin: min over elements and slips of psi_i (Pa/m), relative to c_ii lambda_delta mu A
-        there; witness on failure: a state (x1, x3) with its re-evaluated e2^T y2.
+        Margin: min over elements and slips of psi_i (Pa/m, nearest float of its enclosure),
+        relative to c_ii lambda_delta mu A there; witness on failure: a state (x1, x3).
     """
     b = friction_bounds(params) if bounds is None else bounds
-    forward0, backward0 = onset_friction(params)
-    phi0 = np.minimum(forward0, backward0)
-    grid = _slip_candidates(params)
-    psi = lemma1_element_margin(params, np.repeat(grid[:, None], params.n, axis=1))
-    k_best = np.argmin(psi, axis=0)
-    best_x = grid[k_best]
-    best_psi = psi[k_best, np.arange(params.n)]
-    order = np.argsort(best_psi)[: min(8, params.n)]
-    for i in order:
-        k = k_best[i]
-        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
-        x_ref, psi_ref = _refine(params, int(i), float(lo), float(hi))
-        if psi_ref < best_psi[i]:
-            best_x[i], best_psi[i] = x_ref, psi_ref
-    i = int(np.argmin(best_psi))
-    psi_min, x_min = float(best_psi[i]), float(best_x[i])
+    elements, inverse = _reduction(params)
+    psi_group = np.array([nearest(e.psi) if e.psi.is_finite() else -np.inf for e in elements])
+    psi_each = psi_group[inverse]
+    i = int(np.argmin(psi_each))
+    worst = elements[inverse[i]]
+    with precision():
+        proved = all(e.psi >= 0 for e in elements)
+        psi_min = worst.psi
+        for e in elements:
+            psi_min = psi_min.min(e.psi)
+        onset = [e for e in elements if not e.psi.is_finite() or not e.load >= 0]
+        gains_ok = (params.lambda_delta >= 0 and params.lambda_v >= 0
+                    and bool(np.all(params.area > 0)) and all(e.mu_low >= 0 for e in elements)
+                    and _outer_nonnegative(params.relation_matrix))
     sampled, sampled_witness = _sampled_full_states(params, np.random.default_rng(seed))
-    # the reduction needs nonnegative cross terms: gains, areas and C_p C_p^T nonnegative
-    outer = params.relation_matrix @ params.relation_matrix.T
-    gains_ok = (params.lambda_delta >= 0 and params.lambda_v >= 0
-                and bool(np.all(params.area > 0)) and bool(np.all(outer >= 0)))
-    values = {"worst_element": i, "worst_slip": x_min, "psi_min": psi_min,
-              "sampled_min_normalised": sampled, "onset_min": float(np.min(phi0)),
-              "grid_points": int(grid.size)}
+    x_min = worst.at if math.isfinite(worst.at) else slip_scale(params)
+    values = {"worst_element": i, "worst_slip": x_min, "psi_min": float(psi_each[i]),
+              "psi_min_enclosure": [lower(psi_min), upper(psi_min)],
+              "sampled_min_normalised": sampled, "onset_min": float(np.min(b.onset_backward)),
+              "distinct_elements": len(elements)}
     witness = None
-    if np.min(phi0) < 0:
-        j = int(np.argmin(phi0))
-        backward = bool(backward0[j] < 0)
-        witness = _lemma1_witness(params, j, 0.0, float(phi0[j]), backward=backward)
+    if onset:
+        e = onset[0]
+        backward = e.psi.is_finite()
+        j = e.group.first
+        witness = _lemma1_witness(params, e, j, 0.0, backward=backward)
         absolute, relative = -np.inf, -np.inf
         cause = "negative effective normal stress" if backward else "static friction drop"
         detail = (f"{cause} at element {j}: e2^T y2 < 0 for a small "
@@ -264,37 +332,36 @@ def check_lemma1_passivity_map(params: ParameterSet, bounds: FrictionBounds | No
     else:
         mu_a = float(mu_area(params, x_min)[i])
         c_ii = float(np.sum(params.relation_matrix[i] ** 2))
-        absolute = psi_min
+        absolute = float(psi_each[i])
         scale = c_ii * abs(params.lambda_delta) * mu_a
-        relative = psi_min / scale if scale > 0 else (-np.inf if psi_min < 0 else 0.0)
+        relative = absolute / scale if scale > 0 else (-np.inf if absolute < 0 else 0.0)
         change = (f"lambda_delta could shrink by {relative:.3g} of itself there" if relative >= 0
                   else f"lambda_delta is short by {-relative:.3g} of itself there")
-        detail = (f"min over elements and slips of e2^T y2 / (x3_i x1_i) = {psi_min:.6g} Pa/m "
-                  f"at element {i}, x1 = {x_min:.6g} m ({change})")
-        if psi_min < 0:
-            # the witness slip: where x1 psi (the negative force per unit rate) is largest
-            phi = grid[:, None] * psi
-            k, j = np.unravel_index(int(np.argmin(phi)), phi.shape)
-            if phi[k, j] < x_min * psi_min:
-                witness = _lemma1_witness(params, int(j), float(grid[k]), float(phi[k, j]))
-            else:
-                witness = _lemma1_witness(params, i, x_min, x_min * psi_min)
+        where = ("x1 -> 0+" if worst.at == 0 else "x1 -> inf" if worst.at == math.inf
+                 else f"x1 = {x_min:.6g} m")
+        detail = (f"inf over slips of e2^T y2 / (x3_i x1_i) = {absolute:.6g} Pa/m at element "
+                  f"{i}, {where}, enclosure [{lower(psi_min):.6g}, {upper(psi_min):.6g}] "
+                  f"({change})")
+        if not proved or not gains_ok:
+            with precision():
+                witness = _lemma1_witness(params, worst, i, _witness_slip(params, worst))
+            if not proved and not witness["violated"]:
+                detail += "; not proved >= 0 (the enclosure contains 0)"
         elif sampled_witness is not None:
             witness = sampled_witness
             detail += "; a random full state breaks e2^T y2 >= 0"
-        elif not gains_ok:
-            witness = _lemma1_witness(params, i, x_min, x_min * psi_min)
-    ok = witness is None and gains_ok and psi_min >= 0      # False for a NaN (overflowed) map
-    if np.isnan(psi_min):
-        detail += "; the map overflowed (NaN) there, so nothing is proved"
-    if not ok and not gains_ok:
-        detail += ("; the per-element reduction needs lambda_delta, lambda_v >= 0 and "
-                   "C_p C_p^T >= 0 entrywise, so it proves nothing here")
+    if not gains_ok:
+        detail += ("; the per-element reduction needs lambda_delta, lambda_v >= 0, A > 0, "
+                   "mu A >= 0 and C_p C_p^T >= 0 entrywise, so it proves nothing here")
+        if sampled_witness is not None:
+            witness = sampled_witness
+    ok = witness is None and gains_ok and proved
     return Check(
         id="lemma1_passivity_map", status=Status.PASS if ok else Status.FAIL,
         margin=Margin(absolute, relative, "Pa/m"),
-        method=(f"exact per-element reduction, {grid.size}-point slip grid + bounded Brent "
-                f"refinement, 256 random full states (numerical search, "
-                f"{'closed-form' if b.exact else 'sampled'} law)"),
+        method=(f"exact per-element reduction; inf over x1 > 0 of psi_i proved >= 0 on "
+                f"{len(elements)} distinct elements in interval arithmetic (python-flint arb, "
+                f"{PRECISION} bits): {params.friction.reduction}; 256 random full states as "
+                f"a cross-check"),
         detail=detail, witness=witness, values=values,
     )

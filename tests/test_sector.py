@@ -1,15 +1,18 @@
 """A4, A5 (eq. gsector) and the gain bounds of eq. (cond1): closed forms and counterexamples."""
 
 import dataclasses
+from fractions import Fraction
 from pathlib import Path
 
+import flint
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from passivity_cert import load_parameters, parameters_from_dict
-from passivity_cert.friction import LinearSlipWeakening, SlipWeakening
+from passivity_cert.enclosure import lower, upper
+from passivity_cert.friction import Coulomb, LinearSlipWeakening, SlipWeakening
 from passivity_cert.results import Status
 from passivity_cert.sector import (
     check_cond1_lambda_delta,
@@ -37,7 +40,9 @@ def test_tightest_constants_closed_form_slip_weakening():
     b = friction_bounds(p)
     # sup of the chord slope is the slope at delta_0: |dmu|/d_c exp(-delta_0/d_c) sigma'
     np.testing.assert_allclose(b.chord_sup, [1.0 * 2e6, np.exp(-0.5) * 3e6], rtol=1e-15)
-    assert b.tight_mu_min == 0.5 and b.tight_l_v == 0.0 and b.exact
+    assert b.tight_mu_min == 0.5 and b.tight_l_v == 0.0
+    # the largest is element 0 (exp(0) = 1: the enclosure is the exact point 2e6)
+    assert lower(b.tight_l_delta_ball) == upper(b.tight_l_delta_ball) == 2e6
 
 
 def test_tightest_constants_closed_form_linear_slip_weakening():
@@ -106,7 +111,7 @@ def test_declared_l_delta_below_tightest_fails_with_a_verified_witness(law, fact
        slack=st.floats(1.0, 2.0), l_v=st.floats(0.0, 1e3))
 def test_sector_inequality_holds_for_valid_constants(law, state, slack, l_v):
     p = with_law(VALID, law)
-    l_delta = slack * friction_bounds(p).tight_l_delta
+    l_delta = slack * upper(friction_bounds(p).tight_l_delta_ball)
     check = check_sector(dataclasses.replace(p, l_delta=l_delta, l_v=l_v))
     assert check.passed
     lhs, rhs = sector_lhs_rhs(p, *state, l_delta, l_v)
@@ -172,14 +177,98 @@ def test_cond1_closed_form_numbers():
 
 
 def test_cond1_strict_inequality_at_the_bound():
-    b = friction_bounds(VALID)
-    at_bound = dataclasses.replace(VALID, lambda_delta=(b.l_delta + 1.0) / b.mu_min)
-    assert check_cond1_lambda_delta(at_bound).status is Status.FAIL
-    rounding = dataclasses.replace(VALID, lambda_delta=(b.l_delta + 1.0) / b.mu_min * (1 + 1e-14))
-    check = check_cond1_lambda_delta(rounding)
-    assert check.status is Status.FAIL and "within rounding of" in check.detail
-    above = dataclasses.replace(VALID, lambda_delta=(b.l_delta + 1.0) / b.mu_min * (1 + 1e-11))
+    """(3e6 + 1)/0.5 = 6000002 is a float: the bound itself fails (strict), the next float
+    passes, with no rounding guard in between."""
+    at_bound = dataclasses.replace(VALID, lambda_delta=6000002.0)
+    check = check_cond1_lambda_delta(at_bound)
+    assert check.status is Status.FAIL and "<=" in check.detail
+    assert check.values["bound_enclosure"] == [6000002.0, 6000002.0]
+    above = dataclasses.replace(VALID, lambda_delta=np.nextafter(6000002.0, np.inf))
     assert check_cond1_lambda_delta(above).passed
+
+
+@pytest.mark.parametrize("mu_min", [0.3, 0.7, 0.11, 1 / 3])
+@pytest.mark.parametrize("ulps", [-1, 0, 1])
+def test_cond1_gain_at_the_float_bound_fails_or_passes_on_the_exact_side(mu_min, ulps):
+    """lambda_delta = fl((l_delta + w)/mu_min) +- ulps: the verdict is the exact comparison."""
+    p = dataclasses.replace(VALID, mu_min=mu_min, l_delta=3.3e6, storage_weight=0.7)
+    gain = (3.3e6 + 0.7) / mu_min
+    for _ in range(abs(ulps)):
+        gain = float(np.nextafter(gain, np.inf if ulps > 0 else -np.inf))
+    exact = (Fraction(3.3e6) + Fraction(0.7)) / Fraction(mu_min)
+    check = check_cond1_lambda_delta(dataclasses.replace(p, lambda_delta=gain))
+    assert check.passed is (Fraction(gain) > exact)
+
+
+@pytest.mark.parametrize(("mu", "area"), [(0.1, 3.0), (0.7, 3.0), (0.3, 0.1), (0.6, 1.0)])
+def test_declared_mu_min_equal_to_the_float_closed_form(mu, area):
+    """Coulomb: mu_min = fl(mu A) passes iff it is <= the exact product (exact rationals)."""
+    p = with_law(VALID, Coulomb(mu), area=np.full(2, area))
+    declared = mu * area
+    check = check_mu_min(dataclasses.replace(p, mu_min=declared))
+    assert check.passed is (Fraction(declared) <= Fraction(mu) * Fraction(area))
+    below = check_mu_min(dataclasses.replace(p, mu_min=float(np.nextafter(declared, 0.0))))
+    assert below.passed is (Fraction(float(np.nextafter(declared, 0.0)))
+                            <= Fraction(mu) * Fraction(area))
+
+
+def exact_slope(dmu, d_c, delta0, sigma, bits=400):
+    """|dmu|/d_c exp(-delta0/d_c) sigma' with 400-bit balls (an oracle independent of ours)."""
+    saved = flint.ctx.prec
+    flint.ctx.prec = bits
+    try:
+        return abs(flint.arb(dmu)) / flint.arb(d_c) * (-flint.arb(delta0) / flint.arb(d_c)
+                                                       ).exp() * flint.arb(sigma)
+    finally:
+        flint.ctx.prec = saved
+
+
+@SETTINGS
+@given(dmu=st.floats(-0.5, -1e-3), d_c=st.floats(1e-3, 1.0), ratio=st.floats(0.0, 5.0),
+       ulps=st.integers(-2, 2))
+def test_declared_l_delta_equal_to_the_float_closed_form(dmu, d_c, ratio, ulps):
+    """l_delta = fl(|dmu|/d_c exp(-delta0/d_c) sigma') +- ulps passes iff >= the exact sup."""
+    delta0 = ratio * d_c
+    p = with_law(VALID, SlipWeakening(0.5, dmu, d_c), initial_slip=np.full(2, delta0))
+    declared = float(abs(dmu) / d_c * np.exp(-delta0 / d_c) * 3e6)
+    for _ in range(abs(ulps)):
+        declared = float(np.nextafter(declared, np.inf if ulps > 0 else -np.inf))
+    exact = exact_slope(dmu, d_c, delta0, 3e6)
+    assume(not exact.contains(declared))                 # decidable at 400 bits
+    check = check_sector(dataclasses.replace(p, l_delta=declared, l_v=0.0))
+    assert check.passed is bool(flint.arb(declared) > exact)
+    if not check.passed:
+        assert check.witness["violated"]                  # proved, at a tiny slip
+
+
+def test_exponential_underflow_does_not_zero_the_sector_constant():
+    """delta0/d_c = 744: exp(-744) is subnormal in binary64; the enclosure keeps it exact."""
+    p = with_law(VALID, SlipWeakening(0.5, -0.1, 0.01), initial_slip=np.full(2, 7.44))
+    b = friction_bounds(p)
+    exact = exact_slope(-0.1, 0.01, 7.44, 3e6)
+    # about 2.3e-316 Pa/m, a subnormal: the float ends of the enclosure bracket the exact value
+    lo, hi = lower(b.tight_l_delta_ball), upper(b.tight_l_delta_ball)
+    assert 0 < lo and flint.arb(lo) <= exact <= flint.arb(hi) and hi - lo <= 2 * 2.0**-1074
+    zero = check_sector(dataclasses.replace(p, l_delta=0.0, l_v=0.0))
+    assert zero.status is Status.FAIL and zero.witness["violated"]
+    ok = check_sector(dataclasses.replace(p, l_delta=upper(b.tight_l_delta_ball), l_v=0.0))
+    assert ok.passed
+
+
+def test_negative_coefficient_past_the_loader_fails_a4_cond1_and_lemma1():
+    """The issue's negative_mu law (mu(delta0) = -1.28e-17 exactly, binary64 gives +1.1e-16),
+    handed to the checks without the loader (which refuses it): every friction check fails."""
+    law = SlipWeakening(0.8656616261395277, 13.28263586402665, 1.0)
+    p = dataclasses.replace(VALID, friction=law, initial_slip=np.full(2, 2.7307187868057596),
+                            lambda_delta=1e16, lambda_v=1.0)
+    assert law.mu(2.7307187868057596) > 0                 # the float value is wrong
+    b = friction_bounds(p)
+    assert upper(b.tight_mu_min_ball) < 0 and b.tight_mu_min == pytest.approx(-1.2806e-17,
+                                                                               rel=1e-4)
+    a4 = check_mu_min(p)
+    assert a4.status is Status.FAIL and "mu_min > 0" in a4.detail
+    assert check_cond1_lambda_delta(p).status is Status.FAIL
+    assert check_cond1_lambda_v(p).status is Status.FAIL
 
 
 def test_paper_fault_uses_declared_constants():
@@ -199,7 +288,8 @@ def test_parameter_strategy_honours_its_cond1_contract(data, cond1):
     raw = data.draw(pst.parameter_dicts(cond1=cond1))
     params = parameters_from_dict(raw)
     ratio = params.lambda_delta / check_cond1_lambda_delta(params).values["bound"]
-    assert (1.01 * (1 - 1e-12) <= ratio <= 10.0 * (1 + 1e-12)) if cond1 else (0.5 <= ratio < 1.0)
+    assert ((1.01 * (1 - 1e-12) <= ratio <= 10.0 * (1 + 1e-12)) if cond1
+            else (0.5 * (1 - 1e-12) <= ratio < 1.0))
     assert check_cond1_lambda_delta(params).passed is cond1
     assert params.lambda_v > 0 or not cond1
 
@@ -212,10 +302,12 @@ def test_negative_normal_stress_breaks_the_sector_for_backward_slip():
     assert w["element"] == 1 and w["x3"] < 0 and w["violated"]
 
 
-def test_overflowing_chord_fails_without_a_false_witness():
-    """|d mu/d delta| A sigma' = 1e600 is no float: not certified, and no state is claimed."""
+def test_chord_beyond_the_float_range_is_enclosed_and_cond1_fails():
+    """|d mu/d delta| A sigma' = 1.5e605 is no float, but a ball: A5 holds with that
+    (tightest) constant, and (cond1) fails since no float gain exceeds the bound."""
     law = LinearSlipWeakening(np.array([0.6, 1e300]), np.array([0.5, 0.5]), np.array([0.1, 1e-300]))
-    with np.errstate(over="ignore", invalid="ignore"):
-        check = check_sector(with_law(VALID, law))
-    assert check.status is Status.FAIL and "overflows" in check.detail
-    assert check.witness is None and check.margin.absolute == -np.inf
+    p = with_law(VALID, law)
+    check = check_sector(p)
+    assert check.passed and check.values["tightest_l_delta_enclosure"][1] == np.inf
+    gain = check_cond1_lambda_delta(dataclasses.replace(p, lambda_delta=1.7e308))
+    assert gain.status is Status.FAIL and "<=" in gain.detail
