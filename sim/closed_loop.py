@@ -48,6 +48,7 @@ stepped by backward Euler on ``state_derivative`` (``implicit_step_backward_eule
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -63,6 +64,7 @@ __all__ = [
     "PlantState",
     "controller_step",
     "implicit_step_backward_euler",
+    "implicit_stepper",
 ]
 
 
@@ -165,14 +167,28 @@ def implicit_step_backward_euler(controller: Controller, t0: float, h: float,
     return z, np.asarray(controller.pressure(t1, plant1.slip, plant1.u, plant1.v, z), dtype=float)
 
 
+def implicit_stepper(controller: Controller) -> Callable[..., tuple[NDArray[np.float64],
+                                                                   NDArray[np.float64]]]:
+    """The controller's joint-step function, resolved once (the integrators call it per Newton
+    evaluation): its ``implicit_step`` hook when present, else backward Euler."""
+    hook = getattr(controller, "implicit_step", None)
+    if callable(hook):
+        return hook
+
+    def backward_euler(t0: float, h: float, theta: float, z0: NDArray[np.float64],
+                       plant0: PlantState, plant1: PlantState, pressure1: NDArray[np.float64]
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return implicit_step_backward_euler(controller, t0, h, z0, plant1)
+
+    return backward_euler
+
+
 def controller_step(controller: Controller, t0: float, h: float, theta: float,
                     z0: NDArray[np.float64], plant0: PlantState, plant1: PlantState,
                     pressure1: NDArray[np.float64]) -> tuple[NDArray[np.float64],
                                                             NDArray[np.float64]]:
     """One implicit controller step: the hook when present, else backward Euler."""
-    if isinstance(controller, ImplicitController):
-        return controller.implicit_step(t0, h, theta, z0, plant0, plant1, pressure1)
-    return implicit_step_backward_euler(controller, t0, h, z0, plant1)
+    return implicit_stepper(controller)(t0, h, theta, z0, plant0, plant1, pressure1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -201,24 +217,35 @@ class Actuator:
         """C_h (p_inf - p)."""
         return self.diffusion @ (np.asarray(p_inf) - np.asarray(p))
 
-    def propagator(self, h: float) -> NDArray[np.float64]:
-        """E = expm(-C_h h) (cached per h)."""
+    def _matrices(self, h: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                           NDArray[np.float64]]:
+        """(E, I - E, (I - E)^{-1}) for step h (cached per h; the inverse None for h = 0)."""
         cache = self._cache
         hit = cache.get(float(h))
         if hit is None:
             from scipy.linalg import expm
 
-            hit = expm(-self.diffusion * h)
+            E = expm(-self.diffusion * h)
+            rest = np.eye(self.q) - E
+            try:
+                inv = np.linalg.inv(rest)
+            except np.linalg.LinAlgError:
+                inv = None
+            hit = (E, rest, inv)
             if len(cache) > 16:
                 cache.clear()
             cache[float(h)] = hit
         return hit
 
+    def propagator(self, h: float) -> NDArray[np.float64]:
+        """E = expm(-C_h h) (cached per h)."""
+        return self._matrices(h)[0]
+
     def step(self, p0: NDArray[np.float64], p_inf: NDArray[np.float64], h: float
              ) -> NDArray[np.float64]:
         """p at t0 + h for constant p_inf over the step (exact)."""
-        E = self.propagator(h)
-        return E @ np.asarray(p0) + (np.eye(self.q) - E) @ np.asarray(p_inf)
+        E, rest, _ = self._matrices(h)
+        return E @ np.asarray(p0) + rest @ np.asarray(p_inf)
 
     def held_input(self, target0: NDArray[np.float64], target1: NDArray[np.float64],
                    h: float) -> NDArray[np.float64]:
@@ -230,9 +257,9 @@ class Actuator:
         ``p1 = target1 + E e0 + (I - E) w`` exactly: the error obeys the discrete form of
         dp~/dt = C_h (p~_inf - p~) whatever h is.
         """
-        E = self.propagator(h)
-        return np.linalg.solve(np.eye(self.q) - E,
-                               np.asarray(target1) - E @ np.asarray(target0))
+        E, rest, inv = self._matrices(h)
+        gap = np.asarray(target1) - E @ np.asarray(target0)
+        return np.linalg.solve(rest, gap) if inv is None else inv @ gap
 
 
 @dataclass(frozen=True, eq=False)

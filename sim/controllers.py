@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 from sim.closed_loop import Actuator, IntegralAction, PlantState
 from sim.lcp import solve_box_lcp
 from sim.system import FrictionSystem, shifted_origin
-from sim.timestepping import StepOperator, theta_step
+from sim.timestepping import PreparedStep, StepOperator, theta_step
 
 if TYPE_CHECKING:
     from passivity_cert.parameters import ParameterSet
@@ -225,28 +225,55 @@ class HighGainObserver:
         self.op = StepOperator(m0, self.nominal.stiffness, damping,
                                None if not np.any(self.L1) else coupling)
         self._impulse: NDArray[np.float64] | None = None
+        self._active: NDArray[np.int8] | None = None
+        self._prep_key: tuple | None = None
+        self._prep: tuple | None = None
 
     def step(self, h: float, theta: float, xhat0: NDArray, y_theta: NDArray,
              pressure: NDArray, direction_guess: NDArray | None = None):
-        """One implicit step; returns the ``MechanicalStep`` of the estimate (shifted u, v)."""
+        """One implicit step; returns the ``MechanicalStep`` of the estimate (shifted u, v).
+
+        The part of the step that depends on neither the pressure nor the measurement (the
+        joint Newton changes only those) is prepared once per (h, theta, xhat0); the output
+        injection enters it linearly, through ``W M0 lambda2 L2`` kept with it.
+        """
         n = self.n
         x1, x2, x3 = xhat0[:n], xhat0[n:2 * n], xhat0[2 * n:]
-        force = self.load + self.injection_v @ y_theta
-        drift = self.lambda1 * (self.L1 @ y_theta) if np.any(self.L1) else None
+        prep, inject = self._prepared(h, theta, xhat0)
+        y_theta = np.asarray(y_theta, dtype=float)
         nominal = self.nominal
-
-        area_stress = nominal.area * nominal.effective_stress(pressure)
-        law = nominal.friction
-
-        def thresholds(slip1: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-            return (law.mu_static(slip1) * area_stress, law.mu(slip1) * area_stress,
-                    law.slope(slip1) * area_stress)
-
-        out = theta_step(self.op, h, theta, x1 + self.slip_star, x2, x3,
-                         np.sign(x3).astype(np.int8), force, thresholds,
-                         impulse_guess=self._impulse, drift=drift, exact_slip=False)
+        strength = nominal.area * nominal.effective_stress(pressure)
+        modes0 = np.sign(x3).astype(np.int8)
+        if np.any(self.L1):
+            drift = self.lambda1 * (self.L1 @ y_theta)
+            out = theta_step(self.op, h, theta, x1 + self.slip_star, x2, x3, modes0,
+                             self.load + self.injection_v @ y_theta, nominal.friction,
+                             strength, impulse_guess=self._impulse, drift=drift,
+                             exact_slip=False)
+        else:
+            out = theta_step(self.op, h, theta, prep.slip0, x2, x3, modes0, None,
+                             nominal.friction, strength, impulse_guess=self._impulse,
+                             exact_slip=False, prepared=prep,
+                             extra_rhs=h * (self.injection_v @ y_theta),
+                             extra_free=inject @ y_theta,
+                             active_guess=-modes0 if self._active is None else self._active)
         self._impulse = out.impulse
+        self._active = out.active
         return out
+
+    def _prepared(self, h: float, theta: float, xhat0: NDArray):
+        """(PreparedStep with the constant load, h W injection_v) for this (h, theta, xhat0)."""
+        key = self._prep_key
+        if (key is not None and key[0] == h and key[1] == theta
+                and np.array_equal(key[2], xhat0)):
+            return self._prep
+        n = self.n
+        prep = PreparedStep(self.op, h, theta, xhat0[:n] + self.slip_star, xhat0[n:2 * n],
+                            xhat0[2 * n:], self.load)
+        self._prep = (prep, h * (prep.W @ self.injection_v))
+        self._prep_key = (h, theta, np.array(xhat0, dtype=float))
+        self._active = None
+        return self._prep
 
     def derivative(self, xhat: NDArray, y: NDArray, pressure: NDArray,
                    modes: NDArray | None = None) -> NDArray:

@@ -14,11 +14,23 @@ time-stepping scheme lambda is the friction impulse of each element (box +-h F_s
 end-of-step velocity; in the event-driven integrator lambda is the force of the stuck elements
 and w their acceleration.
 
-Method: a projected Gauss-Seidel sweep (numba) from the warm start identifies the active set,
-then an exact finisher solves the linear system on the identified free set and repeats with the
-primal-dual active-set rule (a semismooth Newton method) until the set no longer changes; the
-answer is then exact to rounding, not to an iteration tolerance.  Should the primal-dual rule
-cycle, a primal active-set method (finite, monotone in the objective) finishes instead.
+Method: a projected Gauss-Seidel sweep (numba) from the warm start identifies the active set
+(or the caller passes the active set of a previous solution, ``active0``), then an exact
+finisher solves the linear system on the identified free set and repeats with the primal-dual
+active-set rule (a semismooth Newton method) until the set no longer changes; the answer is
+then exact to rounding, not to an iteration tolerance.  Should the primal-dual rule cycle, a
+primal active-set method (finite, monotone in the objective) finishes instead.
+
+The linear systems of the finisher are solved with factorisations that a ``FactorCache`` keeps
+per index set: in a time-stepping run the same W (one per step size) and the same stuck set
+recur from one LCP to the next (Newton iterates of the joint step, the two passes of a step,
+consecutive steps), so a set's factorisation is computed once and every further LCP on it
+costs two matrix-vector products.  With the inverse of W known (``FactorCache(W, inverse=)``,
+the ``What`` of the theta step) the free-set system is solved on the smaller of the two sets:
+``W_FF lam_F = -(b + W_FA lam_A)_F`` (dual, F the free set) or, with ``r = W^{-1} b``,
+``What_AA w_A = lam_A + r_A``, ``lam_F = (What w - r)_F`` (primal, A the set at a bound), so
+a step where every element sticks (F = all, A empty) or every element slips costs no
+factorisation at all.
 """
 
 from __future__ import annotations
@@ -29,7 +41,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["LCPResult", "solve_box_lcp"]
+__all__ = ["FactorCache", "LCPResult", "solve_box_lcp", "warm_up"]
 
 _AT_LO, _FREE, _AT_HI = -1, 0, 1
 
@@ -208,27 +220,240 @@ def _primal_active_set(W, b, lo, hi, lam, state, max_iter):  # pragma: no cover 
     return -max_iter
 
 
+@numba.njit(cache=True)
+def _kkt_violation(W_lam, b, lo, hi, lam, w):  # pragma: no cover - compiled
+    """Scaled KKT residual (see ``_kkt_residual``); ``W_lam`` = W lam."""
+    n = b.size
+    scale = 1e-300
+    for i in range(n):
+        scale = max(scale, abs(b[i]), abs(W_lam[i]))
+    worst = 0.0
+    bound = 0.0
+    for i in range(n):
+        mag = max(abs(lam[i]), 1e-300)
+        free = lam[i] > lo[i] + 1e-14 * mag and lam[i] < hi[i] - 1e-14 * mag
+        if free:
+            v = abs(w[i])
+        elif lo[i] < hi[i]:
+            if abs(lam[i] - lo[i]) <= abs(lam[i] - hi[i]):
+                v = max(-w[i], 0.0)
+            else:
+                v = max(w[i], 0.0)
+        else:
+            v = 0.0
+        worst = max(worst, v)
+        out = max(lo[i] - lam[i], lam[i] - hi[i], 0.0)
+        if out > 0.0:
+            bound = max(bound, out / max(abs(hi[i] - lo[i]), 1e-300))
+    return max(worst / scale, bound)
+
+
+def _vector(x: ArrayLike, n: int) -> NDArray:
+    """x as a contiguous float (n,) array (a scalar broadcast)."""
+    if isinstance(x, np.ndarray) and x.dtype == np.float64 and x.shape == (n,):
+        return x if x.flags.c_contiguous else np.ascontiguousarray(x)
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
+
+
 def _kkt_residual(W: NDArray, b: NDArray, lo: NDArray, hi: NDArray, lam: NDArray,
                   w: NDArray) -> float:
-    scale = max(float(np.max(np.abs(b), initial=0.0)), float(np.max(np.abs(W @ lam),
-                                                                     initial=0.0)), 1e-300)
-    lam_scale = np.maximum(np.abs(lam), 1e-300)
-    free = (lam > lo + 1e-14 * lam_scale) & (lam < hi - 1e-14 * lam_scale)
-    viol = np.zeros_like(w)
-    viol[free] = np.abs(w[free])
-    at_lo = (~free) & (np.abs(lam - lo) <= np.abs(lam - hi))
-    at_hi = (~free) & ~at_lo
-    viol[at_lo & (lo < hi)] = np.maximum(-w[at_lo & (lo < hi)], 0.0)
-    viol[at_hi & (lo < hi)] = np.maximum(w[at_hi & (lo < hi)], 0.0)
-    bound = np.maximum(np.maximum(lo - lam, lam - hi), 0.0)
-    return float(max(np.max(viol, initial=0.0) / scale,
-                     np.max(bound / np.maximum(np.abs(hi - lo), 1e-300), initial=0.0)))
+    """Max KKT violation of (lam, w), scaled by max(|b|, |W lam|) (bounds by their width)."""
+    return float(_kkt_violation(W @ lam, b, lo, hi, lam, w))
+
+
+@numba.njit(cache=True)
+def _set_update(diag, w, lo, hi, lam, state):  # pragma: no cover - compiled
+    """One primal-dual active-set rule: new state from lam - w / W_ii; lam put on its bounds.
+
+    Returns whether the state changed.
+    """
+    changed = False
+    for i in range(lam.size):
+        new = 0
+        if lo[i] == hi[i]:
+            new = -1
+        else:
+            trial = lam[i] - w[i] / diag[i]
+            if trial <= lo[i]:
+                new = -1
+            elif trial >= hi[i]:
+                new = 1
+        if new != state[i]:
+            changed = True
+            state[i] = new
+        if new == -1:
+            lam[i] = lo[i]
+        elif new == 1:
+            lam[i] = hi[i]
+    return changed
+
+
+@numba.njit(cache=True)
+def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal):  # pragma: no cover
+    """Solve the free set with ``inv`` (see ``FactorCache``), then one active-set update.
+
+    ``primal`` False: ``inv`` = (W_FF)^{-1}, F the free set; True: ``inv`` = (src_AA)^{-1},
+    A the set at a bound, ``src`` = W^{-1} and ``r`` = W^{-1} b.  Returns (changed, w).
+    """
+    n = b.size
+    nf = 0
+    for i in range(n):
+        if state[i] == 0:
+            nf += 1
+    free_idx = np.empty(nf, dtype=np.int64)
+    at_idx = np.empty(n - nf, dtype=np.int64)
+    kf, ka = 0, 0
+    for i in range(n):
+        if state[i] == 0:
+            free_idx[kf] = i
+            kf += 1
+        else:
+            at_idx[ka] = i
+            ka += 1
+            lam[i] = lo[i] if state[i] == -1 else hi[i]
+    na = n - nf
+    if nf > 0:
+        if primal:
+            rhs = np.empty(na)
+            for a in range(na):
+                i = at_idx[a]
+                rhs[a] = lam[i] + r[i]
+            wa = np.zeros(na)
+            for a in range(na):
+                s = 0.0
+                for c in range(na):
+                    s += inv[a, c] * rhs[c]
+                wa[a] = s
+            for f in range(nf):
+                i = free_idx[f]
+                s = -r[i]
+                for a in range(na):
+                    s += src[i, at_idx[a]] * wa[a]
+                lam[i] = s
+        else:
+            rhs = np.empty(nf)
+            for f in range(nf):
+                i = free_idx[f]
+                s = -b[i]
+                for a in range(na):
+                    j = at_idx[a]
+                    s -= W[i, j] * lam[j]
+                rhs[f] = s
+            for f in range(nf):
+                s = 0.0
+                for c in range(nf):
+                    s += inv[f, c] * rhs[c]
+                lam[free_idx[f]] = s
+    w = b.copy()
+    for j in range(n):
+        lj = lam[j]
+        if lj != 0.0:
+            for i in range(n):
+                w[i] += W[i, j] * lj
+    changed = False
+    for i in range(n):
+        new = 0
+        if lo[i] == hi[i]:
+            new = -1
+        else:
+            trial = lam[i] - w[i] / diag[i]
+            if trial <= lo[i]:
+                new = -1
+            elif trial >= hi[i]:
+                new = 1
+        if new != state[i]:
+            changed = True
+            state[i] = new
+        if new == -1:
+            lam[i] = lo[i]
+        elif new == 1:
+            lam[i] = hi[i]
+    return changed, w
+
+
+class FactorCache:
+    """Inverses of the free-set systems of box LCPs with one matrix W, kept per set.
+
+    For the free set F (and A, the entries at a bound) the finisher needs (W_FF)^{-1} or, when
+    W^{-1} is known (``inverse``, the theta step's What) and A is the smaller set,
+    (What_AA)^{-1} (module docstring); each is computed once per set and kept.
+
+    Parameters
+    ----------
+    W : (n, n) the LCP matrix (symmetric positive definite, or with a positive definite
+        symmetric part)
+    inverse : (n, n) or None
+        W^{-1} when known.
+    max_entries : sets kept (least recently used dropped first)
+    max_bytes : memory bound of the kept inverses
+    """
+
+    def __init__(self, W: NDArray, inverse: NDArray | None = None, *, max_entries: int = 32,
+                 max_bytes: float = 2e8) -> None:
+        self.W = np.ascontiguousarray(W, dtype=float)
+        self.inverse = None if inverse is None else np.ascontiguousarray(inverse, dtype=float)
+        self.diag = np.ascontiguousarray(np.diag(self.W))
+        self.symmetric = bool(np.array_equal(self.W, self.W.T))
+        self._entries: dict[bytes, tuple[NDArray, bool]] = {}
+        self._bytes = 0.0
+        self.max_entries = max_entries
+        self.max_bytes = max_bytes
+        self.factorisations = 0
+
+    def block_inverse(self, state: NDArray) -> tuple[NDArray, bool]:
+        """(inverse, primal) for the free set of ``state`` (computed once per set)."""
+        free = state == 0
+        key = free.tobytes()
+        hit = self._entries.pop(key, None)
+        if hit is None:
+            nf = int(np.count_nonzero(free))
+            primal = self.inverse is not None and free.size - nf < nf
+            idx = np.flatnonzero(~free if primal else free)
+            source = self.inverse if primal else self.W
+            hit = (np.linalg.inv(source[np.ix_(idx, idx)]) if idx.size else np.zeros((0, 0)),
+                   primal)
+            self.factorisations += 1
+            self._bytes += hit[0].nbytes
+            while self._entries and (len(self._entries) >= self.max_entries
+                                     or self._bytes > self.max_bytes):
+                self._bytes -= self._entries.pop(next(iter(self._entries)))[0].nbytes
+        self._entries[key] = hit
+        return hit
+
+
+_EMPTY = np.zeros((0, 0))
+
+
+def _finish(cache: FactorCache, b: NDArray, lo: NDArray, hi: NDArray, lam: NDArray,
+            state: NDArray, max_iter: int, trusted: bool,
+            r: NDArray | None) -> tuple[int, NDArray]:
+    """Primal-dual active set from (lam, state) with the cache's block inverses.
+
+    ``trusted``: the first solve uses ``state`` as given (the active set of a previous
+    solution), else the first active-set update comes from lam.  Returns (iterations, w),
+    iterations negative when not converged.
+    """
+    W, src = cache.W, cache.inverse
+    if not trusted:
+        w = W @ lam + b
+        _set_update(cache.diag, w, lo, hi, lam, state)
+    for it in range(1, max_iter + 1):
+        inv, primal = cache.block_inverse(state)
+        if primal and r is None:
+            r = src @ b
+        changed, w = _cached_round(W, src if primal else _EMPTY, b, r if primal else b, lo,
+                                   hi, lam, state, cache.diag, inv, primal)
+        if not changed:
+            return it, w
+    return -max_iter, W @ lam + b
 
 
 def solve_box_lcp(W: ArrayLike, b: ArrayLike, lo: ArrayLike, hi: ArrayLike,
                   x0: ArrayLike | None = None, *, max_sweeps: int = 30,
                   sweep_tol: float = 1e-6, max_iter: int | None = None,
-                  tol: float = 1e-9) -> LCPResult:
+                  tol: float = 1e-9, factors: FactorCache | None = None,
+                  active0: ArrayLike | None = None, inverse_b: NDArray | None = None,
+                  ) -> LCPResult:
     """Solve the box LCP ``w = W lam + b``, ``lo <= lam <= hi`` exactly (to rounding).
 
     Parameters
@@ -241,16 +466,25 @@ def solve_box_lcp(W: ArrayLike, b: ArrayLike, lo: ArrayLike, hi: ArrayLike,
     max_sweeps, sweep_tol : projected Gauss-Seidel budget before the exact finisher
     max_iter : finisher iterations (default 2 n + 10)
     tol : the scaled KKT residual below which the result is reported ``solved``
+    factors : FactorCache of this W, or None
+        Keeps the finisher's factorisations per set for the next LCP with the same W
+        (``factors.W`` is used; ``W`` may then be the same array).
+    active0 : (n,) int or None
+        The active set (-1 / 0 / +1) of a previous solution: the finisher starts from it
+        without projected Gauss-Seidel sweeps.
+    inverse_b : (n,) or None
+        W^{-1} b when the caller knows it (with ``factors`` holding W^{-1}); else computed
+        when needed.
 
     Returns
     -------
     LCPResult
     """
-    W = np.ascontiguousarray(W, dtype=float)
+    W = factors.W if factors is not None else np.ascontiguousarray(W, dtype=float)
     b = np.ascontiguousarray(b, dtype=float).reshape(-1)
     n = b.size
-    lo = np.ascontiguousarray(np.broadcast_to(np.asarray(lo, dtype=float), (n,)))
-    hi = np.ascontiguousarray(np.broadcast_to(np.asarray(hi, dtype=float), (n,)))
+    lo = _vector(lo, n)
+    hi = _vector(hi, n)
     if W.shape != (n, n):
         raise ValueError(f"W: expected shape ({n}, {n}) to match b, got {W.shape}")
     if np.any(lo > hi):
@@ -263,16 +497,24 @@ def solve_box_lcp(W: ArrayLike, b: ArrayLike, lo: ArrayLike, hi: ArrayLike,
     lam = np.minimum(np.maximum(lam, lo), hi)
     lam = np.where(np.isfinite(lam), lam, 0.0)
     max_iter = 2 * n + 10 if max_iter is None else max_iter
-    sweeps = _pgs(W, b, lo, hi, lam, max_sweeps, sweep_tol) if max_sweeps > 0 else 0
-    state = np.zeros(n, dtype=np.int64)
+    cache = factors if factors is not None else FactorCache(W)
+    trusted = active0 is not None
+    if trusted:
+        state = np.array(active0, dtype=np.int64).reshape(n)
+        state[(state == -1) & ~np.isfinite(lo)] = 0
+        state[(state == 1) & ~np.isfinite(hi)] = 0
+        sweeps = 0
+    else:
+        sweeps = _pgs(W, b, lo, hi, lam, max_sweeps, sweep_tol) if max_sweeps > 0 else 0
+        state = np.zeros(n, dtype=np.int64)
     start = lam.copy()
-    iters = _pdas(W, b, lo, hi, lam, state, max_iter)
+    iters, w = _finish(cache, b, lo, hi, lam, state, max_iter, trusted, inverse_b)
     method = "pdas"
-    w = W @ lam + b
-    res = _kkt_residual(W, b, lo, hi, lam, w) if iters > 0 else np.inf
+    res = float(_kkt_violation(w - b, b, lo, hi, lam, w)) if iters >= 0 else np.inf
     if not res <= tol:
         lam = start
-        if np.array_equal(W, W.T):
+        state[:] = 0
+        if cache.symmetric:
             more = _primal_active_set(W, b, lo, hi, lam, state, 4 * max_iter)
             method = "primal_active_set"
         else:
@@ -284,3 +526,35 @@ def solve_box_lcp(W: ArrayLike, b: ArrayLike, lo: ArrayLike, hi: ArrayLike,
     status = "solved" if res <= tol else "failed"
     return LCPResult(lam=lam, w=w, status=status, sweeps=int(sweeps), iterations=int(abs(iters)),
                      method=method, residual=float(res), active=state.astype(np.int8))
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every kernel of this module; returns the seconds.
+
+    The integrators call it before they start their wall clock, so that ``wall_s`` never
+    includes compilation; the first call in a process pays the time, later calls return 0.
+    """
+    global _WARM
+    if _WARM:
+        return 0.0
+    import time
+
+    start = time.perf_counter()
+    W = np.array([[2.0, 0.5], [0.5, 1.0]])
+    b = np.array([1.0, -3.0])
+    lo, hi = -np.ones(2), np.ones(2)
+    lam, state = np.zeros(2), np.zeros(2, dtype=np.int64)
+    _pgs(W, b, lo, hi, lam.copy(), 2, 1e-6)
+    _pdas(W, b, lo, hi, lam.copy(), state.copy(), 4)
+    _primal_active_set(W, b, lo, hi, lam.copy(), state.copy(), 4)
+    _set_update(np.diag(W).copy(), b, lo, hi, lam.copy(), state.copy())
+    _kkt_violation(b, b, lo, hi, lam, b)
+    _cached_round(W, _EMPTY, b, b, lo, hi, lam.copy(), state.copy(), np.diag(W).copy(),
+                  np.linalg.inv(W), False)
+    _cached_round(W, np.linalg.inv(W), b, b, lo, hi, lam.copy(), state.copy(),
+                  np.diag(W).copy(), np.zeros((0, 0)), True)
+    _WARM = True
+    return time.perf_counter() - start
+
+
+_WARM = False

@@ -47,13 +47,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from passivity_cert.friction import FrictionLaw
 from sim._threads import single_threaded
-from sim.closed_loop import Controller, ControllerStepFailure, PlantState, controller_step
-from sim.lcp import solve_box_lcp
+from sim.closed_loop import Controller, ControllerStepFailure, PlantState, implicit_stepper
+from sim.lcp import FactorCache, solve_box_lcp
 from sim.result import EventRecord, SimulationResult, empty_counters
 from sim.system import FrictionSystem
 
-__all__ = ["MechanicalStep", "StepFailure", "StepOperator", "integrate", "theta_step"]
+__all__ = ["MechanicalStep", "PreparedStep", "StepFailure", "StepOperator", "integrate",
+           "theta_step"]
 
 _TRANSITION = {(1, 0): "stick", (-1, 0): "stick", (0, 1): "slip+", (0, -1): "slip-",
                (-1, 1): "reverse+", (1, -1): "reverse-"}
@@ -61,6 +63,11 @@ _TRANSITION = {(1, 0): "stick", (-1, 0): "stick", (0, 1): "slip+", (0, -1): "sli
 
 _LINE_SEARCH = 30
 """Halvings of the Newton step on the pressure before the step is rejected."""
+
+_CONTRACTION = 0.25
+"""A Newton step with a kept (not freshly computed) Jacobian is taken when it reduces the
+max-norm of the pressure residual at least by this factor; otherwise the Jacobian is
+recomputed at the current iterate."""
 
 
 class StepFailure(RuntimeError):
@@ -77,6 +84,8 @@ class StepOperator:
     ``M (v1 - v0) = h(-K u_theta - D v_theta + f) + P`` with ``u1 = u0 + h (B v_theta + a)``:
     ``W = (M + theta h D + theta^2 h^2 K B)^{-1}`` and ``G = D + theta h K B``.
     ``coupling`` B defaults to the identity (the plant); the observer has B = I - lambda1 L1 C_m.
+    Each cached (h, theta) also keeps a ``sim.lcp.FactorCache`` of its W (with What = W^{-1}),
+    so that the friction LCPs of every step with that h reuse their free-set factorisations.
     """
 
     def __init__(self, mass: NDArray, stiffness: NDArray, damping: NDArray,
@@ -88,11 +97,11 @@ class StepOperator:
         self.coupling = coupling
         self.symmetric = bool(np.array_equal(self.damping, self.damping.T)
                               and np.array_equal(self.kb, self.kb.T))
-        self._cache: dict[tuple[float, float], tuple[NDArray, NDArray, NDArray]] = {}
+        self._cache: dict[tuple[float, float], tuple[NDArray, NDArray, NDArray, FactorCache]] = {}
         self._cache_size = cache_size
 
-    def matrices(self, h: float, theta: float) -> tuple[NDArray, NDArray, NDArray]:
-        """(W, G, W^{-1}) for step h."""
+    def entry(self, h: float, theta: float) -> tuple[NDArray, NDArray, NDArray, FactorCache]:
+        """(W, G, W^{-1}, factor cache of W) for step h."""
         key = (float(h), float(theta))
         hit = self._cache.get(key)
         if hit is not None:
@@ -104,8 +113,13 @@ class StepOperator:
         G = self.damping + theta * h * self.kb
         if len(self._cache) >= self._cache_size:
             self._cache.pop(next(iter(self._cache)))
-        self._cache[key] = (W, G, what)
-        return W, G, what
+        hit = (W, G, what, FactorCache(W, inverse=what))
+        self._cache[key] = hit
+        return hit
+
+    def matrices(self, h: float, theta: float) -> tuple[NDArray, NDArray, NDArray]:
+        """(W, G, W^{-1}) for step h."""
+        return self.entry(h, theta)[:3]
 
 
 @dataclass(frozen=True)
@@ -123,16 +137,83 @@ class MechanicalStep:
     kinetic: NDArray[np.float64]
     lcp_solves: int
     exact: bool = True
+    active: NDArray[np.int8] | None = None
+
+
+class PreparedStep:
+    """The part of one theta step that does not depend on the friction thresholds.
+
+    ``rhs = M v0 + h (f - K u0) - h G (1 - theta) v0 [- theta h^2 K a]`` and the free
+    velocity ``W rhs``; inside the joint plant-controller Newton only the thresholds (through
+    the pressure) change between evaluations, so this is computed once per step.  The
+    friction coefficients at the predicted slip are memoised per law.
+    """
+
+    def __init__(self, op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDArray,
+                 v0: NDArray, force: NDArray | None = None,
+                 drift: NDArray | None = None) -> None:
+        W, G, what, factors = op.entry(h, theta)
+        self.op, self.h, self.theta = op, h, theta
+        self.W, self.what, self.factors = W, what, factors
+        self.slip0, self.u0, self.v0 = slip0, u0, v0
+        self.c = (1.0 - theta) * v0
+        rhs = op.mass @ v0 - h * (op.stiffness @ u0)
+        if theta != 1.0:
+            rhs -= h * (G @ self.c)
+        if force is not None:
+            rhs += h * force
+        if drift is not None:
+            rhs -= theta * h * h * (op.stiffness @ drift)
+        self.rhs = rhs
+        self.free = W @ rhs
+        self.drift = drift
+        self.slip_guess = slip0 + h * np.abs(self.c + theta * v0)
+        self._coefficients: dict[int, tuple[FrictionLaw, NDArray, NDArray]] = {}
+
+    def guess_coefficients(self, law: FrictionLaw) -> tuple[NDArray, NDArray]:
+        """(mu_static, mu) at the predicted end-of-step slip."""
+        hit = self._coefficients.get(id(law))
+        if hit is None or hit[0] is not law:
+            mu_k = np.asarray(law.mu(self.slip_guess), dtype=float)
+            hit = (law, _static(law, self.slip_guess, mu_k), mu_k)
+            self._coefficients[id(law)] = hit
+        return hit[1], hit[2]
 
 
 Thresholds = Callable[[NDArray], tuple[NDArray, NDArray, NDArray]]
 """slip1 -> (static F_s, kinetic F, dF/d(delta)) per element at the end of the step."""
 
 
+def _static(law: FrictionLaw, slip: NDArray, mu_k: NDArray) -> NDArray:
+    """mu_static(slip), reusing mu(slip) for laws without a static jump."""
+    if type(law).mu_static is FrictionLaw.mu_static:
+        return mu_k
+    return np.asarray(law.mu_static(slip), dtype=float)
+
+
+def _thresholds(law: FrictionLaw, strength: NDArray) -> Thresholds:
+    """slip1 -> (F_s, F, dF/d delta) for a law and a strength A sigma'(p)."""
+
+    def thresholds(slip1: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        mu_k = np.asarray(law.mu(slip1), dtype=float)
+        return (_static(law, slip1, mu_k) * strength, mu_k * strength,
+                law.slope(slip1) * strength)
+
+    return thresholds
+
+
+def _amax(x: NDArray) -> float:
+    """max |x| (0 for an empty array)."""
+    return float(np.abs(x).max()) if x.size else 0.0
+
+
 def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDArray,
-               v0: NDArray, mode0: NDArray, force: NDArray, thresholds: Thresholds,
-               impulse_guess: NDArray | None = None, drift: NDArray | None = None,
-               max_sets: int = 50, exact_slip: bool = True) -> MechanicalStep:
+               v0: NDArray, mode0: NDArray, force: NDArray | None, law: FrictionLaw,
+               strength: NDArray, impulse_guess: NDArray | None = None,
+               drift: NDArray | None = None, max_sets: int = 50, exact_slip: bool = True,
+               *, prepared: PreparedStep | None = None, extra_rhs: NDArray | None = None,
+               extra_free: NDArray | None = None,
+               active_guess: NDArray | None = None) -> MechanicalStep:
     """One theta step with the friction solved exactly and mu at the end of the step.
 
     The box LCP (``sim.lcp``) with the thresholds at the predicted slip identifies the stuck
@@ -148,86 +229,99 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
     op : StepOperator
     h, theta : step and theta (1 = implicit Euler, 1/2 = Siconos/trapezoidal)
     slip0, u0, v0, mode0 : start of the step (mode 0 stuck, +-1 slipping)
-    force : (n,) applied force averaged over the step (f_theta, besides -K u - D v)
-    thresholds : slip1 -> (static F_s, kinetic F, dF/d delta) at the end of the step
+    force : (n,) applied force averaged over the step (f_theta, besides -K u - D v), or None
+    law, strength : the friction law and A sigma'(p) per element: the thresholds at the end
+        of the step are ``mu_static(delta1) strength`` (static) and ``mu(delta1) strength``
     impulse_guess : warm start for the impulse (e.g. previous step's P scaled to h)
     drift : (n,) the ``a`` of u1 = u0 + h (B v_theta + a) (observer injection), default 0
     exact_slip : solve F(delta1) exactly (active-set Newton); False takes the thresholds at
         the slip of the predictor LCP (one fixed-point pass on delta1, a continuous function
         of the pressure, which the joint plant-controller Newton needs)
+    prepared : the ``PreparedStep`` of (op, h, theta, slip0, u0, v0, force, drift), reused
+        across calls that differ only in the thresholds (then force and drift are ignored)
+    extra_rhs, extra_free : a force impulse added to the prepared ``rhs`` and its free
+        velocity ``W extra_rhs`` (the observer's output injection)
+    active_guess : the LCP active set of a previous solution (``MechanicalStep.active``)
 
     Raises
     ------
     StepFailure
         When the LCP or the active-set Newton method fails.
     """
-    W, G, what = op.matrices(h, theta)
-    c = (1.0 - theta) * v0
-    rhs = op.mass @ v0 + h * (force - op.stiffness @ u0) - h * (G @ c)
-    if drift is not None:
-        rhs -= theta * h * h * (op.stiffness @ drift)
-    free = W @ rhs
-    vtiny = 64 * np.finfo(float).eps * (np.max(np.abs(free), initial=0.0)
-                                        + np.max(np.abs(v0), initial=0.0))
+    prep = prepared if prepared is not None else PreparedStep(op, h, theta, slip0, u0, v0,
+                                                              force, drift)
+    drift = prep.drift
+    W, what, factors = prep.W, prep.what, prep.factors
+    c = prep.c
+    rhs, free = prep.rhs, prep.free
+    if extra_rhs is not None:
+        rhs = rhs + extra_rhs
+        free = free + extra_free
+    vtiny = 64 * np.finfo(float).eps * (_amax(free) + _amax(v0))
     stuck0 = mode0 == 0
-    slip_guess = slip0 + h * np.abs(c + theta * v0)
-    fs, fk, _ = thresholds(slip_guess)
-    bound = h * np.where(stuck0, fs, fk)
+    mu_s, mu_k = prep.guess_coefficients(law)
+    fs, fk = mu_s * strength, mu_k * strength
     kinetic_bound = h * fk
+    bound = np.where(stuck0, h * fs, kinetic_bound)
     lam = None if impulse_guess is None else np.asarray(impulse_guess, dtype=float)
+    active = active_guess
     solves = 0
     while True:
-        res = solve_box_lcp(W, free, -bound, bound, lam)
+        res = solve_box_lcp(W, free, -bound, bound, lam, factors=factors, active0=active,
+                            inverse_b=rhs)
         solves += 1
         if not res.solved:
             raise StepFailure(f"friction LCP not solved (residual {res.residual:.2e})")
-        lam = res.lam
-        broke = (res.active != 0) & (np.abs(res.w) > vtiny) & (bound > kinetic_bound)
+        lam, active = res.lam, res.active
+        broke = (active != 0) & (np.abs(res.w) > vtiny) & (bound > kinetic_bound)
         if not broke.any():
             break
         bound = np.where(broke, kinetic_bound, bound)
     v1 = res.w.copy()
-    stuck = (res.active == 0) | (np.abs(v1) <= vtiny)
+    stuck = (active == 0) | (np.abs(v1) <= vtiny)
     v1[stuck] = 0.0
     slip1 = slip0 + h * np.abs(c + theta * v1)
-    fs1, fk1, _ = thresholds(slip1)
+    mu_k1 = np.asarray(law.mu(slip1), dtype=float)
+    fs1, fk1 = _static(law, slip1, mu_k1) * strength, mu_k1 * strength
     scale = 1e-13 * (np.max(fs1, initial=0.0) + 1e-300)
     exact = True
-    if (np.max(np.abs(fs1 - fs), initial=0.0) > scale
-            or np.max(np.abs(fk1 - fk), initial=0.0) > scale):
+    if _amax(fs1 - fs) > scale or _amax(fk1 - fk) > scale:
         solved = None
         if exact_slip:
             try:
                 solved = _active_set_newton(what, rhs, h, theta, c, slip0, stuck0, v1, ~stuck,
-                                            thresholds, vtiny, max_sets)
+                                            _thresholds(law, strength), vtiny, max_sets)
             except _SetCycle:
                 solved = None
         if solved is not None:
             v1, lam, stuck, fs1 = solved
-            fk1 = thresholds(slip0 + h * np.abs(c + theta * v1))[1]
+            active = np.where(stuck, 0, -np.sign(v1)).astype(np.int8)
+            fk1 = law.mu(slip0 + h * np.abs(c + theta * v1)) * strength
         else:
             # Degenerate sliding along the threshold (non-monotone weakening at large h), or
             # asked for: the LCP with the thresholds frozen at the predicted end-of-step slip.
             exact = False
             frozen = h * np.where(stuck0, fs1, fk1)
-            res = solve_box_lcp(W, free, -frozen, frozen, lam)
+            res = solve_box_lcp(W, free, -frozen, frozen, lam, factors=factors,
+                                active0=active, inverse_b=rhs)
             solves += 1
             if not res.solved:
                 raise StepFailure("friction LCP not solved") from None
-            lam = res.lam
+            lam, active = res.lam, res.active
             v1 = res.w.copy()
-            stuck = (res.active == 0) | (np.abs(v1) <= vtiny)
+            stuck = (active == 0) | (np.abs(v1) <= vtiny)
             v1[stuck] = 0.0
     v_theta = c + theta * v1
     slip1 = slip0 + h * np.abs(v_theta)
     step_u = v_theta if op.coupling is None else op.coupling @ v_theta
     if drift is not None:
         step_u = step_u + drift
-    modes = np.where(stuck, 0, np.sign(v1)).astype(np.int8)
-    direction = np.where(stuck, np.where(lam > 0, -1.0, 1.0), np.sign(v1))
+    sign1 = np.sign(v1)
+    modes = np.where(stuck, 0, sign1).astype(np.int8)
+    direction = np.where(stuck, np.where(lam > 0, -1.0, 1.0), sign1)
     return MechanicalStep(slip=slip1, u=u0 + h * step_u, v=v1, v_theta=v_theta, impulse=lam,
                           modes=modes, direction=direction, static=fs1, kinetic=fk1,
-                          lcp_solves=solves, exact=exact)
+                          lcp_solves=solves, exact=exact, active=active)
 
 
 def _active_set_newton(what: NDArray, rhs: NDArray, h: float, theta: float, c: NDArray,
@@ -304,6 +398,7 @@ class _State:
     impulse: NDArray[np.float64]
     h_last: float
     h_next: float = 0.0
+    pressure_rate: NDArray[np.float64] | None = None
 
     def plant(self) -> PlantState:
         return PlantState(self.t, self.slip, self.u, self.v, self.direction, self.acceleration)
@@ -352,26 +447,31 @@ class _Integrator:
         self.max_newton = max_newton
         sigma = float(np.max(system.normal_stress, initial=1.0))
         self.p_scale = max(sigma, 1e-300)
+        self._jacobians: dict[tuple[float, float], NDArray] = {}
+        self._controller_step = None if controller is None else implicit_stepper(controller)
 
     # ----------------------------------------------------------------- one plant step
-    def plant_step(self, st: _State, h: float, pressure: NDArray | None) -> MechanicalStep:
-        sys_ = self.system
-        t0, theta = st.t, self.theta
-        if sys_.external_force is None:
-            force = np.zeros(sys_.n)
-        else:
-            force = (1.0 - theta) * sys_.external(t0) + theta * sys_.external(t0 + h)
-
-        area_stress = sys_.area * sys_.effective_stress(pressure)
-        law = sys_.friction
-
-        def thresholds(slip1: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-            return (law.mu_static(slip1) * area_stress, law.mu(slip1) * area_stress,
-                    law.slope(slip1) * area_stress)
-
+    def prepare(self, st: _State, h: float) -> tuple[PreparedStep, NDArray | None]:
+        """The plant's ``PreparedStep`` from ``st`` over h, and its LCP warm start."""
+        sys_, theta = self.system, self.theta
+        force = None
+        if sys_.external_force is not None:
+            force = (1.0 - theta) * sys_.external(st.t) + theta * sys_.external(st.t + h)
+        prep = PreparedStep(self.op, h, theta, st.slip, st.u, st.v, force)
         guess = st.impulse * (h / st.h_last) if st.h_last > 0 else None
-        out = theta_step(self.op, h, theta, st.slip, st.u, st.v, st.modes, force, thresholds,
-                         impulse_guess=guess, exact_slip=self.exact_slip)
+        return prep, guess
+
+    def plant_step(self, st: _State, h: float, pressure: NDArray | None,
+                   prepared: tuple[PreparedStep, NDArray | None] | None = None,
+                   active: NDArray | None = None) -> MechanicalStep:
+        """The plant's theta step under ``pressure`` (``prepared`` from ``prepare``)."""
+        sys_ = self.system
+        prep, guess = prepared if prepared is not None else self.prepare(st, h)
+        strength = sys_.area * sys_.effective_stress(pressure)
+        out = theta_step(self.op, h, self.theta, st.slip, st.u, st.v, st.modes, None,
+                         sys_.friction, strength, impulse_guess=guess,
+                         exact_slip=self.exact_slip, prepared=prep,
+                         active_guess=-st.modes if active is None else active)
         self.counters["rhs_evals"] += 1
         self.counters["lcp_solves"] += out.lcp_solves
         self.counters["frozen_thresholds"] += int(not out.exact)
@@ -379,59 +479,93 @@ class _Integrator:
 
     def _state_from(self, st: _State, h: float, mech: MechanicalStep, z1: NDArray,
                     p1: NDArray | None) -> _State:
+        rate = None if p1 is None else (p1 - st.pressure) / h
         return _State(t=st.t + h, slip=mech.slip, u=mech.u, v=mech.v, modes=mech.modes,
                       direction=mech.direction, acceleration=(mech.v - st.v) / h, z=z1,
-                      pressure=p1, impulse=mech.impulse, h_last=h)
+                      pressure=p1, impulse=mech.impulse, h_last=h, pressure_rate=rate)
 
     # ------------------------------------------------------------ one joint step
     def joint_step(self, st: _State, h: float) -> tuple[_State, _Increment]:
+        """The plant and controller stepped jointly over h (Newton on the end pressure)."""
         ctrl = self.controller
+        prepared = self.prepare(st, h)
         if ctrl is None:
-            mech = self.plant_step(st, h, None)
+            mech = self.plant_step(st, h, None, prepared)
             new = self._state_from(st, h, mech, st.z, None)
             return new, self._increment(st, new, mech, h, None)
         plant0 = st.plant()
+        last: list[NDArray | None] = [None]
 
         def evaluate(p: NDArray) -> tuple[NDArray, MechanicalStep, NDArray]:
-            mech = self.plant_step(st, h, p)
+            mech = self.plant_step(st, h, p, prepared, last[0])
+            last[0] = mech.active
             plant1 = PlantState(st.t + h, mech.slip, mech.u, mech.v, mech.direction,
                                 (mech.v - st.v) / h)
             try:
-                z1, p_cmd = controller_step(ctrl, st.t, h, self.theta, st.z, plant0, plant1, p)
+                z1, p_cmd = self._controller_step(st.t, h, self.theta, st.z, plant0, plant1, p)
             except ControllerStepFailure as exc:
                 raise StepFailure(str(exc)) from None
             return np.asarray(p_cmd, dtype=float) - p, mech, np.asarray(z1, dtype=float)
 
         p = np.array(st.pressure, dtype=float)
+        if st.pressure_rate is not None:
+            # predictor: the pressure continues at the rate of the previous step
+            p += h * st.pressure_rate
         R, mech, z1 = evaluate(p)
         tol = self.newton_tol * self.p_scale
+        key = (float(h), self.theta)
+        jac = self._jacobians.get(key)
+        fresh = False
         for _ in range(self.max_newton):
-            size = np.max(np.abs(R), initial=0.0)
-            if size <= tol + 1e-14 * np.max(np.abs(p), initial=0.0):
+            size = _amax(R)
+            if size <= tol + 1e-14 * _amax(p):
                 break
+            if jac is None:
+                jac, fresh = self._fd_jacobian(evaluate, p, R, key), True
             try:
-                dp = -np.linalg.solve(self._fd_jacobian(evaluate, p, R), R)
+                dp = -np.linalg.solve(jac, R)
             except np.linalg.LinAlgError:
+                if not fresh:
+                    jac = None
+                    continue
                 raise StepFailure("joint plant-controller step: singular pressure Jacobian"
                                   ) from None
             self.counters["newton_iterations"] += 1
+            if not fresh:
+                # a Jacobian kept from an earlier iterate or step (same h): take its step
+                # only if it contracts the residual, else recompute it here
+                try:
+                    R_new, mech_new, z_new = evaluate(p + dp)
+                except StepFailure:
+                    R_new = None
+                if R_new is not None and _amax(R_new) <= _CONTRACTION * size:
+                    # Broyden's rank-one secant update keeps the kept Jacobian on this piece
+                    jac = jac + np.outer(R_new - R - jac @ dp, dp) / float(dp @ dp)
+                    self._jacobians[key] = jac
+                    p, R, mech, z1 = p + dp, R_new, mech_new, z_new
+                    continue
+                jac = None
+                continue
             step = 1.0
             for _ in range(_LINE_SEARCH):
                 R_new, mech_new, z_new = evaluate(p + step * dp)
-                if np.max(np.abs(R_new)) < (1.0 - 1e-4 * step) * size:
+                if _amax(R_new) < (1.0 - 1e-4 * step) * size:
                     break
                 step *= 0.5
             else:
                 raise StepFailure(f"joint plant-controller step: no decrease of the pressure "
                                   f"residual along the Newton direction ({size:.3e} Pa)")
             p, R, mech, z1 = p + step * dp, R_new, mech_new, z_new
+            fresh = False
         else:
             raise StepFailure(f"joint plant-controller step: Newton on the pressure did not "
-                              f"converge (residual {np.max(np.abs(R)):.3e} Pa)")
+                              f"converge (residual {_amax(R):.3e} Pa)")
         new = self._state_from(st, h, mech, z1, p)
         return new, self._increment(st, new, mech, h, p)
 
-    def _fd_jacobian(self, evaluate: Callable, p: NDArray, R: NDArray) -> NDArray:
+    def _fd_jacobian(self, evaluate: Callable, p: NDArray, R: NDArray,
+                     key: tuple[float, float]) -> NDArray:
+        """One-sided finite-difference Jacobian of the residual at p, kept for this h."""
         q = p.size
         jac = np.empty((q, q))
         for j in range(q):
@@ -440,6 +574,9 @@ class _Integrator:
             pj[j] += dp
             jac[:, j] = (evaluate(pj)[0] - R) / dp
         self.counters["jac_evals"] += 1
+        if len(self._jacobians) >= 8:
+            self._jacobians.pop(next(iter(self._jacobians)))
+        self._jacobians[key] = jac
         return jac
 
     def _increment(self, st: _State, new: _State, mech: MechanicalStep, h: float,

@@ -122,7 +122,10 @@ def test_regulation_law_stops_the_motion():
     assert res.status == "success"
     assert np.all(res.velocity[-1] == 0.0) and np.all(res.modes[-1] == 0)
     x1 = res.slip[-1] - delta0
-    np.testing.assert_allclose(res.pressure[-1], ctrl.gains.regulation(x1, np.zeros(2)))
+    # the applied pressure is the law's to the joint-step Newton tolerance (newton_tol 1e-7
+    # times max sigma')
+    np.testing.assert_allclose(res.pressure[-1], ctrl.gains.regulation(x1, np.zeros(2)),
+                               rtol=0, atol=1e-7 * max(params.normal_stress))
 
 
 def test_tracking_law_releases_the_fault_slowly():
