@@ -130,7 +130,7 @@ class FrictionLaw(ABC):
             if not value > 0:
                 verdict = "<= 0" if value <= 0 else "not proved > 0"
                 raise FrictionLawError(
-                    self.positivity_key(prm), f"mu = {self.formula} must stay > 0 for "
+                    self.weakest_key(prm), f"mu = {self.formula} must stay > 0 for "
                     f"delta >= delta_0: {what} {where} is {nearest(value):.6g}, {verdict} "
                     f"(interval arithmetic; binary64 gives "
                     f"{float(np.broadcast_to(self.mu(np.full(size, slip)), (size,))[i]):.6g} at "
@@ -139,7 +139,7 @@ class FrictionLaw(ABC):
         if not kappa <= CANCELLATION_LIMIT:
             bits = max(0, int(53 - math.log2(max(lower(kappa), 1.0))))
             raise FrictionLawError(
-                self.positivity_key(prm), f"mu = {self.formula} cancels {where}: its terms "
+                self.weakest_key(prm), f"mu = {self.formula} cancels {where}: its terms "
                 f"are {nearest(kappa):.3g} times mu itself, so binary64 evaluation (simulator, "
                 f"witnesses) keeps about {bits} of 53 bits (limit {CANCELLATION_LIMIT:.3g})")
 
@@ -217,8 +217,9 @@ class FrictionLaw(ABC):
 
     @classmethod
     @abstractmethod
-    def positivity_key(cls, prm: Parameters) -> str:
-        """The key to name when mu is not positive (for messages)."""
+    def weakest_key(cls, prm: Parameters) -> str:
+        """The key of the parameter that sets the smallest coefficient on [delta_0, inf)
+        (named when the coefficient is not positive or its closed form cancels)."""
 
 
 @dataclass(frozen=True)
@@ -266,7 +267,7 @@ class Coulomb(FrictionLaw):
         return None
 
     @classmethod
-    def positivity_key(cls, prm: Parameters) -> str:
+    def weakest_key(cls, prm: Parameters) -> str:
         return "mu"
 
 
@@ -331,8 +332,8 @@ class StaticKinetic(FrictionLaw):
         return None if prm["mu_k"] <= prm["mu_s"] else "mu_k"
 
     @classmethod
-    def positivity_key(cls, prm: Parameters) -> str:
-        return "mu_k" if not prm["mu_k"] > 0 else "mu_s"
+    def weakest_key(cls, prm: Parameters) -> str:
+        return "mu_k" if prm["mu_k"] <= prm["mu_s"] else "mu_s"
 
 
 @dataclass(frozen=True)
@@ -398,8 +399,8 @@ class SlipWeakening(FrictionLaw):
         return None if prm["dmu"] <= 0 else "dmu"
 
     @classmethod
-    def positivity_key(cls, prm: Parameters) -> str:
-        return "mu_res" if not prm["mu_res"] > 0 else "dmu"
+    def weakest_key(cls, prm: Parameters) -> str:
+        return "mu_res" if prm["dmu"] <= 0 else "dmu"
 
 
 @dataclass(frozen=True)
@@ -471,8 +472,8 @@ class LinearSlipWeakening(FrictionLaw):
         return None if prm["mu_d"] <= prm["mu_s"] else "mu_d"
 
     @classmethod
-    def positivity_key(cls, prm: Parameters) -> str:
-        return "mu_d" if not prm["mu_d"] > 0 else "mu_s"
+    def weakest_key(cls, prm: Parameters) -> str:
+        return "mu_d" if prm["mu_d"] <= prm["mu_s"] else "mu_s"
 
 
 LAWS: dict[str, type[FrictionLaw]] = {

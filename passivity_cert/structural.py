@@ -39,34 +39,72 @@ __all__ = [
     "left_inverse",
 ]
 
-# Largest accepted max|A - A^T| / max|A|: the proofs need exact symmetry; this admits only
-# the rounding of a matrix written to text and read back.
+# Largest accepted |a_ij - a_ji| / sqrt(|a_ii a_jj|) over the pairs: the proofs need exact
+# symmetry; this admits only the rounding of a matrix written to text and read back.
 SYMMETRY_TOLERANCE = 1e-12
 # Largest accepted bound on max|C_t C_p - I| (C_t as computed in floating point).
 LEFT_INVERSE_TOLERANCE = 1e-10
+# Pairs whose floating-point ratio is this close to the tolerance (relative), or whose
+# difference is this small (absolute, where binary64 loses relative accuracy), are decided in
+# exact rationals.
+_EXACT_BAND = 2.0**-40
+_TINY = 2.0**-1000
 
 
-def _asymmetry(a: NDArray[np.float64]) -> tuple[float, tuple[int, int]]:
+def _pair_scale(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """sqrt(|a_ii|) sqrt(|a_jj|) per pair; the pair's own max(|a_ij|, |a_ji|) where it is 0."""
+    root = np.sqrt(np.abs(np.diag(a)))
+    scale = root[:, None] * root[None, :]
+    return np.where(scale > 0, scale, np.maximum(np.abs(a), np.abs(a.T)))
+
+
+def _exceeds_exactly(a: NDArray[np.float64], i: int, j: int) -> bool:
+    """|a_ij - a_ji| > tol * scale_ij in exact rationals (tol and a as their binary values)."""
+    diff = Fraction(float(a[i, j])) - Fraction(float(a[j, i]))
+    tol = Fraction(SYMMETRY_TOLERANCE)
+    square = abs(Fraction(float(a[i, i])) * Fraction(float(a[j, j])))
+    if square == 0:
+        return abs(diff) > tol * max(abs(Fraction(float(a[i, j]))), abs(Fraction(float(a[j, i]))))
+    return diff * diff > tol * tol * square
+
+
+def _asymmetry(a: NDArray[np.float64]) -> tuple[float, tuple[int, int], bool]:
+    """Largest per-pair relative asymmetry, its pair, and whether some pair exceeds the
+    tolerance (decided exactly near the tolerance and for tiny differences)."""
     diff = np.abs(a - a.T)
-    i, j = np.unravel_index(int(np.argmax(diff)), diff.shape)
-    scale = float(np.max(np.abs(a)))
-    return (float(diff[i, j]) / scale if scale > 0 else 0.0), (int(i), int(j))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where(diff > 0, diff / _pair_scale(a), 0.0)
+    i, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    undecided = (diff > 0) & ((np.abs(ratio - SYMMETRY_TOLERANCE)
+                               <= _EXACT_BAND * SYMMETRY_TOLERANCE) | (diff < _TINY))
+    clear = bool(np.any((ratio > SYMMETRY_TOLERANCE) & ~undecided))
+    exceeds = clear or any(_exceeds_exactly(a, int(p), int(q)) for p, q in np.argwhere(undecided))
+    return float(ratio[i, j]), (int(i), int(j)), exceeds
 
 
 def check_symmetric(check_id: str, a: NDArray[np.float64], label: str) -> Check:
-    """Symmetry part of A2/A3: max|A - A^T| <= SYMMETRY_TOLERANCE max|A|."""
-    rel, (i, j) = _asymmetry(a)
-    ok = rel <= SYMMETRY_TOLERANCE
+    """Symmetry part of A2/A3: |a_ij - a_ji| <= SYMMETRY_TOLERANCE sqrt(|a_ii a_jj|) per pair.
+
+    Per pair, so that a large relative asymmetry of small entries is not hidden by a large
+    entry elsewhere (M = [[1e12, 0], [0.999, 1]] fails); the scale sqrt(|a_ii a_jj|) bounds
+    |a_ij| for a positive definite matrix and is invariant under the diagonal scalings D A D
+    (a change of units per element).  Where a diagonal entry is 0 the pair is compared with its
+    own size.
+    """
+    rel, (i, j), exceeds = _asymmetry(a)
+    ok = not exceeds
     return Check(
         id=check_id, status=Status.PASS if ok else Status.FAIL,
         margin=Margin(SYMMETRY_TOLERANCE - rel, 1.0 - rel / SYMMETRY_TOLERANCE,
                       "relative asymmetry"),
-        method=f"entrywise comparison of {label} and its transpose "
-               f"(tolerance {SYMMETRY_TOLERANCE:g} relative)",
+        method=f"per pair |{label}_ij - {label}_ji| <= {SYMMETRY_TOLERANCE:g} "
+               f"sqrt(|{label}_ii {label}_jj|) (the pair's own size where a diagonal entry "
+               f"is 0), exact rationals within 2^-40 of the tolerance",
         detail=(f"{label} is exactly symmetric" if rel == 0 else
-                f"max|{label} - {label}^T| / max|{label}| = {rel:.3g} at [{i}, {j}]"),
+                f"max over pairs |{label}_ij - {label}_ji| / sqrt(|{label}_ii {label}_jj|) = "
+                f"{rel:.3g} at [{i}, {j}]"),
         witness=None if ok else {"entry": [i, j], "value": float(a[i, j]),
-                                 "transposed": float(a[j, i])},
+                                 "transposed": float(a[j, i]), "relative_asymmetry": rel},
         values={"relative_asymmetry": rel},
     )
 

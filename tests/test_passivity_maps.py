@@ -8,6 +8,7 @@ the paper's proofs use implicitly; hypothesis finds counterexamples otherwise.
 import dataclasses
 from pathlib import Path
 
+import flint
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, Phase, assume, find, given, settings
@@ -275,3 +276,70 @@ def test_negative_relation_entry_is_never_passed_and_has_a_full_state_witness():
     w = check.witness
     assert w["violated"] and w["e2_y2"] < 0
     assert float(lemma1_map(p, np.array(w["x1"]), np.array(w["x3"]))) == w["e2_y2"]
+
+
+# --- the rigorous infimum of psi_i: at the exact Lemma-1 threshold, and at tiny slips -----
+
+def one_block(friction, lambda_delta, storage_weight, normal_stress=1e6):
+    return parameters_from_dict({
+        "plant": {"mass": [[1e3]], "stiffness": [[1e6]], "viscosity": [[1e5]]},
+        "friction": {**friction, "normal_stress": normal_stress},
+        "actuation": {"relation_matrix": [[1.0]], "diffusion": [[1e-6]]},
+        "control": {"lambda_delta": lambda_delta, "lambda_v": 1.0, "lambda_xi": 1.0,
+                    "storage_weight": storage_weight},
+        "reference": {"d_max": 0.5, "t_op": 1e6},
+        "observer": {"output": [[1.0]], "epsilon": 0.1}})
+
+
+def exact_threshold(mu_res, dmu, d_c, sigma, w):
+    """sup over x1 > 0 of (w + chord(x1)) / mu(x1) for mu = mu_res - dmu e^{-x1/d_c}, at 300
+    bits by golden-section search on a bracket from a grid (an oracle written here)."""
+    saved = flint.ctx.prec
+    flint.ctx.prec = 300
+    try:
+        def g(x):
+            x = flint.arb(x)
+            e = (-x / d_c).exp()
+            chord = -flint.arb(dmu) * (1 - e) * sigma / x
+            return (w + chord) / (mu_res - flint.arb(dmu) * e)
+        grid = [d_c * 10.0**k for k in np.linspace(-6, 3, 2000)]
+        k = max(range(len(grid)), key=lambda j: float(g(grid[j]).mid()))
+        a, b = flint.arb(grid[max(k - 1, 0)]), flint.arb(grid[min(k + 1, len(grid) - 1)])
+        ratio = (flint.arb(5).sqrt() - 1) / 2
+        for _ in range(400):
+            c, d = b - ratio * (b - a), a + ratio * (b - a)
+            if g(c.mid()).mid() > g(d.mid()).mid():
+                b = d
+            else:
+                a = c
+        at_zero = (w - flint.arb(dmu) * sigma / d_c) / (mu_res - flint.arb(dmu))   # x1 -> 0+
+        return g(((a + b) / 2).mid()).max(at_zero).max(w / flint.arb(mu_res))
+    finally:
+        flint.ctx.prec = saved
+
+
+@pytest.mark.parametrize(("sigma", "interior"), [(1e6, True), (4.275e7, False)])
+def test_lemma1_decided_at_1e_12_of_the_exact_threshold(sigma, interior):
+    """The paper's law: lambda_delta* (1 -+ 1e-12) fail / pass, with the worst slip interior
+    (sigma' = 1 MPa) or at x1 -> 0+ (sigma' = 42.75 MPa, the deepest paper element)."""
+    law = {"law": "slip_weakening", "mu_res": 0.5, "dmu": -0.1, "d_c": 0.1}
+    star = exact_threshold(0.5, -0.1, 0.1, sigma, 1e7)
+    below = check_lemma1_passivity_map(one_block(law, float(star * (1 - 1e-12)), 1e7, sigma))
+    above = check_lemma1_passivity_map(one_block(law, float(star * (1 + 1e-12)), 1e7, sigma))
+    assert above.passed and above.values["psi_min_enclosure"][0] >= 0
+    assert below.status is Status.FAIL and below.witness["violated"]
+    assert (0.1 < below.witness["x1"] < 1.0) is interior and below.witness["x3"] > 0
+
+
+def test_violation_only_at_slips_below_1e_12_m_is_found_and_proved():
+    """psi(0+) = -1e-6 Pa/m and psi' = 1e5 Pa/m per unit x1/d_c: psi < 0 only for
+    x1 < 1e-12 m, below any slip grid; the enclosure of the infimum sees it."""
+    law = {"law": "slip_weakening", "mu_res": 0.5, "dmu": -0.1, "d_c": 0.1}
+    # psi(0+) = 0.6 lambda_delta - w - |dmu| sigma' / d_c = 2.4e6 - w - 1e6
+    check = check_lemma1_passivity_map(one_block(law, 4e6, 1.4e6 + 1e-6))
+    assert check.status is Status.FAIL
+    assert check.values["psi_min_enclosure"][1] < 0
+    w = check.witness
+    assert w["violated"] and 0 < w["x1"] < 1e-12 and w["e2_y2_enclosure"][1] < 0
+    ok = check_lemma1_passivity_map(one_block(law, 4e6, 1.4e6 - 1e-6))
+    assert ok.passed

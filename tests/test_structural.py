@@ -2,6 +2,7 @@
 
 import dataclasses
 import sys
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -107,9 +108,56 @@ def test_asymmetric_mass_fails_symmetry_with_entry():
 def test_symmetry_tolerance(scale):
     a = np.array([[3.0, 1.0], [1.0 + scale, 2.0]])
     check = check_symmetric("A3_stiffness_symmetric", a, "K^or")
-    expected = scale / 3.0 <= 1e-12
+    expected = bool(scale / np.sqrt(6.0) <= 1e-12)    # per pair: relative to sqrt(a_00 a_11)
     assert check.passed is expected
-    assert check.values["relative_asymmetry"] == pytest.approx(scale / 3.0, rel=1e-3)
+    assert check.values["relative_asymmetry"] == pytest.approx(scale / np.sqrt(6.0), rel=1e-3)
+
+
+def test_small_entries_cannot_hide_behind_a_large_one():
+    """The issue's M: the asymmetry 0.999 is 1e-12 of max|M| but 1e-6 of sqrt(M_00 M_11)."""
+    p = dataclasses.replace(VALID, mass=np.array([[1e12, 0.0], [0.999, 1.0]]))
+    check = check_mass_spd(p)
+    assert check.status is Status.FAIL and check.witness["entry"] in ([0, 1], [1, 0])
+    assert check.values["relative_asymmetry"] == pytest.approx(0.999e-6)
+
+
+def exact_symmetric_within_tolerance(a):
+    """Oracle: every pair |a_ij - a_ji| <= 1e-12 sqrt(|a_ii a_jj|), squared, in rationals."""
+    tol = Fraction(1e-12)
+    n = a.shape[0]
+    for i in range(n):
+        for j in range(n):
+            d = Fraction(float(a[i, j])) - Fraction(float(a[j, i]))
+            sq = abs(Fraction(float(a[i, i])) * Fraction(float(a[j, j])))
+            own = max(abs(Fraction(float(a[i, j]))), abs(Fraction(float(a[j, i]))))
+            if (d * d > tol * tol * sq) if sq else (abs(d) > tol * own):
+                return False
+    return True
+
+
+@pytest.mark.parametrize(("diag", "ulps"), [((1.0, 1.0), 0), ((1.0, 1.0), 1), ((2.0, 3.0), -1),
+                                            ((2.0, 3.0), 0), ((2.0, 3.0), 1), ((0.0, 5.0), 0)])
+def test_symmetry_at_the_tolerance_is_decided_exactly(diag, ulps):
+    """|a_01 - a_10| = fl(1e-12 sqrt(a_00 a_11)) +- ulps: the verdict is the exact one."""
+    gap = 1e-12 * np.sqrt(diag[0] * diag[1]) if diag[0] else 1e-12
+    for _ in range(abs(ulps)):
+        gap = float(np.nextafter(gap, np.inf if ulps > 0 else -np.inf))
+    a = np.array([[diag[0], 0.0 if diag[0] else 1.0], [gap if diag[0] else 1.0 + gap, diag[1]]])
+    check = check_symmetric("A3_diffusion_symmetric", a, "C_h")
+    assert check.passed is exact_symmetric_within_tolerance(a)
+
+
+@SETTINGS
+@given(data=st.data(), n=st.integers(2, 4), exponent=st.floats(-14.0, -10.0),
+       spread=st.floats(0.0, 12.0))
+def test_symmetry_verdict_matches_exact_oracle(data, n, exponent, spread):
+    diag = 10.0 ** np.array(data.draw(st.lists(st.floats(-spread, spread), min_size=n,
+                                               max_size=n)))
+    a = data.draw(pst.spd_matrices(n, max_condition=10.0)) * np.sqrt(np.outer(diag, diag))
+    i, j = data.draw(st.sampled_from([(p, q) for p in range(n) for q in range(n) if p != q]))
+    a[i, j] += 10.0**exponent * np.sqrt(diag[i] * diag[j]) * data.draw(st.floats(0.5, 2.0))
+    check = check_symmetric("A2_mass_spd", a, "M")
+    assert check.passed is exact_symmetric_within_tolerance(a)
 
 
 def test_nonsymmetric_stiffness_pd_uses_symmetric_part():
