@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import lsq_linear
 
-from sim.lcp import solve_box_lcp
+import sim.lcp
+from sim.lcp import _kkt_residual, solve_box_lcp
 
 
 def enumerate_box_lcp(W, b, lo, hi):
@@ -107,3 +108,52 @@ def test_bad_input_names_the_field():
         solve_box_lcp(np.eye(2), np.zeros(2), [1.0, 0.0], [0.0, 0.0])
     with pytest.raises(ValueError, match="W:"):
         solve_box_lcp(np.eye(3), np.zeros(2), -1.0, 1.0)
+
+
+# --- the safety net: the KKT residual that decides "solved" ------------------------------
+
+def free_set_problem():
+    """Three impulses with an interior solution on entries 0 and 2 (their w = 0 exactly in
+    exact arithmetic) and entry 1 at its upper bound."""
+    W = np.array([[2.0, 0.5, 0.0], [0.5, 1.0, 0.25], [0.0, 0.25, 1.5]])
+    b = np.array([0.3, -4.0, -0.2])
+    lo, hi = -np.ones(3), np.ones(3)
+    return W, b, lo, hi
+
+
+@pytest.mark.parametrize("delta", [1e-3, 1e-6, -1e-4])
+def test_residual_rejects_a_solution_perturbed_on_the_free_set(delta):
+    """Moving a free impulse by delta (inside its box) leaves w_0 = W_00 delta != 0 on the
+    free set: the residual must report exactly that, scaled, and far above the tolerance."""
+    W, b, lo, hi = free_set_problem()
+    res = solve_box_lcp(W, b, lo, hi)
+    assert res.solved and list(res.active) == [0, 1, 0]
+    bad = res.lam.copy()
+    bad[0] += delta
+    assert lo[0] < bad[0] < hi[0]
+    w = W @ bad + b
+    scale = max(np.max(np.abs(b)), np.max(np.abs(W @ bad)))
+    residual = _kkt_residual(W, b, lo, hi, bad, w)
+    assert residual == pytest.approx(abs(W[0, 0] * delta) / scale, rel=1e-6)
+    assert residual > 100 * 1e-9                       # the default tolerance is 1e-9
+
+
+def test_a_finisher_returning_a_wrong_free_value_is_reported_failed(monkeypatch):
+    """If both finishers returned the perturbed answer, solve_box_lcp must say "failed"."""
+    W, b, lo, hi = free_set_problem()
+    good = solve_box_lcp(W, b, lo, hi).lam
+    bad = good + np.array([1e-3, 0.0, 0.0])
+
+    def wrong_finish(cache, b_, lo_, hi_, lam, state, *args):
+        lam[:] = bad
+        state[:] = [0, 1, 0]
+        return 1, W @ lam + b_
+
+    def wrong_primal(W_, b_, lo_, hi_, lam, state, max_iter):
+        lam[:] = bad
+        return 1
+
+    monkeypatch.setattr(sim.lcp, "_finish", wrong_finish)
+    monkeypatch.setattr(sim.lcp, "_primal_active_set", wrong_primal)
+    res = solve_box_lcp(W, b, lo, hi, max_sweeps=0)
+    assert res.status == "failed" and res.residual > 1e-6

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from passivity_cert.results import Status
 from passivity_cert.rigorous import (
+    floating_cholesky_succeeds,
     lyapunov_matrix,
     rump_constant,
     verify_lyapunov_decay,
@@ -230,3 +231,17 @@ def test_lyapunov_decay_closed_form():
     res = verify_lyapunov_decay(A, np.eye(2), 1.01)
     assert not res.S_test.passed and res.S_test.witness["disproved"]
     np.testing.assert_allclose(np.abs(res.S_test.witness["eigenvector"]), [1.0, 0.0])
+
+
+@pytest.mark.parametrize("B", [
+    [[0.0]],
+    [[1.0, 1.0], [1.0, 1.0]],                               # r_11^2 = 1 - 1 = 0 exactly
+    [[4.0, 2.0, 2.0], [2.0, 5.0, 1.0], [2.0, 1.0, 1.0]],    # R = [[2, 1, 1], [0, 2, 0], [0, 0, 0]]
+])
+def test_an_exactly_zero_last_pivot_is_not_a_successful_factorisation(B):
+    """Rump's hypothesis is a Cholesky that runs to completion with positive pivots; an exactly
+    zero last pivot (no division follows it, so nothing overflows) must still be a failure."""
+    B = np.array(B)
+    assert not exact_positive_definite(B)
+    assert floating_cholesky_succeeds(B) is False
+    assert floating_cholesky_succeeds(B + 1e-3 * np.eye(len(B))) is True
