@@ -182,13 +182,17 @@ def _override(options: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str
 
 
 def common_fields(res: Any) -> dict[str, Any]:
-    """The fields every summary has, from one simulation result."""
-    speed = np.abs(res.velocity)
-    k = int(np.unravel_index(np.argmax(speed), speed.shape)[0]) if speed.size else 0
+    """The fields every summary has, from one simulation result.
+
+    ``max_slip_rate`` is the result's ``peak`` (the event-driven integrator's exact maximum on
+    its dense output, time-stepping's step values), not the largest saved row.
+    """
+    peak = res.peak
     return {
         "n_events": len(res.events),
-        "max_slip_rate": float(speed.max()) if speed.size else 0.0,
-        "max_slip_rate_time_s": float(res.t[k]) if speed.size else None,
+        "max_slip_rate": float(peak.value) if peak is not None else 0.0,
+        "max_slip_rate_time_s": float(peak.time) if peak is not None else None,
+        "max_slip_rate_element": int(peak.element) if peak is not None else None,
         "final_mean_slip": float(np.mean(res.slip[-1] - res.slip[0])),
         "status": res.status,
         "message": res.message,
@@ -257,6 +261,7 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
         "cache_key": key,
         "cached": hit is not None,
         "wall_s": float(sum(r.wall_s for r in results.values())),
+        "compile_s": float(sum(r.compile_s for r in results.values())),
         "runner_wall_s": elapsed,
         "out_dir": str(out_dir),
         **common_fields(main),
@@ -282,7 +287,8 @@ def human_summary(summary: Mapping[str, Any]) -> str:
     lines = [
         f"{summary['experiment']} on {summary['parameters']['name']}"
         f"{' (quick)' if summary['quick'] else ''}: {summary['status']}"
-        f"{' [cached]' if summary['cached'] else ''}, simulated wall {summary['wall_s']:.2f} s",
+        f"{' [cached]' if summary['cached'] else ''}, simulated wall {summary['wall_s']:.2f} s"
+        f" (+ {summary.get('compile_s', 0.0):.2f} s compiling)",
         f"  t_end {summary['t_end_s']:.4g} s, events {summary['n_events']}, max slip rate "
         f"{summary['max_slip_rate']:.3e} m/s at t = {summary['max_slip_rate_time_s']:.4g} s, "
         f"final mean slip {summary['final_mean_slip']:.4g} m",

@@ -51,6 +51,7 @@ from scipy.optimize import brentq
 
 from sim._threads import single_threaded
 from sim.jacobian import mode_jacobian
+from sim.lcp import warm_up
 from sim.modes import (
     STUCK,
     ModeDynamics,
@@ -59,7 +60,7 @@ from sim.modes import (
     switch_selection,
     transition_name,
 )
-from sim.result import EventRecord, SimulationResult, empty_counters
+from sim.result import EventRecord, PeakRate, SimulationResult, empty_counters, peak_of_rows
 from sim.system import FrictionSystem
 
 if TYPE_CHECKING:
@@ -146,6 +147,7 @@ class _Recorder:
     t_eval: NDArray | None = None
     work: NDArray = field(default_factory=lambda: np.zeros(4))
     cumulative: list[NDArray] = field(default_factory=list)
+    peak: PeakRate | None = None
 
     def add(self, t: float, y: NDArray, modes: NDArray, dyn: ModeDynamics,
             forced: bool = False) -> None:
@@ -175,8 +177,33 @@ class _Recorder:
             self.work = start
         if dense is not None:
             self.work = self.work + self._power_integral(dyn, dense, t_a, t_b)
+            self._track_peak(dyn, dense, t_a, t_b)
         if save_end:
             self.add(t_b, y_b, modes, dyn)
+
+    def _track_peak(self, dyn: ModeDynamics, dense: _FullDense, t_a: float, t_b: float) -> None:
+        """Update the run's peak |v_i| with its exact maximum over [t_a, t_b] on the dense output.
+
+        The slipping velocities are cubic in x = (t - t_old) / h (Radau's interpolant): the
+        maximum of |v_i| is at an end of the interval or where dv_i/dt = 0 inside it.
+        """
+        S = dyn.slipping
+        if S.size == 0 or t_b <= t_a:
+            return
+        raw = dense.raw
+        rows = dyn.ns + np.arange(dyn.ns)
+        h, t_old = raw.h, raw.t_old  # type: ignore[attr-defined]
+        x_a, x_b = (t_a - t_old) / h, (t_b - t_old) / h
+        critical, _ = _cubic_minima(raw, rows, np.ones(rows.size))
+        critical[(critical < x_a) | (critical > x_b)] = np.nan
+        x = np.concatenate([np.full((rows.size, 1), x_a), np.full((rows.size, 1), x_b),
+                            np.nan_to_num(critical, nan=x_a)], axis=1)
+        c0 = raw.y_old[rows][:, None]  # type: ignore[attr-defined]
+        c1, c2, c3 = (q[:, None] for q in raw.Q[rows].T)  # type: ignore[attr-defined]
+        v = np.abs(c0 + x * (c1 + x * (c2 + x * c3)))
+        i, j = divmod(int(np.argmax(v)), v.shape[1])
+        if self.peak is None or v[i, j] > self.peak.value:
+            self.peak = PeakRate(float(v[i, j]), float(t_old + x[i, j] * h), int(S[i]))
 
     def _power_integral(self, dyn: ModeDynamics, dense: object, t_a: float,
                         t_b: float) -> NDArray:
@@ -201,7 +228,7 @@ class _Recorder:
         return half * (_GAUSS_W @ power)
 
     def result(self, *, events: list[EventRecord], counters: dict[str, int], wall_s: float,
-               status: str, message: str) -> SimulationResult:
+               status: str, message: str, compile_s: float = 0.0) -> SimulationResult:
         system, n = self.system, self.system.n
         Y = np.array(self.y)
         u, v = Y[:, n:2 * n], Y[:, 2 * n:3 * n]
@@ -221,7 +248,9 @@ class _Recorder:
             controller_state=Y[:, 3 * n:] if k else None,
             pressure=np.array(self.pressure) if self.controller is not None else None,
             events=tuple(events), energy=energy, counters=counters, wall_s=wall_s,
-            method="events", status=status, message=message)
+            method="events", status=status, message=message, compile_s=compile_s,
+            peak_slip_rate=self.peak if self.peak is not None else peak_of_rows(
+                np.array(self.t), v))
 
 
 class _FullDense:
@@ -464,6 +493,7 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                event_tol: float, controller_state0: ArrayLike | None,
                modes0: ArrayLike | None, t_eval: ArrayLike | None,
                max_steps: int | None) -> SimulationResult:
+    compile_s = warm_up()
     wall0 = time.perf_counter()
     t0, t1 = check_time_span(t_span)
     delta0, u0, v0 = check_initial_state(system, x0)
@@ -669,4 +699,4 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
             message = f"stopped after {len(events)} transitions at t = {t:.9g} s (max_events)"
             break
     return rec.result(events=events, counters=counters, wall_s=time.perf_counter() - wall0,
-                      status=status, message=message)
+                      status=status, message=message, compile_s=compile_s)

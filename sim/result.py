@@ -34,6 +34,7 @@ __all__ = [
     "STATUSES",
     "EventRecord",
     "MethodSwitch",
+    "PeakRate",
     "SimulationResult",
     "concatenate",
     "empty_counters",
@@ -92,6 +93,33 @@ class MethodSwitch:
                 "to_method": self.to_method, "reason": self.reason}
 
 
+@dataclass(frozen=True)
+class PeakRate:
+    """The largest element slip rate |v_i| of a run: ``value`` (m/s) at ``time``, ``element``.
+
+    The event-driven integrator takes it from its dense output (the exact maximum of each
+    step's cubic velocity interpolant), so it does not depend on where the steps fall;
+    time-stepping from its step values (the scheme has no interpolant between them).
+    """
+
+    value: float
+    time: float
+    element: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"value": float(self.value), "time": float(self.time),
+                "element": int(self.element)}
+
+
+def peak_of_rows(t: NDArray, velocity: NDArray) -> PeakRate | None:
+    """The ``PeakRate`` over saved rows (None without rows or elements)."""
+    speed = np.abs(np.asarray(velocity))
+    if speed.size == 0:
+        return None
+    k, i = np.unravel_index(int(np.argmax(speed)), speed.shape)
+    return PeakRate(float(speed[k, i]), float(t[k]), int(i))
+
+
 def _frozen(arr: Any, dtype: Any = float) -> NDArray | None:
     if arr is None:
         return None
@@ -112,9 +140,13 @@ class SimulationResult:
     events : tuple of EventRecord in time order
     energy : dict name -> (N,) (see module docstring)
     counters : dict (steps, rejected, rhs_evals, jac_evals, lcp_solves, events, switches, ...)
-    wall_s : wall-clock seconds; method : integrator name
+    wall_s : wall-clock seconds of the integration, numba's compilation excluded;
+    method : integrator name
     status : one of ``STATUSES``; message : human-readable detail
     switches : tuple of MethodSwitch
+    compile_s : seconds spent compiling (or loading from numba's cache) the compiled kernels
+        before the run started (0 when they were already loaded in this process)
+    peak_slip_rate : PeakRate or None (None: taken from the saved rows, ``peak``)
     """
 
     t: NDArray[np.float64]
@@ -132,6 +164,8 @@ class SimulationResult:
     status: str = "success"
     message: str = ""
     switches: tuple[MethodSwitch, ...] = ()
+    compile_s: float = 0.0
+    peak_slip_rate: PeakRate | None = None
 
     def __post_init__(self) -> None:
         t = _frozen(self.t)
@@ -170,6 +204,13 @@ class SimulationResult:
 
     # ------------------------------------------------------------ accessors
     @property
+    def peak(self) -> PeakRate | None:
+        """The largest element slip rate: ``peak_slip_rate`` or, without it, the saved rows'."""
+        if self.peak_slip_rate is not None:
+            return self.peak_slip_rate
+        return peak_of_rows(self.t, self.velocity)
+
+    @property
     def n(self) -> int:
         """Number of elements."""
         return self.slip.shape[1]
@@ -199,6 +240,8 @@ class SimulationResult:
             "status": self.status,
             "message": self.message,
             "wall_s": float(self.wall_s),
+            "compile_s": float(self.compile_s),
+            "peak_slip_rate": None if self.peak is None else self.peak.to_dict(),
             "t_start": float(self.t[0]),
             "t_end": float(self.t[-1]),
             "n_saved": int(self.t.size),
@@ -261,6 +304,9 @@ class SimulationResult:
                 wall_s=meta["wall_s"], method=meta["method"], status=meta["status"],
                 message=meta["message"],
                 switches=tuple(MethodSwitch(**sw) for sw in meta["switches"]),
+                compile_s=float(meta.get("compile_s", 0.0)),
+                peak_slip_rate=(PeakRate(**meta["peak_slip_rate"])
+                                if meta.get("peak_slip_rate") else None),
             )
 
 
@@ -325,4 +371,7 @@ def concatenate(results: Sequence[SimulationResult]) -> SimulationResult:
         status=last.status,
         message=last.message,
         switches=tuple(sw for r in results for sw in r.switches),
+        compile_s=float(sum(r.compile_s for r in results)),
+        peak_slip_rate=max((r.peak for r in results if r.peak is not None),
+                           key=lambda p: p.value, default=None),
     )

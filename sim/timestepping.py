@@ -50,12 +50,13 @@ from numpy.typing import ArrayLike, NDArray
 from passivity_cert.friction import FrictionLaw
 from sim._threads import single_threaded
 from sim.closed_loop import Controller, ControllerStepFailure, PlantState, implicit_stepper
-from sim.lcp import FactorCache, solve_box_lcp
-from sim.result import EventRecord, SimulationResult, empty_counters
+from sim.lcp import FactorCache, solve_box_lcp, warm_up
+from sim.modes import consistent_modes
+from sim.result import EventRecord, SimulationResult, empty_counters, peak_of_rows
 from sim.system import FrictionSystem
 
-__all__ = ["MechanicalStep", "PreparedStep", "StepFailure", "StepOperator", "integrate",
-           "theta_step"]
+__all__ = ["ATOL_FACTOR", "MechanicalStep", "PreparedStep", "StepFailure", "StepOperator",
+           "default_atol", "integrate", "theta_step"]
 
 _TRANSITION = {(1, 0): "stick", (-1, 0): "stick", (0, 1): "slip+", (0, -1): "slip-",
                (-1, 1): "reverse+", (1, -1): "reverse-"}
@@ -607,17 +608,48 @@ def _energy_state(system: FrictionSystem, st: _State) -> tuple[float, float]:
             0.5 * float(st.v @ (system.mass @ st.v)))
 
 
+ATOL_FACTOR = 1e-9
+"""The default atol is ``ATOL_FACTOR * rtol`` times the problem's scales (``default_atol``)."""
+
+
+def default_atol(system: FrictionSystem, slip0: NDArray, rtol: float) -> dict[str, float]:
+    """Default absolute tolerances: ``1e-9 rtol`` times the problem's own scales.
+
+    Length L = max_i F_s,i / K_ii (the displacement that loads an element to its threshold,
+    F_s at the initial slip and zero pressure), velocity L omega with omega = sqrt(max_i K_ii /
+    M_ii); the controller's states get L (times its ``state_scale``).  A fault released
+    from the verge of slip nucleates from rest: its velocities pass 1e-9 m/s while the
+    rupture is being decided, so an atol of 1e-6 m/s (the old default) steps over the
+    nucleation and starts the rupture 0.1 s early; with 1e-9 rtol L (6e-13 m on the paper's
+    fault at rtol 1e-3) the onset is converged in atol (docs/simulator.md).
+    """
+    k = np.diag(system.stiffness)
+    m = np.diag(system.mass)
+    fs = system.slip_threshold(slip0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lengths = np.where(k > 0, fs / k, 0.0)
+        rates = np.where(m > 0, k / m, 0.0)
+    length = float(np.max(lengths, initial=0.0))
+    length = length if np.isfinite(length) and length > 0 else 1.0
+    omega = float(np.sqrt(np.max(rates, initial=0.0)))
+    omega = omega if np.isfinite(omega) and omega > 0 else 1.0
+    base = ATOL_FACTOR * rtol * length
+    return {"slip": base, "displacement": base, "velocity": base * omega, "controller": base}
+
+
 def _error_weights(n: int, controller: Controller | None, atol: float | Mapping[str, float],
-                   ) -> NDArray[np.float64]:
+                   defaults: Mapping[str, float]) -> NDArray[np.float64]:
     if isinstance(atol, Mapping):
         unknown = set(atol) - {"slip", "displacement", "velocity", "controller"}
         if unknown:
             raise ValueError(f"atol: unknown key {sorted(unknown)[0]!r}; expected slip, "
                              f"displacement, velocity, controller")
-        base = float(atol.get("displacement", 1e-6))
-        parts = [np.full(n, float(atol.get("slip", base))),
-                 np.full(n, base), np.full(n, float(atol.get("velocity", base)))]
-        ctrl_atol = float(atol.get("controller", base))
+        given = "displacement" in atol
+        base = float(atol.get("displacement", defaults["displacement"]))
+        parts = [np.full(n, float(atol.get("slip", base if given else defaults["slip"]))),
+                 np.full(n, base),
+                 np.full(n, float(atol.get("velocity", base if given else defaults["velocity"])))]
+        ctrl_atol = float(atol.get("controller", base if given else defaults["controller"]))
     else:
         parts = [np.full(n, float(atol))] * 3
         ctrl_atol = float(atol)
@@ -630,7 +662,7 @@ def _error_weights(n: int, controller: Controller | None, atol: float | Mapping[
 
 def integrate(system: FrictionSystem, t_span: tuple[float, float],
               x0: Sequence[ArrayLike], controller: Controller | None = None, *,
-              rtol: float = 1e-3, atol: float | Mapping[str, float] = 1e-6,
+              rtol: float = 1e-3, atol: float | Mapping[str, float] | None = None,
               h0: float | None = None, h_min: float = 1e-9, h_max: float | None = None,
               theta: float = 1.0, fixed_step: float | None = None,
               t_eval: ArrayLike | None = None, max_slip_step: float | None = None,
@@ -649,7 +681,9 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
         Its states are stepped jointly and implicitly with the plant (``controller_step``).
     rtol, atol : step-doubling error tolerances; ``atol`` a float or a mapping with keys slip,
         displacement, velocity, controller (the last multiplied by ``controller.state_scale``
-        when the controller has one)
+        when the controller has one; keys left out take the displacement value, or the
+        default); None (default): ``default_atol`` = 1e-9 rtol times the problem's length and
+        velocity scales, which resolves nucleation from rest
     h0, h_min, h_max : initial, smallest and largest step (h_max default (t1 - t0) / 10)
     theta : 1 = implicit Euler (L-stable, default), 1/2 = Siconos's choice (energy-exact)
     fixed_step : h for fixed steps (no error control), the Siconos setting
@@ -707,18 +741,23 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
         exact_slip = controller is None
     integ = _Integrator(system, controller, theta, newton_tol, max_newton, counters,
                         bool(exact_slip))
-    weights = _error_weights(n, controller, atol)
+    defaults = default_atol(system, slip0, rtol)
+    weights = _error_weights(n, controller, defaults if atol is None else atol, defaults)
 
+    z0, p0 = np.zeros(0), None
+    direction0 = np.where(v0 != 0, np.sign(v0), 1.0)
     if controller is not None:
         z0 = np.asarray(controller.initial_state(), dtype=float)
-        direction0 = np.where(v0 != 0, np.sign(v0), 1.0)
-        p0 = np.asarray(controller.pressure(t_start, slip0, u0, v0, z0, direction=direction0)
-                        if _accepts_direction(controller) else
-                        controller.pressure(t_start, slip0, u0, v0, z0), dtype=float)
-    else:
-        z0, p0 = np.zeros(0), None
-    st = _State(t=t_start, slip=slip0, u=u0, v=v0,
-                modes=np.sign(v0).astype(np.int8), direction=np.where(v0 != 0, np.sign(v0), 1.0),
+        p0 = _initial_pressure(controller, t_start, slip0, u0, v0, z0, direction0)
+    # the initial mode set is the consistent one (box LCP), as in the event-driven path, not an
+    # event: an overloaded element at rest starts slipping at t0
+    decision = consistent_modes(system, t_start, slip0, u0, v0, p0, np.sign(v0).astype(np.int8))
+    counters["lcp_solves"] += decision.lcp_solves
+    modes0 = decision.modes
+    direction0 = np.where(modes0 != 0, modes0, np.where(decision.friction < 0, -1.0, 1.0))
+    if controller is not None:
+        p0 = _initial_pressure(controller, t_start, slip0, u0, v0, z0, direction0)
+    st = _State(t=t_start, slip=slip0, u=u0, v=v0, modes=modes0, direction=direction0,
                 acceleration=np.zeros(n), z=z0, pressure=p0, impulse=np.zeros(n), h_last=0.0)
     rec = _Recorder()
     energy_names = ("elastic", "kinetic", "friction_dissipated", "viscous_dissipated",
@@ -749,6 +788,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
     writer = CheckpointWriter(checkpoint) if checkpoint is not None else None
     bar = _progress_bar(progress, t_start, t_end, st.t)
     status, message = "success", ""
+    compile_s = warm_up()
     wall0 = time.perf_counter()
     try:
         with single_threaded():
@@ -820,7 +860,17 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
         _record(rec, st, system, cumulative, weights.size)
     if writer is not None and status != "success":
         writer.write(st, rec, cumulative, counters, wall)
-    return _build_result(rec, system, controller, counters, wall, status, message, t_eval)
+    return _build_result(rec, system, controller, counters, wall, status, message, t_eval,
+                         compile_s)
+
+
+def _initial_pressure(controller: Controller, t: float, slip: NDArray, u: NDArray, v: NDArray,
+                      z: NDArray, direction: NDArray) -> NDArray:
+    """The controller's pressure at the start (with the Filippov direction when it takes it)."""
+    if _accepts_direction(controller):
+        return np.asarray(controller.pressure(t, slip, u, v, z, direction=direction),
+                          dtype=float)
+    return np.asarray(controller.pressure(t, slip, u, v, z), dtype=float)
 
 
 def _accepts_direction(controller: Controller) -> bool:
@@ -874,13 +924,14 @@ def _log_events(rec: _Recorder, st: _State, new: _State, inc: _Increment,
 
 def _build_result(rec: _Recorder, system: FrictionSystem, controller: Controller | None,
                   counters: dict[str, int], wall: float, status: str, message: str,
-                  t_eval: ArrayLike | None) -> SimulationResult:
+                  t_eval: ArrayLike | None, compile_s: float = 0.0) -> SimulationResult:
     n = system.n
     t = np.asarray(rec.t)
     rows = np.asarray(rec.rows)
     modes = np.asarray(rec.modes, dtype=np.int8)
     pressure = np.asarray(rec.pressure) if rec.pressure else None
     energy = {k: np.asarray(v) for k, v in rec.energy.items()}
+    peak = peak_of_rows(t, rows[:, 2 * n:3 * n])
     if t_eval is not None:
         te = np.asarray(t_eval, dtype=float)
         te = te[(te >= t[0]) & (te <= t[-1])]
@@ -897,7 +948,8 @@ def _build_result(rec: _Recorder, system: FrictionSystem, controller: Controller
                             velocity=rows[:, 2 * n:3 * n], modes=modes, controller_state=z,
                             pressure=pressure, events=tuple(rec.events), energy=energy,
                             counters=counters, wall_s=wall, method="timestepping",
-                            status=status, message=message)
+                            status=status, message=message, compile_s=compile_s,
+                            peak_slip_rate=peak)
 
 
 def _progress_bar(enabled: bool, t0: float, t1: float, t: float):

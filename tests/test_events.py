@@ -279,3 +279,27 @@ def test_slip_never_decreases_inside_a_mode():
     backward = ModeDynamics(system, np.array([-1]), np.array([0.1, 0.0, -1e-3]))
     assert backward.full(np.array([-3e-3, -1e-3]))[0] == pytest.approx(0.103)
     assert backward.full(np.array([1e-16, 1e-16]))[0] == 0.1
+
+
+def test_peak_slip_rate_from_the_dense_output_does_not_depend_on_the_tolerance():
+    """Issue 12 (4): the peak element slip rate of the earthquake, read on the dense output.
+
+    At rtol 1e-4 the largest saved row is 0.12168 m/s at 7.923 s, 0.5 % low and 0.11 s off the
+    converged 0.122263 m/s at 8.037 s; the dense-output peak is within 1e-5 relative.
+    """
+    from passivity_cert import load_parameters
+    from sim.system import shifted_origin
+
+    params = load_parameters()
+    plant = sim.FrictionSystem.from_parameters(params)
+    delta0, u_star, v0 = shifted_origin(params)
+    x0 = (delta0, (1 + 1e-5) * u_star, v0)
+    loose = sim.simulate(plant, (0.0, 12.0), x0, method="events", rtol=1e-4)
+    tight = sim.simulate(plant, (0.0, 12.0), x0, method="events", rtol=1e-8)
+    a, b = loose.peak_slip_rate, tight.peak_slip_rate
+    assert a.element == b.element
+    assert a.value == pytest.approx(b.value, rel=1e-5)
+    assert a.time == pytest.approx(b.time, abs=5e-3)
+    rows = np.abs(loose.velocity).max()
+    assert rows < (1 - 2e-3) * b.value          # the saved rows miss the peak
+    assert b.value >= np.abs(tight.velocity).max()

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from sim.result import EventRecord, MethodSwitch, SimulationResult, concatenate
+from sim.result import EventRecord, MethodSwitch, PeakRate, SimulationResult, concatenate
 
 
 def make(t0: float, t1: float, n: int = 2, offset: float = 0.0) -> SimulationResult:
@@ -19,7 +19,8 @@ def make(t0: float, t1: float, n: int = 2, offset: float = 0.0) -> SimulationRes
                 "viscous_dissipated": np.zeros(4), "pressure_work": np.zeros(4),
                 "external_work": np.zeros(4)},
         counters={"steps": 3, "lcp_solves": 5}, wall_s=0.25, method="timestepping",
-        switches=[MethodSwitch(t0, "events", "timestepping", "rate")])
+        switches=[MethodSwitch(t0, "events", "timestepping", "rate")], compile_s=1.5,
+        peak_slip_rate=PeakRate(2.0, t0 + 0.1, 1))
 
 
 def test_save_load_round_trip(tmp_path):
@@ -31,6 +32,7 @@ def test_save_load_round_trip(tmp_path):
                 "pressure"):
         np.testing.assert_array_equal(getattr(back, key), getattr(res, key))
     assert back.events == res.events and back.switches == res.switches
+    assert back.compile_s == 1.5 and back.peak_slip_rate == res.peak_slip_rate
     assert back.counters["lcp_solves"] == 5 and back.counters["rejected"] == 0
     summary = json.loads(path.with_suffix(".json").read_text())
     assert summary["status"] == "success" and summary["events"][0]["transition"] == "stick"
@@ -44,7 +46,8 @@ def test_concatenate_offsets_cumulative_energy_and_sums_counters():
     np.testing.assert_allclose(c.energy["friction_dissipated"][-1], 6.0)
     np.testing.assert_allclose(c.energy["elastic"][-1], 36.0)
     assert c.counters["steps"] == 6 and len(c.events) == 2 and len(c.switches) == 2
-    assert c.wall_s == pytest.approx(0.5)
+    assert c.wall_s == pytest.approx(0.5) and c.compile_s == pytest.approx(3.0)
+    assert c.peak_slip_rate == a.peak_slip_rate
 
 
 def test_validation_names_the_field():

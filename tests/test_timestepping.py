@@ -6,7 +6,7 @@ import pytest
 from passivity_cert import Coulomb, LinearSlipWeakening, StaticKinetic
 from sim.checkpoint import CheckpointPolicy
 from sim.system import FrictionSystem, ModelError
-from sim.timestepping import integrate
+from sim.timestepping import default_atol, integrate
 
 BELT = 0.2
 
@@ -142,3 +142,61 @@ def test_last_step_lands_on_t_end_exactly():
     assert res.status == "success"
     assert res.t[-1] == 1.2
     assert res.counters["steps"] < 50
+
+
+def _released_paper_fault():
+    from passivity_cert import load_parameters
+    from sim.system import shifted_origin
+
+    params = load_parameters()
+    plant = FrictionSystem.from_parameters(params)
+    delta0, u_star, v0 = shifted_origin(params)
+    return plant, (delta0, (1 + 1e-5) * u_star, v0)
+
+
+def _onset(res, rate: float = 1e-3) -> float:
+    """First time any element exceeds ``rate`` (interpolated between saved points)."""
+    vmax = np.abs(res.velocity).max(axis=1)
+    k = int(np.argmax(vmax > rate))
+    assert k > 0
+    return float(np.interp(rate, vmax[k - 1:k + 1], res.t[k - 1:k + 1]))
+
+
+def test_default_atol_resolves_nucleation_from_rest():
+    """Issue 12 (1): the released paper fault nucleates from v = 0 through 1e-9 m/s.
+
+    With the old default atol = 1e-6 the step control did not see the nucleation and the
+    rupture (first element above 1e-3 m/s) started 0.10 s early at rtol 1e-3 (0.096 s at 1e-4);
+    the scale-relative default (1e-9 rtol L, 6e-13 m here) leaves only the first-order rtol
+    error: measured 3.197 s against the event-driven 3.2285 s.
+    """
+    from sim.events import integrate as events
+
+    plant, x0 = _released_paper_fault()
+    ref = _onset(events(plant, (0.0, 3.6), x0, rtol=1e-8, atol=1e-11))
+    res = integrate(plant, (0.0, 3.6), x0)
+    assert res.status == "success"
+    assert abs(_onset(res) - ref) < 0.05
+    defaults = default_atol(plant, x0[0], 1e-3)
+    assert 1e-13 < defaults["displacement"] < 1e-11
+
+
+def test_initial_mode_set_is_the_consistent_one_not_an_event():
+    """Issue 12 (2): an overloaded fault at rest slips from t0 (box LCP), with no event.
+
+    The old code took the initial modes from sign(v0) (all stuck) and logged 100 spurious
+    slip+ events at the first step; the event-driven integrator logs none.
+    """
+    from sim.events import integrate as events
+
+    plant, x0 = _released_paper_fault()
+    res = integrate(plant, (0.0, 0.5), x0)
+    ev = events(plant, (0.0, 0.5), x0)
+    assert np.all(res.modes[0] == 1) and np.all(ev.modes[0] == 1)
+    assert len(res.events) == len(ev.events) == 0
+    # at the verge of slip exactly (the controlled runs' start) every element stays stuck
+    from passivity_cert import load_parameters
+    from sim.system import shifted_origin
+
+    verge = integrate(plant, (0.0, 1.0), shifted_origin(load_parameters()))
+    assert np.all(verge.modes == 0) and not verge.events
