@@ -423,6 +423,9 @@ class FactorCache:
 
 _EMPTY = np.zeros((0, 0))
 
+_CACHED_ROUNDS = 25
+"""Primal-dual rounds of the cached finisher before the primal active-set method takes over."""
+
 
 def _finish(cache: FactorCache, b: NDArray, lo: NDArray, hi: NDArray, lam: NDArray,
             state: NDArray, max_iter: int, trusted: bool,
@@ -437,7 +440,12 @@ def _finish(cache: FactorCache, b: NDArray, lo: NDArray, hi: NDArray, lam: NDArr
     if not trusted:
         w = W @ lam + b
         _set_update(cache.diag, w, lo, hi, lam, state)
+    seen: set[bytes] = set()
     for it in range(1, max_iter + 1):
+        key = state.tobytes()
+        if key in seen:
+            break  # the primal-dual rule cycles (degenerate): the primal method finishes
+        seen.add(key)
         inv, primal = cache.block_inverse(state)
         if primal and r is None:
             r = src @ b
@@ -445,7 +453,7 @@ def _finish(cache: FactorCache, b: NDArray, lo: NDArray, hi: NDArray, lam: NDArr
                                    hi, lam, state, cache.diag, inv, primal)
         if not changed:
             return it, w
-    return -max_iter, W @ lam + b
+    return -len(seen), W @ lam + b
 
 
 def solve_box_lcp(W: ArrayLike, b: ArrayLike, lo: ArrayLike, hi: ArrayLike,
@@ -508,7 +516,8 @@ def solve_box_lcp(W: ArrayLike, b: ArrayLike, lo: ArrayLike, hi: ArrayLike,
         sweeps = _pgs(W, b, lo, hi, lam, max_sweeps, sweep_tol) if max_sweeps > 0 else 0
         state = np.zeros(n, dtype=np.int64)
     start = lam.copy()
-    iters, w = _finish(cache, b, lo, hi, lam, state, max_iter, trusted, inverse_b)
+    iters, w = _finish(cache, b, lo, hi, lam, state, min(max_iter, _CACHED_ROUNDS), trusted,
+                       inverse_b)
     method = "pdas"
     res = float(_kkt_violation(w - b, b, lo, hi, lam, w)) if iters >= 0 else np.inf
     if not res <= tol:

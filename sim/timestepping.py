@@ -717,6 +717,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
     """
     from sim.checkpoint import CheckpointWriter, load_checkpoint
 
+    compile_s = warm_up()
     t_start, t_end = (float(t_span[0]), float(t_span[1]))
     if not t_end > t_start:
         raise ValueError(f"t_span: expected t0 < t1, got {t_span}")
@@ -788,7 +789,6 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
     writer = CheckpointWriter(checkpoint) if checkpoint is not None else None
     bar = _progress_bar(progress, t_start, t_end, st.t)
     status, message = "success", ""
-    compile_s = warm_up()
     wall0 = time.perf_counter()
     try:
         with single_threaded():

@@ -1,0 +1,166 @@
+"""Benchmark cases on the paper's fault and on generated faults of any grid (shared by the
+``bench_speed`` and ``bench_scaling`` scripts).
+
+Each case runs in its own process (``python benchmarks/fault_cases.py CASE [options]``) and
+prints one JSON line: wall and compile seconds, peak resident memory, and the numbers that
+must not change (final mean slip, worst tracking error, peak slip rate, verdict inputs).  A
+case can be run against another checkout of the code (``bench_speed --baseline DIR``): the
+process then imports ``sim`` and ``passivity_cert`` from there.
+
+Cases:
+
+* ``kernel NX NZ``: the cutde interaction matrix and the generated fault (cold kernel cache);
+* ``certify NX NZ``: ``passivity_cert.certify.certify`` on the generated fault;
+* ``quake NX NZ [T]``: the uncontrolled earthquake from u(0) = (1 + 1e-5) u*, T s (60),
+  event-driven at the ``uncontrolled`` experiment's tolerances (rtol 1e-8, atol 1e-11);
+* ``loop NX NZ [DAYS] [observer|full]``: the actuated closed loop of the ``controlled``
+  experiment (its options: rtol 1e-3, per-block atol, h_max 2e4 s), DAYS days (360).
+
+``NX NZ`` = ``paper`` takes the embedded paper fault (the group's 10 x 10 kernel).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import json
+import resource
+import sys
+import time
+import tomllib
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+DAY = 86400.0
+ATOL = {"slip": 1e-4, "displacement": 1e-4, "velocity": 1e-6, "controller": 1e-4}
+"""The per-block tolerances of ``experiments/controlled.py`` (copied: baselines may differ)."""
+
+
+def fault_parameters(nx: int | None, nz: int | None) -> Any:
+    """The paper fault (None) or the paper's fault generated on an nx x nz grid with cutde.
+
+    The fault keeps the paper's 3 x 3 km and every other section of the embedded set; L1 = 0,
+    L2 = 1 for the observer, and the tightest l_delta (the grid's sigma'_max is deeper).
+    """
+    from passivity_cert import load_parameters, parameters_from_dict
+
+    if nx is None:
+        return load_parameters()
+    raw = tomllib.loads(resources.files("passivity_cert.data").joinpath(
+        "paper_fault.toml").read_text())
+    n = nx * nz
+    raw["fault"].update(nx=nx, nz=nz, kernel="cutde")
+    del raw["fault"]["kernel_scale"]
+    raw["observer"].update(L1=np.zeros((n, 1)).tolist(), L2=np.ones((n, 1)).tolist())
+    del raw["control"]["l_delta"]
+    return parameters_from_dict(raw)
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def case_kernel(nx: int, nz: int) -> dict[str, Any]:
+    from passivity_cert import kernel
+
+    kernel.clear_kernel_cache()
+    t = time.perf_counter()
+    params = fault_parameters(nx, nz)
+    return {"wall_s": time.perf_counter() - t, "n": params.n}
+
+
+def case_certify(nx: int | None, nz: int | None) -> dict[str, Any]:
+    from passivity_cert.certify import certify
+
+    params = fault_parameters(nx, nz)
+    t = time.perf_counter()
+    cert = certify(params)
+    return {"wall_s": time.perf_counter() - t, "n": params.n, "certified": cert.certified,
+            "failed": [c.id for c in cert.checks if c.status != "pass"]}
+
+
+def _compile_s(res: Any) -> float:
+    return float(getattr(res, "compile_s", 0.0))
+
+
+def _peak(res: Any) -> tuple[float, float]:
+    peak = getattr(res, "peak_slip_rate", None)
+    if peak is not None:
+        return float(peak.value), float(peak.time)
+    speed = np.abs(res.velocity)
+    k = int(np.unravel_index(np.argmax(speed), speed.shape)[0])
+    return float(speed.max()), float(res.t[k])
+
+
+def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0) -> dict[str, Any]:
+    import sim
+    from sim.system import shifted_origin
+
+    params = fault_parameters(nx, nz)
+    system = sim.FrictionSystem.from_parameters(params)
+    delta0, u_star, v0 = shifted_origin(params)
+    x0 = (delta0, (1.0 + 1e-5) * u_star, v0)
+    t = time.perf_counter()
+    # a first tiny run: the compiled kernels are loaded (or compiled) here, for a baseline
+    # whose integrators do not report compile_s
+    first = sim.simulate(system, (0.0, 1e-3), x0, method="events")
+    compile_s = time.perf_counter() - t - first.wall_s + _compile_s(first)
+    t = time.perf_counter()
+    res = sim.simulate(system, (0.0, t_end), x0, method="events", rtol=1e-8, atol=1e-11)
+    wall = time.perf_counter() - t
+    value, when = _peak(res)
+    return {"wall_s": wall, "compile_s": compile_s, "n": params.n, "status": res.status,
+            "events": len(res.events), "steps": res.counters["steps"],
+            "final_mean_slip": float(np.mean(res.slip[-1] - delta0)),
+            "peak_rate": value, "peak_time": when}
+
+
+def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
+              feedback: str = "observer") -> dict[str, Any]:
+    from sim.controllers import passivity_controller, reference
+    from sim.system import FrictionSystem, shifted_origin
+    from sim.timestepping import integrate
+
+    params = fault_parameters(nx, nz)
+    system = FrictionSystem.from_parameters(params)
+    ctrl = passivity_controller(params, "actuated", observer=feedback == "observer")
+    x0 = shifted_origin(params)
+    t = time.perf_counter()
+    res = integrate(system, (0.0, days * DAY), x0, controller=ctrl, rtol=1e-3, atol=dict(ATOL),
+                    h0=1.0, h_max=2e4)
+    wall = time.perf_counter() - t
+    mean_slip = np.mean(res.slip - x0[0], axis=1)
+    ref = np.array([reference(tk, params.d_max, params.t_op)[0] for tk in res.t])
+    value, when = _peak(res)
+    return {"wall_s": res.wall_s, "process_wall_s": wall, "compile_s": _compile_s(res),
+            "n": params.n, "status": res.status, "t_end_days": float(res.t[-1] / DAY),
+            "steps": res.counters["steps"], "rejected": res.counters["rejected"],
+            "evaluations": res.counters["rhs_evals"], "lcp_solves": res.counters["lcp_solves"],
+            "final_mean_slip": float(mean_slip[-1]),
+            "worst_tracking": float(np.max(np.abs(mean_slip - ref))),
+            "peak_rate": value, "peak_time_days": when / DAY}
+
+
+CASES = {"kernel": case_kernel, "certify": case_certify, "quake": case_quake,
+         "loop": case_loop}
+
+
+def main(argv: list[str]) -> None:
+    name, grid = argv[0], argv[1:]
+    if grid and grid[0] == "paper":
+        dims, rest = (None, None), grid[1:]
+    else:
+        dims, rest = (int(grid[0]), int(grid[1])), grid[2:]
+    extra: list[Any] = [float(rest[0]), *rest[1:]] if rest else []
+    out = CASES[name](*dims, *extra)
+    out["peak_rss_mb"] = _peak_rss_mb()
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
