@@ -11,6 +11,7 @@ operations as the uninterrupted one.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -125,6 +126,24 @@ def test_adaptive_interval_is_max_of_one_percent_and_five_seconds():
         CheckpointPolicy("x", lost_fraction=1.5)
     with pytest.raises(ValueError, match="every_s"):
         CheckpointPolicy("x", every_s=0.0)
+
+
+def test_a_checkpoint_of_the_earlier_single_npz_format_still_loads(tmp_path):
+    """Runs interrupted before the log format left one .npz; resuming them must still work."""
+    path = tmp_path / "old.npz"
+    meta = {"t": 2.5, "h_last": 0.1, "h_next": 0.2, "cumulative": {"friction_dissipated": 1.0},
+            "counters": {"steps": 7}, "wall_s": 3.0}
+    np.savez(path, state__slip=np.ones(2), state__modes=np.zeros(2, np.int8),
+             rec__t=np.array([0.0, 2.5]), rec__rows=np.zeros((2, 3)),
+             rec__modes=np.zeros((2, 2), np.int8), energy__elastic=np.array([1.0, 0.5]),
+             event_time=np.array([1.0]), event_element=np.array([1]),
+             event_transition=np.array(["slip+"]), event_force=np.array([0.3]),
+             event_threshold=np.array([0.4]), meta_json=np.array(json.dumps(meta)))
+    ck = load_checkpoint(path)
+    state = ck["state"]
+    assert state["t"] == 2.5 and state["h_next"] == 0.2 and state["pressure"] is None
+    assert ck["recorder"].t == [0.0, 2.5] and ck["recorder"].events[0].transition == "slip+"
+    assert ck["counters"] == {"steps": 7} and ck["wall_s"] == 3.0
 
 
 def test_a_torn_or_corrupt_tail_is_ignored(tmp_path):
