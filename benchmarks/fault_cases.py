@@ -11,8 +11,9 @@ Cases:
 
 * ``kernel NX NZ``: the cutde interaction matrix and the generated fault (cold kernel cache);
 * ``certify NX NZ``: ``passivity_cert.certify.certify`` on the generated fault;
-* ``quake NX NZ [T]``: the uncontrolled earthquake from u(0) = (1 + 1e-5) u*, T s (60),
-  event-driven at the ``uncontrolled`` experiment's tolerances (rtol 1e-8, atol 1e-11);
+* ``quake NX NZ [T] [RTOL]``: the uncontrolled earthquake from u(0) = (1 + 1e-5) u*, T s
+  (60), event-driven at rtol RTOL, atol 1e-3 RTOL (default 1e-8: the ``uncontrolled``
+  experiment's tolerances);
 * ``loop NX NZ [DAYS] [observer|full]``: the actuated closed loop of the ``controlled``
   experiment (its options: rtol 1e-3, per-block atol, h_max 2e4 s), DAYS days (360).
 
@@ -97,7 +98,8 @@ def _peak(res: Any) -> tuple[float, float]:
     return float(speed.max()), float(res.t[k])
 
 
-def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0) -> dict[str, Any]:
+def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0,
+               rtol: float | str = 1e-8) -> dict[str, Any]:
     import sim
     from sim.system import shifted_origin
 
@@ -111,7 +113,8 @@ def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0) -> dict[str,
     first = sim.simulate(system, (0.0, 1e-3), x0, method="events")
     compile_s = time.perf_counter() - t - first.wall_s + _compile_s(first)
     t = time.perf_counter()
-    res = sim.simulate(system, (0.0, t_end), x0, method="events", rtol=1e-8, atol=1e-11)
+    rtol = float(rtol)
+    res = sim.simulate(system, (0.0, t_end), x0, method="events", rtol=rtol, atol=1e-3 * rtol)
     wall = time.perf_counter() - t
     value, when = _peak(res)
     return {"wall_s": wall, "compile_s": compile_s, "n": params.n, "status": res.status,

@@ -425,6 +425,32 @@ def _label(record: EventRecord) -> str:
     return str(record.element)
 
 
+JACOBIANS = ("auto", "dense", "none")
+
+DENSE_JACOBIAN_LIMIT = 400
+"""``jacobian="auto"``: modes with a reduced state larger than this (200 slipping elements),
+and no controller, are stepped without a Jacobian (below)."""
+
+
+def _radau_jacobian(dyn: ModeDynamics, size: int, jacobian: str) -> object:
+    """Radau's ``jac``: the mode's analytic Jacobian, or a zero sparse matrix.
+
+    With the zero matrix Radau's simplified Newton iteration is a fixed-point iteration on the
+    collocation system: no dense (2 ns)^2 Jacobian and no O(ns^3) factorisation per step-size
+    change or event, only right-hand sides.  It converges where h times the mode's spectral
+    radius is small, which the accuracy already demands for the plant alone (stuck elements
+    are not in the state, so the friction adds no stiffness); Radau shrinks h where it does
+    not.  ``auto`` uses it for large modes without a controller (a controller, e.g. a
+    high-gain observer, can be stiff).
+    """
+    if jacobian == "none" or (jacobian == "auto" and dyn.controller is None
+                              and size > DENSE_JACOBIAN_LIMIT):
+        from scipy.sparse import csc_matrix
+
+        return csc_matrix((size, size))
+    return lambda tt, xx, d=dyn: mode_jacobian(d, tt, xx)
+
+
 def _initial_switches(dyn: ModeDynamics, t: float, y: NDArray) -> NDArray:
     """Signs of the controller's switching functions at the start (Filippov rule where g = 0)."""
     if not dyn.has_surfaces:
@@ -446,7 +472,7 @@ def integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
               controller_state0: ArrayLike | None = None,
               modes0: ArrayLike | None = None,
               t_eval: ArrayLike | None = None,
-              max_steps: int | None = None) -> SimulationResult:
+              max_steps: int | None = None, jacobian: str = "auto") -> SimulationResult:
     """Integrate ``system`` over ``t_span`` from ``x0`` with exact stick/slip events.
 
     Parameters
@@ -471,6 +497,9 @@ def integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
         accepted step and every event
     max_steps : Radau step budget (status ``"failed"`` with a message when exhausted; the
         auto policy uses it to hand over when the event-driven run becomes inefficient)
+    jacobian : "dense" (the mode's analytic Jacobian), "none" (fixed-point collocation, no
+        factorisation: large non-stiff modes) or "auto" ("none" for modes of more than
+        ``DENSE_JACOBIAN_LIMIT`` reduced states without a controller, else "dense")
 
     Returns
     -------
@@ -483,7 +512,7 @@ def integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                           chatter_limit=chatter_limit, chatter_window=chatter_window,
                           samples=samples, event_tol=event_tol,
                           controller_state0=controller_state0, modes0=modes0, t_eval=t_eval,
-                          max_steps=max_steps)
+                          max_steps=max_steps, jacobian=jacobian)
 
 
 def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
@@ -492,7 +521,7 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                chatter_limit: int, chatter_window: float | None, samples: int,
                event_tol: float, controller_state0: ArrayLike | None,
                modes0: ArrayLike | None, t_eval: ArrayLike | None,
-               max_steps: int | None) -> SimulationResult:
+               max_steps: int | None, jacobian: str) -> SimulationResult:
     compile_s = warm_up()
     wall0 = time.perf_counter()
     t0, t1 = check_time_span(t_span)
@@ -509,6 +538,9 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
         raise EventsError("rtol", f"expected a positive tolerance, got {rtol!r}")
     if samples < 1:
         raise EventsError("samples", f"expected at least 1 sample per step, got {samples}")
+    if jacobian not in JACOBIANS:
+        raise EventsError("jacobian", f"expected one of {', '.join(JACOBIANS)}, got "
+                                      f"{jacobian!r}")
     atol = 1e-3 * rtol if atol is None else atol
     window = CHATTER_WINDOW_FRACTION * (t1 - t0) if chatter_window is None else chatter_window
     n = system.n
@@ -555,9 +587,10 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
             y_event = y.copy()
         else:
             first = None if h_last is None else min(h_last, t1 - t)
-            solver = Radau(dyn.rhs, t, dyn.reduce(y), t1, rtol=rtol,
+            x_start = dyn.reduce(y)
+            solver = Radau(dyn.rhs, t, x_start, t1, rtol=rtol,
                            atol=dyn.reduced_atol(atol_full), max_step=max_step,
-                           first_step=first, jac=lambda tt, xx, d=dyn: mode_jacobian(d, tt, xx))
+                           first_step=first, jac=_radau_jacobian(dyn, x_start.size, jacobian))
             g_start = dyn.event_values(t, y)[0]
             collapsed = 0
             # elements slipping from rest are armed once they move clear of zero velocity,
@@ -614,6 +647,10 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
             counters["rhs_evals"] += solver.nfev
             counters["jac_evals"] += solver.njev
             counters["lu_decompositions"] += solver.nlu
+            # Radau's fun closure refers to the solver (a reference cycle): drop its dense
+            # Jacobian and factorisations now, not at the next cyclic collection (at
+            # n = 2500 each segment held ~0.8 GB, 14 GB resident after a few events)
+            solver.J = solver.LU_real = solver.LU_complex = None
             if status == "failed":
                 break
             if hit is None:

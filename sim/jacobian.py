@@ -77,12 +77,12 @@ def mode_jacobian(dyn: ModeDynamics, t: float, x: NDArray) -> NDArray:
         pressure = dyn.pressure(t, y)
         stress = system.effective_stress(pressure)[S]
         dmu = system.friction.slope(delta)[S] * system.area[S] * stress
-        J[np.ix_(rows, np.arange(ns))] = -dyn.minv_ss @ (dyn.k_ss + np.diag(dmu))
-        J[np.ix_(rows, ns + np.arange(ns))] = -dyn.minv_ss @ dyn.h_ss
+        J[np.ix_(rows, np.arange(ns))] = -dyn.apply_minv(dyn.stiffness_ss() + np.diag(dmu))
+        J[np.ix_(rows, ns + np.arange(ns))] = -dyn.apply_minv(dyn.viscosity_ss())
         if dyn.controller is not None and system.relation_matrix is not None:
             mu_a = system.friction.mu(delta)[S] * system.area[S]
             active = (system.normal_stress - system.element_pressure(pressure))[S] > 0
             dstress = -system.relation_matrix[S] * active[:, None]      # d sigma'_S / dp
             dfric = (dyn.sign[S] * mu_a)[:, None] * (dstress @ dp)       # dF_S / dx
-            J[rows] -= dyn.minv_ss @ dfric
+            J[rows] -= dyn.apply_minv(dfric)
     return J

@@ -63,6 +63,10 @@ _FD_STEP = float(np.sqrt(np.finfo(float).eps))
 THRESHOLD_TOL = 1e-9
 """Relative distance to F_s within which a released element counts as at its threshold."""
 
+SUBMATRIX_LIMIT = 1000
+"""Slipping sets up to this size keep K_SS, H_SS (copies, O(ns^2) per mode); larger modes
+evaluate the applied force with the full matrices instead."""
+
 
 def transition_name(old: int, new: int) -> str:
     """Name of a mode change, in the vocabulary of ``sim.result.TRANSITIONS``."""
@@ -166,19 +170,30 @@ class ModeDynamics:
         S, T = self.slipping, self.stuck
         self.ns = S.size
         mass = system.mass
-        if S.size:
-            factor = cho_factor(mass[np.ix_(S, S)])
-            self.minv_ss = cho_solve(factor, np.eye(S.size))
-        else:
-            self.minv_ss = np.zeros((0, 0))
-        # r_T = f_T - P (f_S - F_S) with P = M_TS M_SS^{-1}
-        self.coupling = mass[np.ix_(T, S)] @ self.minv_ss
         self.base = np.array(y0, dtype=float)
         self.base[2 * n + T] = 0.0
-        u_t = self.base[n + T]
-        self.k_ss = system.stiffness[np.ix_(S, S)]
-        self.h_ss = system.viscosity[np.ix_(S, S)]
-        self.load_s = -system.stiffness[np.ix_(S, T)] @ u_t  # frozen stuck displacements
+        if system.mass_is_diagonal:
+            # M_SS^{-1} is a vector and M_TS = 0: no factorisation, no coupling of the stuck
+            # forces (the fault's M = rho L_y I); O(n) per mode instead of O(n^3)
+            self.minv_s: NDArray | None = 1.0 / np.diag(mass)[S]
+            self.minv_ss = None
+            self.coupling = None
+        else:
+            self.minv_s = None
+            if S.size:
+                self.minv_ss = cho_solve(cho_factor(mass[np.ix_(S, S)]), np.eye(S.size))
+            else:
+                self.minv_ss = np.zeros((0, 0))
+            # r_T = f_T - P (f_S - F_S) with P = M_TS M_SS^{-1}
+            self.coupling = mass[np.ix_(T, S)] @ self.minv_ss
+        if S.size <= SUBMATRIX_LIMIT:
+            u_t = self.base[n + T]
+            self.k_ss = system.stiffness[np.ix_(S, S)]
+            self.h_ss = system.viscosity[np.ix_(S, S)]
+            self.load_s = -system.stiffness[np.ix_(S, T)] @ u_t  # frozen stuck displacements
+        else:
+            # large modes: the applied force from the full matrices (no O(n^2) copies per mode)
+            self.k_ss = self.h_ss = self.load_s = None
         self.all_stuck = S.size == 0
         self.rhs_evals = 0
         self.uses_direction = accepts_direction(controller)
@@ -250,12 +265,31 @@ class ModeDynamics:
                                                            **self._ctrl_kw()), dtype=float)
 
     # ------------------------------------------------------------ dynamics
+    def apply_minv(self, x: NDArray) -> NDArray:
+        """M_SS^{-1} x for x of shape (ns,) or (ns, m)."""
+        if self.minv_s is not None:
+            return self.minv_s * x if x.ndim == 1 else self.minv_s[:, None] * x
+        return self.minv_ss @ x
+
+    def stiffness_ss(self) -> NDArray:
+        """K_SS (a copy)."""
+        S = self.slipping
+        return self.k_ss if self.k_ss is not None else self.system.stiffness[np.ix_(S, S)]
+
+    def viscosity_ss(self) -> NDArray:
+        """H_SS (a copy)."""
+        S = self.slipping
+        return self.h_ss if self.h_ss is not None else self.system.viscosity[np.ix_(S, S)]
+
     def slipping_force(self, t: float, y: NDArray) -> tuple[NDArray, NDArray | None]:
         """(f_S - F_S, p): net force on the slipping elements at a full state."""
         system, S, n = self.system, self.slipping, self.system.n
         p = self.pressure(t, y)
         u_s, v_s = y[n + S], y[2 * n + S]
-        f = self.load_s - self.k_ss @ u_s - self.h_ss @ v_s
+        if self.k_ss is not None:
+            f = self.load_s - self.k_ss @ u_s - self.h_ss @ v_s
+        else:
+            f = (-(system.stiffness @ y[n:2 * n]) - system.viscosity @ y[2 * n:3 * n])[S]
         if system.external_force is not None:
             f = f + system.external(t)[S]
         stress = system.effective_stress(p)[S]
@@ -270,7 +304,7 @@ class ModeDynamics:
         net, _ = self.slipping_force(t, y)
         out = np.empty_like(x)
         out[:ns] = x[ns:2 * ns]
-        out[ns:2 * ns] = self.minv_ss @ net
+        out[ns:2 * ns] = self.apply_minv(net)
         if self.k:
             out[2 * ns:] = self.state_derivative(t, y)
         return out
@@ -299,7 +333,9 @@ class ModeDynamics:
         strength = system.area * stress
         friction = np.empty_like(f)
         friction[:, S] = self.sign[S] * (system.friction.mu(delta) * strength)[:, S]
-        friction[:, T] = f[:, T] - (f[:, S] - friction[:, S]) @ self.coupling.T
+        friction[:, T] = f[:, T]
+        if self.coupling is not None:
+            friction[:, T] -= (f[:, S] - friction[:, S]) @ self.coupling.T
         return friction, system.friction.mu_static(delta) * strength, P
 
     def event_values(self, ts: ArrayLike, Y: NDArray) -> NDArray:

@@ -176,6 +176,11 @@ class FrictionSystem:
         return 0 if self.relation_matrix is None else self.relation_matrix.shape[1]
 
     @cached_property
+    def mass_is_diagonal(self) -> bool:
+        """Whether M is diagonal (the fault's M = rho L_y I): modes then need no factorisation."""
+        return bool(np.count_nonzero(self.mass - np.diag(np.diag(self.mass))) == 0)
+
+    @cached_property
     def mass_inverse(self) -> NDArray[np.float64]:
         """M^{-1} (dense)."""
         inv = np.linalg.inv(self.mass)

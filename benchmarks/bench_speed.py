@@ -1,0 +1,88 @@
+"""Before/after speed of the simulator on the paper's fault, measured side by side in one run.
+
+    python benchmarks/bench_speed.py [--baseline DIR] [--cases quake,quake_default,fs,obs]
+                                     [--timeout S]
+
+``--baseline DIR`` is another checkout of this repository (e.g. ``git worktree add
+/tmp/baseline <commit>``); every case then runs twice, each in its own process, one importing
+``sim`` from this checkout and one from DIR, alternately, so both see the same machine load.
+Cases (``benchmarks/fault_cases.py``):
+
+* ``quake``: the 60 s uncontrolled earthquake, event-driven, at the experiment's tolerances
+  (rtol 1e-8); ``quake_default``: the same at the default rtol 1e-6;
+* ``fs``: the 360-day actuated loop of ``python -m experiments controlled --set
+  observer=false`` (full state); ``obs``: the same with the high-gain observer (the paper's
+  loop).
+
+Printed: wall time of the integration (compilation excluded, and reported apart: a first
+tiny run loads the kernels), the ratio baseline / new, and the results that must agree
+(final mean slip, worst |mean slip - r(t)|, peak slip rate).  A case that exceeds
+``--timeout`` is reported as such.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+CASES = {
+    "quake": ["quake", "paper", "60", "1e-8"],
+    "quake_default": ["quake", "paper", "60", "1e-6"],
+    "fs": ["loop", "paper", "360", "full"],
+    "obs": ["loop", "paper", "360", "observer"],
+}
+
+
+def run_case(args: list[str], tree: Path, timeout: float) -> dict:
+    """One case in a fresh process importing the code of ``tree``."""
+    env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1",
+               OMP_NUM_THREADS="1")
+    try:
+        out = subprocess.run([sys.executable, str(HERE / "fault_cases.py"), *args], cwd=tree,
+                             env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"error": f"> {timeout:g} s"}
+    if out.returncode != 0:
+        return {"error": out.stderr.strip().splitlines()[-1][:60]}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _cell(row: dict, key: str, fmt: str) -> str:
+    return "-" if key not in row else format(row[key], fmt)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", type=Path, default=None, help="checkout to compare with")
+    ap.add_argument("--cases", default=",".join(CASES), help="comma-separated case names")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per case")
+    args = ap.parse_args()
+    trees = [("new", ROOT)] + ([("baseline", args.baseline.resolve())] if args.baseline
+                               else [])
+    print(f"{'case':<14} {'tree':<9} {'wall s':>8} {'compile s':>9} {'ratio':>6} "
+          f"{'steps':>6} {'final mean slip m':>18} {'worst track m':>14} {'peak m/s':>10}  "
+          f"status")
+    for name in args.cases.split(","):
+        rows = {label: run_case(CASES[name], tree, args.timeout) for label, tree in trees}
+        base = rows.get("baseline", {})
+        for label, row in rows.items():
+            ratio = ""
+            if label == "new" and "wall_s" in base and "wall_s" in row:
+                ratio = f"{base['wall_s'] / row['wall_s']:.1f}x"
+            print(f"{name:<14} {label:<9} {_cell(row, 'wall_s', '8.2f'):>8} "
+                  f"{_cell(row, 'compile_s', '9.2f'):>9} {ratio:>6} "
+                  f"{_cell(row, 'steps', '6d'):>6} {_cell(row, 'final_mean_slip', '18.10f'):>18} "
+                  f"{_cell(row, 'worst_tracking', '14.6e'):>14} "
+                  f"{_cell(row, 'peak_rate', '10.4e'):>10}  "
+                  f"{row.get('status', row.get('error', ''))}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
