@@ -82,6 +82,7 @@ def controller_series(params: ParameterSet, res, observer: bool = True) -> dict[
     xhat = z[:, :o] if observer else None
     xi = z[:, o:o + q]
     p = z[:, o + q:o + 2 * q]
+    selection = z[:, o + 2 * q:o + 2 * q + n]
     gains = ControlGains.from_parameters(params)
     ref = np.array([reference(t, params.d_max, params.t_op) for t in res.t])
     actuator = Actuator(params.diffusion)
@@ -97,8 +98,8 @@ def controller_series(params: ParameterSet, res, observer: bool = True) -> dict[
         xh1, xh2, xh3 = xhat[:, :n], xhat[:, n:2 * n], xhat[:, 2 * n:]
     else:
         xh1, xh2, xh3 = x1, x2, x3
-    p_bar = np.array([gains.tracking(t, a, b, c, filippov_sign(b, None))
-                      for t, a, b, c in zip(res.t, xh1, xh3, xi, strict=True)])
+    p_bar = np.array([gains.tracking(t, a, b, c, filippov_sign(b, sel))
+                      for t, a, b, c, sel in zip(res.t, xh1, xh3, xi, selection, strict=True)])
     sigma_eff = params.normal_stress[None, :] - p @ params.relation_matrix.T
     return {"x1": x1, "x2": x2, "x3": x3, "xhat1": xh1, "xhat2": xh2, "xhat3": xh3,
             "xi": xi, "p": p, "p_inf": p_inf, "p_bar": p_bar, "r": ref[:, 0],

@@ -68,7 +68,8 @@ def tracking_series(params: ParameterSet, res, scale: float) -> dict[str, np.nda
     r3 = np.array([reference(t, scaled.d_max, scaled.t_op)[1] for t in res.t])
     err = (r3[:, None] - res.velocity) @ c_t.T
     return {"c_t": c_t, "r3": r3, "error": err,
-            "xi": res.controller_state if res.controller_state is not None else None}
+            "xi": (res.controller_state[:, :params.q] if res.controller_state is not None
+                   else None)}
 
 
 def residual_prediction(params: ParameterSet, r3: float) -> float:

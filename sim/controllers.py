@@ -17,20 +17,23 @@ of the high-gain observer of eq. (observer) (appendix) built on the NOMINAL plan
 Decisions (documented in the report and ``docs/simulator.md``):
 
 * sign(x3_i) at x3_i = 0 (a stuck element) is set-valued.  With sign(0) = 0 the integral term
-  vanishes at rest and can never start the motion; we use the Filippov selection given by the
-  stuck element's own force: sign(x3_i) := the sign of the friction force it carries, i.e. the
-  direction it would slip if released (+1 for the paper's forward-loaded fault).  This makes
-  the law continuous across stick <-> forward slip, so stick/slip is a switching surface of the
-  plant only and the implicit step converges instead of chattering.  sign(x3 - r3) and
-  sign(r3) use the ordinary sign (they multiply terms that vanish with their argument).
+  vanishes at rest and can never start the motion; the time-stepping controller uses the
+  selection sign(x3_i) := the sign of the element's last motion, +1 (the loading direction of
+  the paper's forward-loaded fault) before it has moved, kept as a controller state
+  (``PassivityController``); the event-driven integrator passes its own Filippov direction
+  (the sign of the force a stuck element carries).  Either makes the law continuous across
+  stick <-> slip in one direction, so stick/slip is a switching surface of the plant only and
+  the implicit step converges instead of chattering; a selection that followed the stuck
+  force's sign inside the joint Newton flipped back and forth and left the residual without
+  a root (``docs/paper_notes.md`` #28).  sign(x3 - r3) and sign(r3) use the ordinary sign
+  (they multiply terms that vanish with their argument).
 * eq. (pinfnom) needs d(p_bar)/dt, with dx3/dt inside it.  In the implicit step the held well
   pressure is the sampled-data form of eq. (pinfnom): the input that carries p_bar of eq.
   (ptnom) from the start of the step to its end (``ControlGains.sampled_well_pressure``), so
   no acceleration is needed and p - p_bar follows Theorem 3's error dynamics exactly.  In
   ``state_derivative`` (continuous-time right-hand side) dx3/dt is the nominal model's
   acceleration with stuck elements held (Filippov).  Within a step sign(x3) is held at its
-  end-of-step selection (a stuck estimate or element: the sign of the force it carries), at
-  both ends, as eq. (pinfnom) omits d sign(x3)/dt.
+  end-of-step value at both ends, as eq. (pinfnom) omits d sign(x3)/dt.
 * A pressure that would make an element's effective stress sigma' - C_p p negative is applied
   clamped (the element becomes frictionless); the integrator counts such steps in the
   counter ``stress_clamped``.
@@ -325,7 +328,13 @@ class PassivityController:
     """A paper controller: law (eq. p, pt or pinf) fed by the true state or the observer.
 
     States z = [xhat (3n) if observer] + [xi (q) unless law == "regulation"]
-    + [p (q) if law == "actuated"].  Implements ``sim.closed_loop.ImplicitController``.
+    + [p (q) if law == "actuated"] + [sel (n) unless law == "regulation"].  ``sel`` is the
+    selection of sign(x3) (of the estimate with the observer) the laws use at an element at
+    rest: the sign of its last motion, +1 (the loading direction) before it has moved; it
+    changes only when the element moves, so that within a step it is fixed by the state at
+    the start (eq. pinfnom omits d sign(x3)/dt) and a run can be replayed exactly from the
+    saved states.  It is excluded from the error control (``state_scale`` = inf).
+    Implements ``sim.closed_loop.ImplicitController``.
     """
 
     gains: ControlGains
@@ -345,19 +354,26 @@ class PassivityController:
         self._obs = 3 * self.n if self.observer is not None else 0
         self._xi = q if self.law != "regulation" else 0
         self._p = q if self.law == "actuated" else 0
-        self.n_states = self._obs + self._xi + self._p
+        self._sel = self.n if self.law != "regulation" else 0
+        self.n_states = self._obs + self._xi + self._p + self._sel
 
     # ------------------------------------------------------------- plumbing
     def initial_state(self) -> NDArray[np.float64]:
-        """xhat(0) = 0 (shifted), xi(0) = 0, p(0) = 0 (Assumption A1 and the paper's run)."""
-        return np.zeros(self.n_states)
+        """xhat(0) = 0 (shifted), xi(0) = 0, p(0) = 0 (Assumption A1 and the paper's run);
+        the sign selection +1 (the loading direction)."""
+        z = np.zeros(self.n_states)
+        z[self.n_states - self._sel:] = 1.0
+        return z
 
-    def _split(self, z: NDArray) -> tuple[NDArray | None, NDArray | None, NDArray | None]:
-        o, x = self._obs, self._xi
+    def _split(self, z: NDArray) -> tuple[NDArray | None, NDArray | None, NDArray | None,
+                                          NDArray | None]:
+        """(xhat, xi, p, sel), None for what the controller does not have."""
+        o, x, q = self._obs, self._xi, self._p
         xhat = z[:o] if o else None
         xi = z[o:o + x] if x else None
-        p = z[o + x:] if self._p else None
-        return xhat, xi, p
+        p = z[o + x:o + x + q] if q else None
+        sel = z[o + x + q:] if self._sel else None
+        return xhat, xi, p, sel
 
     def _shifted(self, slip: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
         return np.asarray(slip) - self.origin[0], np.asarray(u) - self.origin[1]
@@ -409,19 +425,24 @@ class PassivityController:
         return (s[:o] if o else None), (s[o:] if self.law != "regulation" else None)
 
     def _estimate(self, slip: NDArray, u: NDArray, v: NDArray, xhat: NDArray | None,
-                  direction: NDArray | None, s_v: NDArray | None
+                  direction: NDArray | None, s_v: NDArray | None, sel: NDArray | None
                   ) -> tuple[NDArray, NDArray, NDArray, NDArray | None]:
-        """(x1, x3, sign(x3), |x3| or None) fed to the law (estimate or true state)."""
+        """(x1, x3, sign(x3), |x3| or None) fed to the law (estimate or true state).
+
+        At rest sign(x3) is the event-driven integrator's Filippov ``direction`` when given,
+        else the stored selection ``sel``.
+        """
         if xhat is not None:
             n = self.n
             x1, x3 = xhat[:n], xhat[2 * n:]
             if s_v is None:
-                return x1, x3, filippov_sign(x3, None), None
-            # a held (sliding) estimate keeps the stuck selection +1 of ``filippov_sign``
-            return x1, x3, np.where(s_v != 0, s_v, 1.0), held_abs(x3, s_v)
+                return x1, x3, filippov_sign(x3, sel), None
+            # a held (sliding) estimate keeps the stuck selection of ``filippov_sign``
+            rest = np.ones(n) if sel is None else sel
+            return x1, x3, np.where(s_v != 0, s_v, rest), held_abs(x3, s_v)
         x1, _ = self._shifted(slip, u)
         x3 = np.asarray(v, dtype=float)
-        return x1, x3, filippov_sign(x3, direction), None
+        return x1, x3, filippov_sign(x3, direction if direction is not None else sel), None
 
     # ------------------------------------------------------ Controller API
     def pressure(self, t: float, slip: NDArray, u: NDArray, v: NDArray, z: NDArray, *,
@@ -431,11 +452,11 @@ class PassivityController:
 
         ``switches`` holds the signs of ``switching_functions`` (event-driven integrator).
         """
-        xhat, xi, p = self._split(np.asarray(z, dtype=float))
+        xhat, xi, p, sel = self._split(np.asarray(z, dtype=float))
         if p is not None:
             return p.copy()
         s_v, s_e = self._selections(switches)
-        x1, x3, sign3, abs3 = self._estimate(slip, u, v, xhat, direction, s_v)
+        x1, x3, sign3, abs3 = self._estimate(slip, u, v, xhat, direction, s_v, sel)
         return self._law_pressure(t, x1, x3, xi, sign3, s_e, abs3)
 
     def _law_pressure(self, t: float, x1: NDArray, x3: NDArray, xi: NDArray | None,
@@ -448,10 +469,10 @@ class PassivityController:
                          switches: NDArray | None = None) -> NDArray[np.float64]:
         """dz/dt in continuous time (observer with held stuck estimates)."""
         z = np.asarray(z, dtype=float)
-        xhat, xi, p = self._split(z)
+        xhat, xi, p, sel = self._split(z)
         v = np.asarray(v, dtype=float)
         s_v, s_e = self._selections(switches)
-        x1, x3, sign3, abs3 = self._estimate(slip, u, v, xhat, direction, s_v)
+        x1, x3, sign3, abs3 = self._estimate(slip, u, v, xhat, direction, s_v, sel)
         p_fault = p.copy() if p is not None else self._law_pressure(t, x1, x3, xi, sign3, s_e,
                                                                    abs3)
         parts = []
@@ -473,6 +494,8 @@ class PassivityController:
         if p is not None:
             p_inf = self._command(t, x1, x3, xi, dx3, sign3, s_e, abs3)
             parts.append(self.gains.actuator.derivative(p, p_inf))
+        if sel is not None:
+            parts.append(np.zeros(self.n))
         return np.concatenate(parts) if parts else np.zeros(0)
 
     def implicit_step(self, t0: float, h: float, theta: float, z0: NDArray,
@@ -485,11 +508,12 @@ class PassivityController:
         (ptnom) from its value at the start of the step to its value at the end, so that
         p - p_bar obeys the discrete form of Theorem 3's error dynamics exactly.  As in eq.
         (pinfnom) ("the time derivative of sign(x3) is equal to zero"), sign(x3) is held at
-        its end-of-step selection at both ends: where it flips, p_bar jumps and p - p_bar
-        with it, then decays through the actuator (``docs/paper_notes.md`` #28).
+        its end-of-step value at both ends: where it flips, p_bar jumps and p - p_bar with
+        it, then decays through the actuator (``docs/paper_notes.md`` #28).  At rest it is
+        the stored selection (the sign of the last motion), fixed by z0.
         """
         z0 = np.asarray(z0, dtype=float)
-        xhat0, xi0, p0 = self._split(z0)
+        xhat0, xi0, p0, sel0 = self._split(z0)
         t1 = t0 + h
         n = self.n
         parts = []
@@ -500,7 +524,6 @@ class PassivityController:
             x1 = est.slip - self.observer.slip_star
             x3 = est.v
             x3_theta = est.v_theta
-            sign3 = filippov_sign(x3, est.direction)
             parts.append(np.concatenate([x1, est.u, x3]))
         else:
             x1_0, _ = self._shifted(plant0.slip, plant0.u)
@@ -508,7 +531,7 @@ class PassivityController:
             x1, _ = self._shifted(plant1.slip, plant1.u)
             x3 = plant1.v
             x3_theta = (1.0 - theta) * plant0.v + theta * plant1.v
-            sign3 = filippov_sign(x3, plant1.direction)
+        sign3 = filippov_sign(x3, sel0)
         g = self.gains
         xi1 = None
         if xi0 is not None:
@@ -517,12 +540,14 @@ class PassivityController:
             parts.append(xi1)
         if p0 is None:
             command = self._command(t1, x1, x3, xi1, np.zeros_like(x3), sign3)
+            if sel0 is not None:
+                parts.append(sign3)
             return np.concatenate(parts) if parts else np.zeros(0), command
         # sign(x3) held at its end-of-step value: eq. (pinfnom) omits its derivative
         p_bar0 = g.tracking(t0, x1_0, x3_0, xi0, sign3)
         p_bar1 = g.tracking(t1, x1, x3, xi1, sign3)
         p1 = g.actuator.step(p0, g.sampled_well_pressure(h, p_bar0, p_bar1, x3), h)
-        parts.append(p1)
+        parts += [p1, sign3]
         return np.concatenate(parts), p1
 
 
@@ -543,7 +568,8 @@ def passivity_controller(params: ParameterSet, law: str = "actuated", *,
     k_scale = float(np.max(np.diag(params.stiffness)))
     scale = ([np.ones(3 * n)] if observer else []) + (
         [np.ones(q)] if law != "regulation" else []) + (
-        [np.full(q, k_scale)] if law == "actuated" else [])
+        [np.full(q, k_scale)] if law == "actuated" else []) + (
+        [np.full(n, np.inf)] if law != "regulation" else [])
     return PassivityController(
         gains=gains, law=law, origin=shifted_origin(params),
         observer=HighGainObserver(params) if observer else None, n=n,

@@ -147,12 +147,12 @@ def test_implicit_step_matches_state_derivative_for_small_h():
     params = params2()
     ctrl = passivity_controller(params, "actuated")
     delta0, u0, _ = shifted_origin(params)
-    z0 = np.array([0.01, 2.0])
+    z0 = np.array([0.01, 2.0, 1.0, 1.0])       # xi, p, the sign selection of both elements
     slip, u, v = delta0 + 0.01, u0 + 0.001, np.array([0.03, 0.01])
     h = 1e-7
     p0 = PlantState(5.0, slip, u, v, np.ones(2), np.zeros(2))
     p1 = PlantState(5.0 + h, slip + h * np.abs(v), u + h * v, v, np.ones(2), np.zeros(2))
-    z1, _ = ctrl.implicit_step(5.0, h, 1.0, z0, p0, p1, z0[1:])
+    z1, _ = ctrl.implicit_step(5.0, h, 1.0, z0, p0, p1, z0[1:2])
     deriv = ctrl.state_derivative(5.0 + h, p1.slip, p1.u, v, z1)
     # same acceleration (zero) in both: compare the integral and actuator rates
     ctrl_rate = (z1 - z0) / h
