@@ -9,28 +9,38 @@ from functools import partial
 
 import numpy as np
 
-from passivity_cert import passivity_maps, sector, structural
+from passivity_cert import (
+    feasibility,
+    observer,
+    passivity_maps,
+    sector,
+    sliding_observer,
+    structural,
+)
 from passivity_cert.parameters import ParameterSet
 from passivity_cert.results import Certificate, Check, Margin, Status
 
 __all__ = ["CHECK_IDS", "certify"]
 
 
-def _observer_hurwitz(params: ParameterSet) -> Check:
-    """observer_hurwitz; a singular nominal M_0 (A~ undefined) is a failure, not an exception."""
-    from passivity_cert.observer import check_observer_hurwitz
+def _guarded(check_id: str, needs: str, run: Callable[[], Check]) -> Callable[[], Check]:
+    """The check, with a singular matrix it cannot invert reported as a failure naming the
+    input it needs (``needs``), not an exception."""
 
-    try:
-        return check_observer_hurwitz(params)
-    except np.linalg.LinAlgError as exc:
-        return Check(
-            id="observer_hurwitz", status=Status.FAIL,
-            margin=Margin(-math.inf, -math.inf, "1/s"),
-            method="error matrix A~ of eq. (observer) from M_0^-1 K_0, M_0^-1 H_0",
-            detail=f"A~ undefined: M_0^-1 could not be applied ({exc}); the nominal mass "
-                   f"(observer.nominal_mass, default plant.mass) must be nonsingular",
-            witness={"nominal_mass_singular": True},
-        )
+    def guarded() -> Check:
+        try:
+            return run()
+        except np.linalg.LinAlgError as exc:
+            return Check(
+                id=check_id, status=Status.FAIL, margin=Margin(-math.inf, -math.inf, ""),
+                method="not evaluated", witness={"singular_input": needs},
+                detail=f"cannot be evaluated: a matrix it inverts is singular ({exc}); it "
+                       f"needs {needs}")
+
+    return guarded
+
+
+_NOMINAL_MASS = "a nonsingular nominal mass (observer.nominal_mass, default plant.mass)"
 
 
 def _registry(params: ParameterSet) -> dict[str, Callable[[], Check]]:
@@ -55,7 +65,18 @@ def _registry(params: ParameterSet) -> dict[str, Callable[[], Check]]:
         "cond1_lambda_delta": partial(sector.check_cond1_lambda_delta, p, bounds),
         "cond1_lambda_v": partial(sector.check_cond1_lambda_v, p, bounds),
         "lemma1_passivity_map": partial(passivity_maps.check_lemma1_passivity_map, p, bounds),
-        "observer_hurwitz": partial(_observer_hurwitz, p),
+        "observer_hurwitz": _guarded("observer_hurwitz", _NOMINAL_MASS,
+                                     partial(observer.check_observer_hurwitz, p)),
+        "observer_sliding_detectable": _guarded(
+            "observer_sliding_detectable", _NOMINAL_MASS,
+            partial(sliding_observer.check_observer_sliding_detectable, p)),
+        "observer_sliding_hurwitz": _guarded(
+            "observer_sliding_hurwitz", _NOMINAL_MASS,
+            partial(sliding_observer.check_observer_sliding_hurwitz, p)),
+        "pressure_feasibility": _guarded(
+            "pressure_feasibility", "a nonsingular diffusion matrix (actuation.diffusion) and "
+            "relation matrix Gram C_p^T C_p (A6)",
+            partial(feasibility.check_pressure_feasibility, p)),
     }
 
 
@@ -63,7 +84,8 @@ CHECK_IDS: tuple[str, ...] = (
     "A2_mass_spd", "A3_stiffness_symmetric", "A3_stiffness_pd", "A3_viscosity_symmetric",
     "A3_viscosity_pd", "A3_diffusion_symmetric", "A3_diffusion_pd", "A4_mu_min", "A5_sector",
     "A6_relation_matrix", "Ct_left_inverse", "cond1_lambda_delta", "cond1_lambda_v",
-    "lemma1_passivity_map", "observer_hurwitz",
+    "lemma1_passivity_map", "observer_hurwitz", "observer_sliding_detectable",
+    "observer_sliding_hurwitz", "pressure_feasibility",
 )
 
 

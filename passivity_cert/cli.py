@@ -14,7 +14,6 @@ import os
 import sys
 import tomllib
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +27,7 @@ from passivity_cert.parameters import (
     apply_overrides,
     load_parameters,
     parse_assignments,
+    read_parameter_text,
 )
 from passivity_cert.report import render_certificate, to_toml
 
@@ -76,10 +76,7 @@ def _load(args: argparse.Namespace) -> ParameterSet:
 def _source_document(args: argparse.Namespace) -> dict[str, Any]:
     """The parameter file as written (before the [fault] generator expands), already valid,
     with the ``--param`` overrides."""
-    if args.file is None:
-        text = resources.files("passivity_cert.data").joinpath(DEFAULT_PARAMETERS).read_text()
-    else:
-        text = Path(args.file).read_text()
+    text, _ = read_parameter_text(args.file)
     return apply_overrides(tomllib.loads(text), parse_assignments(args.param, "--param"))
 
 
@@ -95,27 +92,74 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _cmd_design(args: argparse.Namespace) -> int:
     from passivity_cert.observer import design_observer
+    from passivity_cert.sliding_observer import design_sliding_observer
 
     params = _load(args)
     try:
-        design = design_observer(params)
+        sliding = design_sliding_observer(params)
+        if sliding.checks[0].passed:
+            L1, L2, checks = sliding.L1, sliding.L2, sliding.checks
+            how = sliding.method
+        else:
+            appendix = design_observer(params)
+            L1, L2, how = appendix.L1, appendix.L2, appendix.path
+            checks = (sliding.checks[0], appendix.check)
     except np.linalg.LinAlgError as exc:
         raise ParameterError("observer.nominal_mass",
                              f"expected a nonsingular matrix (default plant.mass); M_0^-1 "
                              f"failed: {exc}") from None
+    L1c, L2c = _significant(L1), _significant(L2)
+    if not (np.array_equal(L1c, L1) and np.array_equal(L2c, L2)):
+        checks = _observer_checks(params, L1c, L2c, sliding=checks[0].passed)
     document = _source_document(args)
     observer = dict(document.get("observer", {}))
-    observer["L1"] = design.L1.tolist()
-    observer["L2"] = design.L2.tolist()
+    observer["L1"] = L1c.tolist()
+    observer["L2"] = L2c.tolist()
     document["observer"] = observer
-    header = (f"{params.name} with observer gains L1, L2 from `{PROG} design`\n"
-              f"(source: {params.source}); check it with `{PROG} check` on this file.")
+    header = "\n".join([*_leading_comments(args),
+                        f"{params.name} with observer gains L1, L2 from `{PROG} design`",
+                        f"(source: {params.source}); check it with `{PROG} check` on this "
+                        f"file."])
     _write(args.out, to_toml(document, header))
     sys.stdout.write(f"wrote {args.out}: L1, L2 ({params.n}x{params.m}) of the designed "
-                     f"observer ({design.path})\n")
-    verdict = "certified" if design.check.passed else "NOT certified"
-    sys.stdout.write(f"observer_hurwitz: {verdict}: {design.check.detail}\n")
-    return EXIT_PASS if design.check.passed else EXIT_FAIL
+                     f"observer ({how})\n")
+    for check in checks:
+        verdict = "certified" if check.passed else "NOT certified"
+        sys.stdout.write(f"{check.id}: {verdict}: {check.detail}\n")
+    return EXIT_PASS if all(c.passed for c in checks) else EXIT_FAIL
+
+
+def _leading_comments(args: argparse.Namespace) -> list[str]:
+    """The comment block at the top of the input file (its documentation), without ``#``."""
+    text, _ = read_parameter_text(args.file)
+    out = []
+    for line in text.splitlines():
+        if not line.startswith("#"):
+            break
+        out.append(line[1:].removeprefix(" "))
+    return out
+
+
+def _observer_checks(params: ParameterSet, L1: np.ndarray, L2: np.ndarray, *,
+                     sliding: bool) -> tuple[Any, ...]:
+    """The observer checks on the gains as written (detectability does not depend on them)."""
+    from passivity_cert.observer import check_observer_hurwitz
+    from passivity_cert.sliding_observer import (
+        check_observer_sliding_detectable,
+        check_observer_sliding_hurwitz,
+    )
+
+    out = [check_observer_sliding_detectable(params)]
+    if sliding:
+        out.append(check_observer_sliding_hurwitz(params, L1, L2))
+    out.append(check_observer_hurwitz(params, L1, L2))
+    return tuple(out)
+
+
+def _significant(gain: np.ndarray) -> np.ndarray:
+    """Entries below 1e-12 of the gain's largest (numerical noise of the synthesis) set to 0."""
+    top = float(np.max(np.abs(gain), initial=0.0))
+    return np.where(np.abs(gain) <= 1e-12 * top, 0.0, gain)
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
@@ -150,8 +194,10 @@ def _parser() -> argparse.ArgumentParser:
     check.add_argument("--out", metavar="PATH", help="also write the JSON certificate to PATH")
     check.set_defaults(func=_cmd_check)
 
-    design = sub.add_parser("design", help="synthesise observer gains L1, L2 (LMI) and write "
-                                           "the parameter set with them")
+    design = sub.add_parser("design", help="synthesise observer gains L1, L2 for the sliding "
+                                           "regime (or, when it is not detectable, the "
+                                           "appendix's LMI) and write the parameter set with "
+                                           "them")
     design.add_argument("file", nargs="?", metavar="FILE", help=file_help)
     design.add_argument("--param", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help=param_help)

@@ -50,16 +50,17 @@ class ShiftedLyapunov:
     def eigenvalues(self) -> NDArray[np.complex128]:
         """Eigenvalues of ``A`` read off the 1x1 and 2x2 diagonal blocks of its Schur form."""
         T = self.T
-        n = T.shape[0]
-        out = np.empty(n, dtype=complex)
-        i = 0
-        while i < n:
-            if i + 1 < n and T[i + 1, i] != 0.0:
-                out[i:i + 2] = np.linalg.eigvals(T[i:i + 2, i:i + 2])
-                i += 2
-            else:
-                out[i] = T[i, i]
-                i += 1
+        out = np.diag(T).astype(complex)
+        # a 2x2 block [[a, b], [c, d]] of the real Schur form (standardised: a = d, b c < 0)
+        # has the pair a +- i sqrt(-b c)
+        first = np.flatnonzero(np.diag(T, -1) != 0.0)
+        if first.size:
+            a, d = T[first, first], T[first + 1, first + 1]
+            b, c = T[first, first + 1], T[first + 1, first]
+            mean = 0.5 * (a + d)
+            disc = (0.5 * (a - d)) ** 2 + b * c
+            root = np.sqrt(disc.astype(complex))
+            out[first], out[first + 1] = mean + root, mean - root
         return out
 
     def solve(self, alpha: float) -> NDArray[np.float64] | None:

@@ -44,10 +44,14 @@ __all__ = [
     "DecayCertificate",
     "ObserverDesign",
     "UnobservableModes",
+    "balance_matrix",
+    "balanced_enclosure",
     "certify_decay",
     "certify_dissipation",
     "check_observer_hurwitz",
     "design_observer",
+    "divided_by_mass",
+    "injection_enclosure",
     "nominal_model",
     "observer_error_enclosure",
     "observer_error_matrix",
@@ -77,26 +81,28 @@ _BISECTION_TOLERANCE = 0.005     # stop refining once alpha is known within 0.5 
 LMI_RESOLUTION = 16.0
 
 
-def nominal_model(params: ParameterSet) -> tuple[EnclosedMatrix, EnclosedMatrix]:
-    """``K0 = M0^{-1} K0^or`` and ``H0 = M0^{-1} H0^or`` with rigorous entrywise error radii.
+def divided_by_mass(params: ParameterSet, K: NDArray[np.float64]) -> EnclosedMatrix:
+    """``M0^{-1} K`` with a rigorous entrywise error radius (M0: the nominal mass).
 
     A diagonal ``M0`` is divided out entry by entry (one rounding each).  A full ``M0`` goes
     through a linear solve whose error is bounded by ``||M0^{-1}||_2 ||M0 X - K||_2`` with
     ``lambda_min(M0)`` certified by Rump's test; when that fails the radius is infinite.
     """
     M0 = np.asarray(params.nominal_mass, dtype=float)
-    out = []
-    for K in (params.nominal_stiffness, params.nominal_viscosity):
-        K = np.asarray(K, dtype=float)
-        if np.count_nonzero(M0 - np.diag(np.diag(M0))) == 0:
-            with np.errstate(over="ignore", divide="ignore"):    # reported by the check
-                X = K / np.diag(M0)[:, None]
-            rad = inflate(UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF) * np.abs(X))
-        else:
-            X = np.linalg.solve(M0, K)
-            rad = np.full(K.shape, _solve_error_bound(M0, K, X))
-        out.append(EnclosedMatrix(X, rad))
-    return out[0], out[1]
+    K = np.asarray(K, dtype=float)
+    if np.count_nonzero(M0 - np.diag(np.diag(M0))) == 0:
+        with np.errstate(over="ignore", divide="ignore"):    # reported by the check
+            X = K / np.diag(M0)[:, None]
+        return EnclosedMatrix(X, inflate(UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF) * np.abs(X)))
+    X = np.linalg.solve(M0, K)
+    return EnclosedMatrix(X, np.full(K.shape, _solve_error_bound(M0, K, X)))
+
+
+def nominal_model(params: ParameterSet) -> tuple[EnclosedMatrix, EnclosedMatrix]:
+    """``K0 = M0^{-1} K0^or`` and ``H0 = M0^{-1} H0^or`` with rigorous entrywise error radii
+    (:func:`divided_by_mass`)."""
+    return (divided_by_mass(params, params.nominal_stiffness),
+            divided_by_mass(params, params.nominal_viscosity))
 
 
 def _solve_error_bound(M: NDArray[np.float64], K: NDArray[np.float64],
@@ -142,10 +148,10 @@ def _gains(params: ParameterSet, L1: NDArray[np.float64] | None,
     return out[0], out[1]
 
 
-def _injection(params: ParameterSet, L1: NDArray[np.float64] | None,
-               L2: NDArray[np.float64] | None, high_gain: bool
-               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-                          NDArray[np.float64]]:
+def injection_enclosure(params: ParameterSet, L1: NDArray[np.float64] | None,
+                        L2: NDArray[np.float64] | None, high_gain: bool
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                                   NDArray[np.float64]]:
     """``G1 C_m``, its error bound, ``G2 C_m``, its error bound, with ``G = (lambda1 L1,
     lambda2 L2)`` (``high_gain``) or ``(L1, L2)``: the rounding of the gains (L/eps: one,
     L/eps/eps: two) and of the products enclosed."""
@@ -183,7 +189,7 @@ def observer_error_enclosure(params: ParameterSet, L1: NDArray[np.float64] | Non
     K0, H0 = nominal_model(params)
     n = params.n
     u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
-    G1C, r1C, G2C, r2C = _injection(params, L1, L2, high_gain)
+    G1C, r1C, G2C, r2C = injection_enclosure(params, L1, L2, high_gain)
     B12 = np.eye(n) - G1C
     B22 = -H0.value - G2C
     rad12 = r1C + u * np.abs(B12)
@@ -353,22 +359,37 @@ class DecayCertificate:
         return self.status is Status.PASS
 
 
-def _balanced(A: NDArray[np.float64], A_radius: NDArray[np.float64] | None
-              ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.int64]]:
-    """``D^{-1} A D`` with ``D = diag(2^e)`` from LAPACK's balancing (``gebal``, no
-    permutation), and the radius of the exact ``D^{-1} A_exact D``.
-
-    The similarity has the spectrum of ``A`` and costs no rounding (powers of two) except where
-    an entry becomes subnormal; then the floor ``2^-1000`` added to the radius covers it.  A
-    scaling that would overflow is not applied (``e = 0``).
-    """
+def balance_matrix(A: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """``(D^{-1} A D, e)`` with ``D = diag(2^e)`` from LAPACK's balancing (``gebal``, no
+    permutation); ``e = 0`` when the scaling is not a finite power of two (nothing applied).
+    Entries that would become subnormal are the caller's concern
+    (:func:`balanced_enclosure`)."""
     none = np.zeros(A.shape[0], dtype=np.int64)
     with np.errstate(invalid="ignore"):       # scipy casts its unused permutation vector
         _, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
     if not (np.all(np.isfinite(scale)) and np.all(scale > 0)):
-        return A, A_radius, none
+        return A, none
     exps = np.round(np.log2(scale)).astype(np.int64)
     if not np.array_equal(np.ldexp(1.0, exps), scale):
+        return A, none
+    return np.ldexp(A, exps[None, :] - exps[:, None]), exps
+
+
+def balanced_enclosure(A: NDArray[np.float64], A_radius: NDArray[np.float64] | None,
+                       exps: NDArray[np.int64] | None = None
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None,
+                                  NDArray[np.int64]]:
+    """``D^{-1} A D`` with ``D = diag(2^e)`` (``e`` given, else from LAPACK's balancing of A,
+    :func:`balance_matrix`), and the radius of the exact ``D^{-1} A_exact D``.
+
+    The similarity has the spectrum of ``A`` and costs no rounding (powers of two) except where
+    an entry becomes subnormal; then the floor ``2^-1000`` added to the radius covers it.  A
+    scaling that would overflow is not applied (``e = 0`` returned).
+    """
+    none = np.zeros(A.shape[0], dtype=np.int64)
+    if exps is None:
+        _, exps = balance_matrix(A)
+    if not np.any(exps):
         return A, A_radius, none
     shift = exps[None, :] - exps[:, None]
     Ab = np.ldexp(A, shift)
@@ -403,7 +424,7 @@ def certify_decay(A: NDArray[np.float64], A_radius: NDArray[np.float64] | None =
                                 "input check: the matrix or its rounding radius has a NaN or inf "
                                 "entry (overflow while forming it)")
     original = A
-    A, A_radius, exps = _balanced(A, A_radius)
+    A, A_radius, exps = balanced_enclosure(A, A_radius)
     lyap = ShiftedLyapunov(A)
     abscissa = float(np.max(lyap.eigenvalues().real))
 
@@ -498,7 +519,7 @@ def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = N
     K0 = np.asarray(params.nominal_stiffness, dtype=float)
     H0 = np.asarray(params.nominal_viscosity, dtype=float)
     u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
-    _, _, B, rB = _injection(params, L1, L2, high_gain)
+    _, _, B, rB = injection_enclosure(params, L1, L2, high_gain)
     rB = rB + u * np.abs(B)
     MB = M0 @ B
     g = gamma_bound(params.n + 1)

@@ -21,7 +21,8 @@ from numpy.typing import NDArray
 from passivity_cert.friction import LAWS, FrictionLaw, FrictionLawError
 
 __all__ = ["DEFAULT_PARAMETERS", "ParameterError", "ParameterSet", "apply_overrides",
-           "load_parameters", "parameters_from_dict", "parse_assignments"]
+           "embedded_sets", "load_parameters", "parameters_from_dict", "parse_assignments",
+           "read_parameter_text"]
 
 DEFAULT_PARAMETERS = "paper_fault.toml"
 
@@ -37,7 +38,8 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "plant": ("mass", "stiffness", "viscosity"),
     "friction": ("law", "area", "normal_stress", "initial_slip", "allow_strengthening",
                  *sorted({k for keys in LAW_KEYS.values() for k in keys})),
-    "actuation": ("relation_matrix", "diffusion"),
+    "actuation": ("relation_matrix", "diffusion", "well_pressure_min", "well_pressure_max",
+                  "effective_stress_margin"),
     "control": ("lambda_delta", "lambda_v", "lambda_xi", "mu_min", "l_delta", "l_v",
                 "storage_weight"),
     "reference": ("d_max", "t_op"),
@@ -70,6 +72,9 @@ class ParameterSet:
     ``normal_stress`` is the effective normal stress sigma' at zero control pressure.
     ``mu_min``, ``l_delta``, ``l_v`` are the designer's declared constants (None: use the tightest
     computed values).  ``nominal_*`` are the observer's model of the plant (default: the plant).
+    ``well_pressure_min`` / ``well_pressure_max`` (q,) bound the well pressure p_inf (Pa, change
+    from the ambient pore pressure; None: unbounded) and ``effective_stress_margin`` (Pa) is the
+    least effective normal stress sigma' - C_p p the fault must keep (it stays closed).
     """
 
     name: str
@@ -94,6 +99,9 @@ class ParameterSet:
     nominal_viscosity: NDArray[np.float64]
     L1: NDArray[np.float64] | None = None
     L2: NDArray[np.float64] | None = None
+    well_pressure_min: NDArray[np.float64] | None = None
+    well_pressure_max: NDArray[np.float64] | None = None
+    effective_stress_margin: float = 0.0
     mu_min: float | None = None
     l_delta: float | None = None
     l_v: float | None = None
@@ -131,7 +139,9 @@ def load_parameters(path: str | Path | None = None,
     Parameters
     ----------
     path : str, Path or None
-        The TOML file; ``None`` loads the embedded default (the paper's fault).
+        The TOML file; ``None`` loads the embedded default (the paper's fault).  A bare file
+        name that is not a file here but one of the embedded sets (:func:`embedded_sets`) loads
+        that set.
     overrides : mapping or None
         ``{"section.key": value}`` replacing entries of the file before validation (e.g.
         ``{"observer.epsilon": 0.1}``); see :func:`apply_overrides`.
@@ -145,16 +155,7 @@ def load_parameters(path: str | Path | None = None,
     ParameterError
         With the offending key and what was expected.
     """
-    if path is None:
-        text = resources.files("passivity_cert.data").joinpath(DEFAULT_PARAMETERS).read_text()
-        source = f"<embedded {DEFAULT_PARAMETERS}>"
-    else:
-        p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as exc:
-            raise ParameterError("file", f"cannot read {str(p)!r}: {exc.strerror}") from None
-        source = str(p)
+    text, source = read_parameter_text(path)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -163,6 +164,27 @@ def load_parameters(path: str | Path | None = None,
         raw = apply_overrides(raw, overrides)
         source += " with " + ", ".join(f"{k} = {v!r}" for k, v in overrides.items())
     return parameters_from_dict(raw, source=source)
+
+
+def embedded_sets() -> tuple[str, ...]:
+    """File names of the parameter sets shipped with the package (``passivity_cert/data``)."""
+    data = resources.files("passivity_cert.data")
+    return tuple(sorted(f.name for f in data.iterdir() if f.name.endswith(".toml")))
+
+
+def read_parameter_text(path: str | Path | None) -> tuple[str, str]:
+    """(text, source label) of a parameter file; ``None`` or a bare embedded set's name that
+    is not a file here (:func:`embedded_sets`) reads the shipped set."""
+    if path is None or (Path(path).name == str(path) and not Path(path).exists()
+                        and str(path) in embedded_sets()):
+        name = DEFAULT_PARAMETERS if path is None else str(path)
+        return (resources.files("passivity_cert.data").joinpath(name).read_text(),
+                f"<embedded {name}>")
+    p = Path(path)
+    try:
+        return p.read_text(), str(p)
+    except OSError as exc:
+        raise ParameterError("file", f"cannot read {str(p)!r}: {exc.strerror}") from None
 
 
 def parse_assignments(items: Sequence[str], flag: str) -> dict[str, Any]:
@@ -249,9 +271,20 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
     q = relation_matrix.shape[1]
     diffusion = _matrix(sec, "actuation", "diffusion", (q, q))
 
-    output = _matrix(sec, "observer", "output", (None, n))
+    bounds = {key: _vector(sec, "actuation", key, q, optional=True)
+              for key in ("well_pressure_min", "well_pressure_max")}
+    if (bounds["well_pressure_min"] is not None and bounds["well_pressure_max"] is not None
+            and not np.all(bounds["well_pressure_min"] < bounds["well_pressure_max"])):
+        raise ParameterError("actuation.well_pressure_min",
+                             "expected well_pressure_min < well_pressure_max for every well")
+    margin = _scalar(sec, "actuation", "effective_stress_margin", default=0.0)
+    if not margin >= 0:
+        raise ParameterError("actuation.effective_stress_margin",
+                             f"expected a non-negative stress (Pa), got {margin:g}")
+
+    output = _output_matrix(sec, n, relation_matrix)
     m = output.shape[0]
-    gains = {key: _matrix(sec, "observer", key, (n, m), optional=True) for key in ("L1", "L2")}
+    gains = {key: _gain_matrix(sec, key, n, m) for key in ("L1", "L2")}
     nominal = {key: _matrix(sec, "observer", f"nominal_{key}", (n, n), optional=True)
                for key in ("mass", "stiffness", "viscosity")}
 
@@ -274,6 +307,8 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
         t_op=_scalar(sec, "reference", "t_op", positive=True),
         output=output,
         L1=gains["L1"], L2=gains["L2"],
+        well_pressure_min=bounds["well_pressure_min"],
+        well_pressure_max=bounds["well_pressure_max"], effective_stress_margin=margin,
         epsilon=_scalar(sec, "observer", "epsilon", positive=True),
         nominal_mass=mass if nominal["mass"] is None else nominal["mass"],
         nominal_stiffness=stiffness if nominal["stiffness"] is None else nominal["stiffness"],
@@ -282,6 +317,49 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
         source=source,
         raw=raw,
     )
+
+
+# Named sensor layouts accepted for ``[observer] output`` (a string instead of a matrix).
+SENSOR_LAYOUTS = ("mean", "per_well")
+
+
+def _output_matrix(sec: Mapping[str, Mapping[str, Any]], n: int,
+                   relation_matrix: NDArray[np.float64]) -> NDArray[np.float64]:
+    """C_m: a matrix, or a named layout: ``"mean"`` (one sensor averaging the slip rate of
+    every element, Section 6) or ``"per_well"`` (one averaged slip-rate sensor per well, row j
+    the mean over the elements well j acts on, from C_p)."""
+    value = sec["observer"].get("output")
+    if not isinstance(value, str):
+        return _matrix(sec, "observer", "output", (None, n))
+    if value == "mean":
+        return _frozen(np.full((1, n), 1.0 / n))
+    if value == "per_well":
+        counts = np.sum(relation_matrix != 0, axis=0)
+        if not np.all(counts > 0):
+            raise ParameterError("observer.output", "per_well: a well of actuation."
+                                                    "relation_matrix acts on no element")
+        return _frozen((relation_matrix != 0).T / counts[:, None])
+    raise ParameterError("observer.output", f"expected a matrix or one of "
+                                            f"{', '.join(map(repr, SENSOR_LAYOUTS))}, got "
+                                            f"{value!r}")
+
+
+def _gain_matrix(sec: Mapping[str, Mapping[str, Any]], key: str, n: int, m: int
+                 ) -> NDArray[np.float64] | None:
+    """An n x m observer gain; a number or one row of m numbers is broadcast to every element."""
+    if key not in sec["observer"]:
+        return None
+    full = f"observer.{key}"
+    arr = _numeric_array(sec["observer"][key], full)
+    if arr.ndim == 0 or (arr.ndim == 1 and arr.shape == (m,)):
+        return _frozen(np.broadcast_to(arr, (n, m)))
+    if arr.ndim == 2 and arr.shape == (1, m):
+        return _frozen(np.broadcast_to(arr, (n, m)))
+    if arr.ndim != 2 or arr.shape != (n, m):
+        raise ParameterError(full, f"expected a {n}x{m} matrix, one row of {m} numbers or a "
+                                   f"number (broadcast to every element), got shape "
+                                   f"{arr.shape}")
+    return _frozen(arr)
 
 
 def _expand_generators(raw: Mapping[str, Any]) -> dict[str, Any]:

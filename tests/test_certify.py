@@ -20,10 +20,22 @@ def paper_certificate():
     return certify(load_parameters())
 
 
-def test_paper_fault_is_certified_in_fixed_order(paper_certificate):
+def test_paper_fault_fails_exactly_the_sliding_observer_and_feasibility(paper_certificate):
+    """The paper's own design: every condition of Sections 4-5 holds, but its single averaged
+    sensor cannot see two unstable modes of the sliding observer error and following r(t) to
+    0.5 m opens the fault near the surface (docs/paper_notes.md #29, #30)."""
     cert = paper_certificate
     assert [c.id for c in cert.checks] == list(CHECK_IDS)
-    assert cert.certified and cert.name == "paper_fault"
+    assert not cert.certified and cert.name == "paper_fault"
+    assert {c.id for c in cert.failed} == {"observer_sliding_detectable",
+                                           "observer_sliding_hurwitz", "pressure_feasibility"}
+    hidden = cert["observer_sliding_detectable"].witness["unobservable_unstable_modes"]
+    assert len(hidden) == 2
+    assert all(m["antisymmetric_share"] == pytest.approx(1.0) for m in hidden)
+    assert sorted(m["eigenvalue"]["re"] for m in hidden) == pytest.approx([0.395, 0.960],
+                                                                          abs=2e-3)
+    opening = cert["pressure_feasibility"].witness
+    assert opening["element"] < 10 and 0.30 < opening["reference_slip_m"] < 0.36
     assert set(cert.timing_s) == {"setup", "total", *CHECK_IDS}
     assert cert.timing_s["total"] >= sum(cert.timing_s[c] for c in CHECK_IDS)
     assert cert["observer_hurwitz"].values["unobservable_count"] == 100
@@ -34,7 +46,7 @@ def test_certificate_is_immutable_and_serialises(paper_certificate):
     with pytest.raises(dataclasses.FrozenInstanceError):
         paper_certificate.checks[0].status = Status.FAIL
     doc = json.loads(paper_certificate.to_json())
-    assert doc["certified"] is True and doc["name"] == "paper_fault"
+    assert doc["certified"] is False and doc["name"] == "paper_fault"
     first = doc["checks"][0]
     assert set(first) >= {"id", "status", "margin", "method", "detail", "witness"}
 
@@ -61,14 +73,22 @@ def test_subset_keeps_the_fixed_order_and_unknown_ids_are_rejected():
         certify(p, checks=["A7"])
 
 
-def test_missing_observer_gains_fail_the_observer_check_only():
+def test_paper_fault_per_well_sensors_certifies():
+    cert = certify(load_parameters("paper_fault_per_well_sensors.toml"))
+    assert cert.certified, [c.detail for c in cert.failed]
+    assert cert["observer_sliding_detectable"].values["unobservable_unstable_count"] == 0
+    assert cert["observer_sliding_hurwitz"].margin.absolute > 0
+
+
+def test_missing_observer_gains_fail_the_gain_checks_only():
     p = dataclasses.replace(load_parameters(DATA / "valid_two_block.toml"), L1=None, L2=None)
     cert = certify(p)
-    assert [c.id for c in cert.failed] == ["observer_hurwitz"]
+    assert [c.id for c in cert.failed] == ["observer_hurwitz", "observer_sliding_hurwitz"]
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(params=pst.parameter_sets(cond1=True))
 def test_random_cond1_sets_pass_every_non_observer_check(params):
-    cert = certify(params, checks=[c for c in CHECK_IDS if c != "observer_hurwitz"])
+    cert = certify(params, checks=[c for c in CHECK_IDS if not c.startswith("observer_")
+                                   and c != "pressure_feasibility"])
     assert cert.certified, [c.detail for c in cert.failed]

@@ -27,7 +27,7 @@ def test_valid_file_table_and_exit_0(capsys):
     code, out, err = run(capsys, "check", DATA / "valid_two_block.toml")
     assert code == 0 and err == ""
     assert "passivity certificate: two_block" in out
-    assert "CERTIFIED: 15/15 checks pass" in out
+    assert f"CERTIFIED: {len(CHECK_IDS)}/{len(CHECK_IDS)} checks pass" in out
     for check_id in CHECK_IDS:
         assert check_id in out
 
@@ -121,11 +121,22 @@ def test_export_writes_the_expanded_set(capsys, tmp_path):
 
 
 def test_design_writes_a_loadable_certified_file(capsys, tmp_path):
+    """The two-block set with L1 = 0, L2 = 1 (its observer error grows while the blocks slide)
+    gets sliding-regime gains that certify every observer check."""
+    source = tmp_path / "untuned.toml"
+    text = (DATA / "valid_two_block.toml").read_text()
+    head, _, _ = text.partition("# designed for the sliding regime")
+    source.write_text(head + "L1 = [[0.0], [0.0]]\nL2 = [[1.0], [1.0]]\nepsilon = 0.1\n")
+    code, _, _ = run(capsys, "check", source)
+    assert code == 1
     target = tmp_path / "designed.toml"
-    code, out, _ = run(capsys, "design", DATA / "valid_two_block.toml", "--out", target)
-    assert code == 0 and "L1, L2 (2x1)" in out and "observer_hurwitz: certified" in out
+    code, out, _ = run(capsys, "design", source, "--out", target)
+    assert code == 0 and "L1, L2 (2x1)" in out
+    for check_id in ("observer_sliding_detectable", "observer_sliding_hurwitz",
+                     "observer_hurwitz"):
+        assert f"{check_id}: certified" in out
     designed = load_parameters(target)
-    original = load_parameters(DATA / "valid_two_block.toml")
+    original = load_parameters(source)
     np.testing.assert_array_equal(designed.mass, original.mass)
     assert designed.L1.shape == (2, 1) and not np.array_equal(designed.L2, original.L2)
     code, _, _ = run(capsys, "check", target)
@@ -137,7 +148,16 @@ def test_console_script_and_module_on_embedded_default():
     proc = subprocess.run([sys.executable, "-m", "passivity_cert", "check", "--json"],
                           capture_output=True, text=True, env=env, timeout=120)
     doc = json.loads(proc.stdout)
-    assert proc.returncode == 0 and doc["name"] == "paper_fault" and doc["certified"]
+    failed = {c["id"] for c in doc["checks"] if c["status"] == "fail"}
+    # the paper's own design: the single averaged sensor cannot see two unstable sliding
+    # modes, and the quadrant pressures open the fault near the surface (docs/paper_notes.md)
+    assert proc.returncode == 1 and doc["name"] == "paper_fault" and not doc["certified"]
+    assert failed == {"observer_sliding_detectable", "observer_sliding_hurwitz",
+                      "pressure_feasibility"}
+    good = subprocess.run([sys.executable, "-m", "passivity_cert", "check",
+                           "paper_fault_per_well_sensors.toml"],
+                          capture_output=True, text=True, env=env, timeout=300, cwd="/")
+    assert good.returncode == 0 and "CERTIFIED" in good.stdout
     bad = subprocess.run([sys.executable, "-m", "passivity_cert", "check",
                           str(DATA / "malformed_nan.toml")],
                          capture_output=True, text=True, env=env, timeout=120)
@@ -188,7 +208,7 @@ def test_overflow_in_a_check_prints_no_warning(capsys, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")              # (pytest would swallow a printed warning)
         code, out, err = run(capsys, "check", path)
-    assert code == 0 and err == "" and "CERTIFIED: 15/15" in out
+    assert code == 0 and err == "" and f"CERTIFIED: {len(CHECK_IDS)}/" in out
 
 
 @pytest.mark.parametrize("command", ["check", "design", "export"])
@@ -216,15 +236,15 @@ def test_bad_out_is_rejected_before_the_observer_synthesis(capsys, tmp_path, mon
 
 def test_param_overrides_an_entry_of_the_set(capsys):
     # the paper's printed epsilon: the LMI certifies a decay rate (the default needs the energy)
-    assert main(["check", "--json", "--param", "observer.epsilon=0.1"]) == 0
+    main(["check", "--json", "--param", "observer.epsilon=0.1"])
     cert = json.loads(capsys.readouterr().out)
     obs = next(c for c in cert["checks"] if c["id"] == "observer_hurwitz")
-    assert obs["margin"]["units"] == "1/s"
+    assert obs["status"] == "pass" and obs["margin"]["units"] == "1/s"
     assert obs["margin"]["absolute"] == pytest.approx(0.0094, rel=0.01)
-    assert main(["check", "--json"]) == 0
+    main(["check", "--json"])
     obs = next(c for c in json.loads(capsys.readouterr().out)["checks"]
                if c["id"] == "observer_hurwitz")
-    assert obs["margin"]["units"] == "Pa s/m"
+    assert obs["status"] == "pass" and obs["margin"]["units"] == "Pa s/m"
     # a gain below its (cond1) bound fails, naming the check
     assert main(["check", "--param", "control.lambda_delta=1e8"]) == 1
     assert "cond1_lambda_delta" in capsys.readouterr().out

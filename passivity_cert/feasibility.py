@@ -1,0 +1,254 @@
+"""Physical feasibility of the pressures the actuated law needs, before any simulation.
+
+The law of Theorem 3 drives the fault towards ``C_t (r3 - x3) = 0`` (eq. Ct): each well's
+elements slide on average with the reference r(t) of eq. (ref).  Slowly enough for inertia and
+viscosity to vanish (r3 ~ 1e-8 m/s), the closed loop follows the quasi-static equilibrium
+
+    K^or x + mu(delta_0 + x) A (sigma' - C_p p) = F_s*,     C_t x = r 1_q,
+
+with x = x1 = x2 (the elements sliding from the origin, Assumption A1) and p the fault
+pressure: n + q equations for the n slips and q pressures.  Along that path the well
+pressure is ``p_inf = p + C_h^{-1} dp/dt`` (eq. pinfnom at p = p_bar), ``dp/dt = (dp/dr) r3``.
+
+:func:`check_pressure_feasibility` (``pressure_feasibility``) follows the path by Newton
+continuation over r in [0, d_max] and requires, at every point, every element's effective
+normal stress ``sigma' - C_p p`` at least ``actuation.effective_stress_margin`` (the fault
+stays closed and its friction positive, the premise of eq. Coulomb and of A4) and every
+well pressure within ``actuation.well_pressure_min``/``max``.  It is a prediction of a model
+on a grid, not an enclosure: the controlled experiments monitor the same quantities on the
+simulated trajectory (``experiments.monitors``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from passivity_cert.parameters import ParameterSet
+from passivity_cert.results import Check, Margin, Status
+
+__all__ = ["CHECK_ID", "QuasiStaticPath", "check_pressure_feasibility", "quasi_static_path",
+           "reference_path"]
+
+CHECK_ID = "pressure_feasibility"
+# Points of the continuation in s = t / t_op (uniform); refined where Newton needs it.
+PATH_POINTS = 201
+# Relative residual at which a Newton solve of the equilibrium counts as converged.
+NEWTON_TOL = 1e-12
+
+
+def reference_path(params: ParameterSet, s: NDArray[np.float64]
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(t, r, r3) of eq. (ref) at s = t / t_op (s in [0, 1])."""
+    s = np.asarray(s, dtype=float)
+    r = params.d_max * s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+    r3 = params.d_max / params.t_op * 30.0 * s**2 * (1.0 - s) ** 2
+    return s * params.t_op, r, r3
+
+
+@dataclass(frozen=True)
+class QuasiStaticPath:
+    """The quasi-static equilibrium along r(t) (module docstring), one row per point.
+
+    ``converged`` is False when Newton failed at some point (``message`` says where); the rows
+    up to that point are valid.
+    """
+
+    time: NDArray[np.float64]
+    reference: NDArray[np.float64]
+    slip: NDArray[np.float64] = field(repr=False)
+    pressure: NDArray[np.float64] = field(repr=False)
+    well_pressure: NDArray[np.float64] = field(repr=False)
+    effective_stress: NDArray[np.float64] = field(repr=False)
+    converged: bool
+    message: str
+
+
+def _residual(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64], r: float
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Residual and Jacobian of the equilibrium in z = (x, p)."""
+    n = params.n
+    law, cp = params.friction, params.relation_matrix
+    x, p = z[:n], z[n:]
+    slip = params.initial_slip + x
+    stress = params.normal_stress - cp @ p
+    mu_a = law.mu(slip) * params.area
+    res = np.concatenate([params.stiffness @ x + mu_a * stress - params.equilibrium_friction,
+                          ct @ x - r])
+    top = np.hstack([params.stiffness + np.diag(law.slope(slip) * params.area * stress),
+                     -mu_a[:, None] * cp])
+    jac = np.vstack([top, np.hstack([ct, np.zeros((params.q, params.q))])])
+    return res, jac
+
+
+def _solve(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64], r: float,
+           scale: NDArray[np.float64]) -> tuple[NDArray[np.float64] | None, NDArray[np.float64]]:
+    """Damped Newton on the equilibrium at r from z (backtracking on the scaled residual, so
+    that it stays in the basin of the root nearest z); (solution or None, Jacobian there)."""
+    res, jac = _residual(params, ct, z, r)
+    size = float(np.max(np.abs(res) / scale))
+    for _ in range(60):
+        if size <= NEWTON_TOL:
+            return z, jac
+        try:
+            dz = np.linalg.solve(jac, res)
+        except np.linalg.LinAlgError:
+            return None, jac
+        step = 1.0
+        for _ in range(30):
+            trial = z - step * dz
+            res_t, jac_t = _residual(params, ct, trial, r)
+            size_t = float(np.max(np.abs(res_t) / scale))
+            if size_t < (1.0 - 1e-4 * step) * size:
+                break
+            step *= 0.5
+        else:
+            return None, jac
+        z, res, jac, size = trial, res_t, jac_t, size_t
+    return (z if size <= 1e3 * NEWTON_TOL else None), jac
+
+
+def _uniform_guess(params: ParameterSet, ct: NDArray[np.float64], r: float
+                   ) -> NDArray[np.float64]:
+    """x = r 1 and the well pressures that would let every element slide there on average:
+    p = C_t (sigma' - sigma_req), sigma_req,i = (F_s* - r K^or 1)_i / (mu_i(delta_0 + r) A_i)."""
+    mu_a = params.friction.mu(params.initial_slip + r) * params.area
+    needed = (params.equilibrium_friction - r * params.stiffness.sum(axis=1)) / mu_a
+    return np.concatenate([np.full(params.n, r), ct @ (params.normal_stress - needed)])
+
+
+def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS) -> QuasiStaticPath:
+    """The quasi-static equilibrium at ``points`` values of s = t/t_op in [0, 1].
+
+    Each point is solved by damped Newton from the uniform-slip guess (:func:`_uniform_guess`):
+    the root nearest uniform slip, the branch the controlled runs follow (a continuation from
+    r = 0 can cross to another branch: with slip weakening the equilibrium is not unique);
+    from the previous point when that fails.  dp/dr comes from the Jacobian (implicit
+    function theorem).  With slip weakening the equilibrium is not unique
+    and some elements may slide backward in it at small r (they would stick instead); the
+    pressures are what the check needs.
+    """
+    n, q = params.n, params.q
+    cp = params.relation_matrix
+    ct = np.linalg.solve(cp.T @ cp, cp.T)
+    scale = np.concatenate([np.full(n, max(float(np.max(np.abs(params.equilibrium_friction))),
+                                            1.0)),
+                            np.full(q, max(abs(params.d_max), 1e-300))])
+    s_grid = np.linspace(0.0, 1.0, points)
+    t, r, r3 = reference_path(params, s_grid)
+    rhs_r = np.concatenate([np.zeros(n), -np.ones(q)])
+    rows_z: list[NDArray[np.float64]] = []
+    rows_dz: list[NDArray[np.float64]] = []
+    message = ""
+    previous = np.zeros(n + q)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(points):
+            sol, jac = _solve(params, ct, _uniform_guess(params, ct, float(r[k])), float(r[k]),
+                              scale)
+            if sol is None:
+                sol, jac = _solve(params, ct, previous, float(r[k]), scale)
+            if sol is None:
+                message = f"no equilibrium found at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
+                break
+            try:
+                dz = -np.linalg.solve(jac, rhs_r)
+            except np.linalg.LinAlgError:
+                message = f"singular equilibrium at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
+                break
+            rows_z.append(sol)
+            rows_dz.append(dz)
+            previous = sol
+    m = len(rows_z)
+    zs = np.array(rows_z).reshape(m, n + q)
+    dzs = np.array(rows_dz).reshape(m, n + q)
+    pressure = zs[:, n:]
+    dp_dt = dzs[:, n:] * r3[:m, None]
+    well = pressure + np.linalg.solve(params.diffusion, dp_dt.T).T
+    stress = params.normal_stress[None, :] - pressure @ cp.T
+    return QuasiStaticPath(time=t[:m], reference=r[:m], slip=zs[:, :n], pressure=pressure,
+                           well_pressure=well, effective_stress=stress,
+                           converged=not message, message=message)
+
+
+def _first(mask: NDArray[np.bool_]) -> tuple[int, int] | None:
+    """(row, column) of the first True in row-major order of rows (earliest point)."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if not rows.size:
+        return None
+    k = int(rows[0])
+    return k, int(np.flatnonzero(mask[k])[0])
+
+
+def check_pressure_feasibility(params: ParameterSet, points: int = PATH_POINTS) -> Check:
+    """pressure_feasibility: the quasi-static pressures along r(t) are physically possible.
+
+    See the module docstring.  Margin: the smallest effective stress over the path minus the
+    required margin (Pa), relative to the largest sigma'.  Witness on failure: the first point
+    (reference slip r, time t) and the element or well that breaks a condition, with its value.
+    """
+    method = (f"quasi-static equilibrium of the closed loop along r(t) (K^or x + mu A "
+              f"(sigma' - C_p p) = F_s*, C_t x = r), damped Newton from uniform slip at "
+              f"{points} points of t/t_op; a model prediction on a grid, not an enclosure")
+    path = quasi_static_path(params, points)
+    margin_req = params.effective_stress_margin
+    stress = path.effective_stress
+    worst = float(np.min(stress))
+    k_w, i_w = np.unravel_index(int(np.argmin(stress)), stress.shape)
+    scale = float(np.max(params.normal_stress)) or 1.0
+    margin = Margin(worst - margin_req, (worst - margin_req) / scale, "Pa")
+    values: dict[str, Any] = {
+        "min_effective_stress_Pa": worst, "at_element": int(i_w),
+        "at_reference_slip_m": float(path.reference[k_w]),
+        "required_margin_Pa": margin_req,
+        "final_fault_pressure_Pa": path.pressure[-1],
+        "well_pressure_range_Pa": [path.well_pressure.min(axis=0),
+                                   path.well_pressure.max(axis=0)],
+        "points": int(path.time.size)}
+    failures: list[tuple[int, dict[str, Any], str]] = []
+    hit = _first(stress < margin_req)
+    if hit is not None:
+        k, i = hit
+        failures.append((k, {"condition": "effective stress below the margin", "element": i,
+                             "effective_stress_Pa": float(stress[k, i])},
+                         f"element {i}'s effective stress falls to {stress[k, i]:.4g} Pa "
+                         f"(margin {margin_req:g} Pa)"))
+    for key, sign, name in ((params.well_pressure_min, -1.0, "below its minimum"),
+                            (params.well_pressure_max, 1.0, "above its maximum")):
+        if key is None:
+            continue
+        hit = _first(sign * (path.well_pressure - key[None, :]) > 0)
+        if hit is not None:
+            k, j = hit
+            failures.append((k, {"condition": f"well pressure {name}", "well": j,
+                                 "well_pressure_Pa": float(path.well_pressure[k, j]),
+                                 "bound_Pa": float(key[j])},
+                             f"well {j} would need {path.well_pressure[k, j]:.4g} Pa, "
+                             f"{name} {key[j]:.4g} Pa"))
+    if not path.converged:
+        k = path.time.size
+        failures.append((k, {"condition": "no quasi-static equilibrium", "message":
+                             path.message}, f"the equilibrium path ends: {path.message}"))
+    if not failures:
+        return Check(id=CHECK_ID, status=Status.PASS, margin=margin, method=method,
+                     values=values,
+                     detail=(f"along r(t) up to d_max = {params.d_max:g} m every element keeps "
+                             f"an effective stress >= {worst:.4g} Pa (margin {margin_req:g} "
+                             f"Pa, element {i_w} at r = {path.reference[k_w]:.3g} m)"
+                             + ("" if params.well_pressure_min is None
+                                and params.well_pressure_max is None else
+                                ", and every well stays within its bounds")))
+    k, witness, text = min(failures, key=lambda f: f[0])
+    k = min(k, path.time.size - 1)
+    witness.update({"reference_slip_m": float(path.reference[k]),
+                    "time_days": float(path.time[k] / 86400.0),
+                    "all_conditions_broken": sorted({f[1]["condition"] for f in failures})})
+    detail = (f"at r = {path.reference[k]:.4g} m (day {path.time[k] / 86400.0:.4g}) {text}; "
+              f"the pressures the law needs to follow r(t) are not physically possible")
+    return Check(id=CHECK_ID, status=Status.FAIL,
+                 margin=margin if math.isfinite(margin.absolute) else Margin(-math.inf,
+                                                                              -math.inf, "Pa"),
+                 method=method, detail=detail, witness=witness, values=values)

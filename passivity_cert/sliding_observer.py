@@ -1,0 +1,597 @@
+"""The observer error while plant and estimate slide: eq. (observer) with the slip weakening.
+
+The appendix's matrix A~ leaves the friction out.  While the fault and its estimate both slide
+forward, the friction difference linearises to ``W x~1`` with ``W = diag(mu'(delta) A sigma')``
+(the slope of the nominal law, <= 0 where it weakens), and the error ``x~ = x - x^`` obeys, up
+to the model mismatch delta(x, x^) of the appendix,
+
+    x~1' = x~3,   x~2' = (I - G1 C_m) x~3,   M0 x~3' = -W x~1 - K0^or x~2 - (H0^or + M0 G2 C_m) x~3,
+
+``G1 = lambda1 L1``, ``G2 = lambda2 L2``.  The slip and displacement errors enter only through
+the force error ``f = W x~1 + K0^or x~2``; with ``z = (f, x~3)`` the 3n-dimensional error is
+
+    z' = B(W) z,   B(W) = [[0, K0^or + W - K0^or G1 C_m], [-M0^{-1}, -M0^{-1} H0^or - G2 C_m]],
+
+plus n neutral directions (slip offsets balanced by displacement offsets, ``W x~1 + K0^or x~2 =
+0``, constant in time and invisible to a velocity sensor).  With ``W = 0`` the matrix B is
+similar to the appendix's A~ (``f = K0^or x~2``); at the onset of slip, ``W = W0`` (slip
+delta_0), the error's stiffness ``K0^or + W0`` has the unstable modes of the fault itself.
+
+Two checks (``docs/observer.md`` section 8):
+
+* ``observer_sliding_detectable``: every unstable mode of B(W0) (no gain) is seen by the
+  declared output ``y_m = C_m x3``.  Proved constructively: an output injection that moves the
+  unstable modes (Schur reordering and a small Riccati equation on them) is built and
+  ``B(W0) - L C`` is certified Hurwitz (Lyapunov + Rump's test), which is equivalent to
+  detectability.  The failing witness lists the unstable modes the output cannot see.
+* ``observer_sliding_hurwitz``: with the declared gains, ``B(s W0)`` is Hurwitz for every
+  ``s`` in [0, 1], i.e. for every uniform slip from the onset (s = 1) to full weakening (s = 0)
+  of the shipped laws (``s = exp(-x1/d_c)`` for exponential weakening).  B is affine in ``s``,
+  so a Lyapunov matrix verified at both ends of a sub-interval proves every ``s`` inside; [0, 1]
+  is covered by bisection.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from passivity_cert.friction import Coulomb, LinearSlipWeakening, SlipWeakening, StaticKinetic
+from passivity_cert.lmi import ShiftedLyapunov
+from passivity_cert.observer import (
+    PBH_TOLERANCE,
+    balance_matrix,
+    balanced_enclosure,
+    certify_decay,
+    check_observer_hurwitz,
+    divided_by_mass,
+    injection_enclosure,
+    unobservable_modes,
+)
+from passivity_cert.parameters import ParameterSet
+from passivity_cert.results import Check, Margin, Status
+from passivity_cert.rigorous import (
+    UNIT_ROUNDOFF,
+    EnclosedMatrix,
+    gamma_bound,
+    inflate,
+    verify_lyapunov_decay,
+)
+
+__all__ = [
+    "DESIGN_ALPHAS",
+    "SegmentCertificate",
+    "SlidingDesign",
+    "SlidingModes",
+    "certify_segment",
+    "check_observer_sliding_detectable",
+    "check_observer_sliding_hurwitz",
+    "design_sliding_observer",
+    "onset_weakening",
+    "sliding_error_enclosure",
+    "sliding_modes",
+    "stabilizing_injection",
+]
+
+DETECTABLE_ID = "observer_sliding_detectable"
+HURWITZ_ID = "observer_sliding_hurwitz"
+# Most Lyapunov anchors tried when covering s in [0, 1].
+MAX_ANCHORS = 400
+# Weakening factors screened for an unstable B(s) before the covering (failure witness).
+SCREEN_POINTS = (1.0, 0.0, *np.linspace(0.0625, 0.9375, 15))
+# An anchor's Lyapunov matrix certifies this fraction of its decay rate (smaller: wider
+# sub-intervals, a smaller certified rate).
+ANCHOR_DECAY_FRACTION = 0.2
+_PHYSICAL = "(f, e3): force error f = W x~1 + K0^or x~2 (Pa), slip-rate error x~3 (m/s)"
+
+
+def onset_weakening(params: ParameterSet) -> EnclosedMatrix:
+    """``w = mu'(delta_0) A sigma'`` per element (Pa/m), enclosed: the diagonal of W0.
+
+    ``value`` and ``radius`` are (n,) vectors.  Exact laws only: the slope of
+    :class:`~passivity_cert.friction.SlipWeakening` is ``dmu/d_c exp(-delta_0/d_c)``
+    (enclosed with python-flint's ``arb``, so that neither the exponential nor its underflow
+    is trusted), of :class:`~passivity_cert.friction.LinearSlipWeakening` ``-(mu_s - mu_d)/d_c``
+    while ``delta_0 < d_c`` (else 0); Coulomb and static/kinetic laws do not weaken with slip.
+
+    Raises
+    ------
+    TypeError
+        For a law with no closed-form slope.
+    """
+    law, n = params.friction, params.n
+    scale = np.asarray(params.area * params.normal_stress, dtype=float)
+    if isinstance(law, Coulomb | StaticKinetic):
+        return EnclosedMatrix(np.zeros(n), np.zeros(n))
+    if isinstance(law, SlipWeakening):
+        from flint import arb
+
+        dmu, d_c = (np.broadcast_to(np.asarray(v, dtype=float), (n,))
+                    for v in (law.dmu, law.d_c))
+        mids, rads = np.empty(n), np.empty(n)
+        for i in range(n):
+            w = (arb(float(dmu[i])) / arb(float(d_c[i]))
+                 * (-arb(float(params.initial_slip[i])) / arb(float(d_c[i]))).exp()
+                 * arb(float(scale[i])))
+            mids[i], rads[i] = float(w.mid()), float(w.rad())
+        return EnclosedMatrix(mids, inflate(rads + UNIT_ROUNDOFF * np.abs(mids)))
+    if isinstance(law, LinearSlipWeakening):
+        mu_s, mu_d, d_c = (np.broadcast_to(np.asarray(v, dtype=float), (n,))
+                           for v in (law.mu_s, law.mu_d, law.d_c))
+        slope = np.where(params.initial_slip < d_c, -((mu_s - mu_d) / d_c) * scale, 0.0)
+        return EnclosedMatrix(slope, inflate(3 * UNIT_ROUNDOFF * np.abs(slope)))
+    raise TypeError(f"friction law {type(law).__name__} has no closed-form slope")
+
+
+def sliding_error_enclosure(params: ParameterSet, s: float, L1: NDArray[np.float64] | None = None,
+                            L2: NDArray[np.float64] | None = None, *, gains: bool = True,
+                            high_gain: bool = True) -> EnclosedMatrix:
+    """``B(s W0)`` of the module docstring with an entrywise bound of its formation error.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        Nominal model, friction law, output, epsilon and (unless given) the gains.
+    s : float
+        Weakening factor, 0 (fully weakened) to 1 (onset, slip delta_0).
+    L1, L2 : ndarray or None
+        n x m gains (None: from ``params``).
+    gains : bool
+        False gives the open-loop matrix (no output injection), for detectability.
+    high_gain : bool
+        Multiply the gains by ``lambda1 = 1/epsilon``, ``lambda2 = 1/epsilon^2`` (eq. observer).
+    """
+    n = params.n
+    u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+    K = np.asarray(params.nominal_stiffness, dtype=float)
+    w0 = onset_weakening(params)
+    w = s * w0.value
+    rw = inflate(s * w0.radius + u * np.abs(w))
+    minv = divided_by_mass(params, np.eye(n))
+    h0 = divided_by_mass(params, params.nominal_viscosity)
+    B12 = K + np.diag(w)
+    r12 = np.diag(rw) + u * np.abs(B12)
+    B22 = -h0.value
+    r22 = h0.radius.copy()
+    if gains:
+        G1C, r1C, G2C, r2C = injection_enclosure(params, L1, L2, high_gain)
+        KG = K @ G1C
+        g = gamma_bound(n)
+        rKG = g * (np.abs(K) @ np.abs(G1C)) + np.abs(K) @ r1C
+        B12 = B12 - KG
+        r12 = r12 + rKG + u * np.abs(B12)
+        B22 = B22 - G2C
+        r22 = r22 + r2C + u * np.abs(B22)
+    value = np.block([[np.zeros((n, n)), B12], [-minv.value, B22]])
+    radius = np.block([[np.zeros((n, n)), r12], [minv.radius, r22]])
+    return EnclosedMatrix(value, inflate(inflate(radius)))
+
+
+def _output(params: ParameterSet) -> NDArray[np.float64]:
+    return np.hstack([np.zeros((params.m, params.n)), np.asarray(params.output, dtype=float)])
+
+
+@dataclass(frozen=True)
+class SlidingModes:
+    """Unstable modes of the open-loop sliding error ``B(W0)`` and what the output sees of them.
+
+    Attributes
+    ----------
+    eigenvalues : ndarray
+        The eigenvalues with ``Re >= 0``.
+    velocity_measure : ndarray
+        ``||C_m e3|| / (||C_m||_2 ||e3||)`` of each (e3: the slip-rate part of the mode), the
+        scale-free share of the mode's slip-rate shape the sensors see.
+    unobservable : ndarray of bool
+        PBH decision (balanced coordinates, ``passivity_cert.observer.unobservable_modes``).
+    shapes : ndarray
+        Slip-rate shapes e3 (unit norm, real part of the phase-aligned vector), one column per
+        mode.
+    """
+
+    eigenvalues: NDArray[np.complex128]
+    velocity_measure: NDArray[np.float64]
+    unobservable: NDArray[np.bool_]
+    shapes: NDArray[np.float64] = field(repr=False)
+
+
+def sliding_modes(params: ParameterSet) -> SlidingModes:
+    """The unstable modes of ``B(W0)`` without output injection and the PBH test on them."""
+    n = params.n
+    A = sliding_error_enclosure(params, 1.0, gains=False).value
+    Ab, exps = balance_matrix(A)
+    Cb = np.ldexp(_output(params), exps[None, :])
+    modes = unobservable_modes(Ab, Cb)
+    w, V = np.linalg.eig(Ab)
+    unstable = np.flatnonzero(w.real >= 0)
+    e3 = V[n:, unstable] * np.ldexp(1.0, exps[n:, None])
+    e3 = e3 / np.linalg.norm(e3, axis=0)
+    Cm = np.asarray(params.output, dtype=float)
+    measure = np.linalg.norm(Cm @ e3, axis=0) / np.linalg.norm(Cm, 2)
+    hidden = np.array([np.any(np.abs(modes.eigenvalues - lam) <= 1e-9 * max(abs(lam), 1.0))
+                       for lam in w[unstable]], dtype=bool)
+    phase = np.exp(-1j * np.angle(e3[np.argmax(np.abs(e3), axis=0), np.arange(e3.shape[1])]))
+    shapes = (e3 * phase).real
+    return SlidingModes(w[unstable], measure, hidden, shapes)
+
+
+def stabilizing_injection(A: NDArray[np.float64], C: NDArray[np.float64]
+                          ) -> NDArray[np.float64] | None:
+    """An output injection L with ``A - L C`` Hurwitz that moves only the unstable modes.
+
+    Real Schur form with the closed right half-plane first, ``A = U [[T11, T12], [0, T22]]
+    U^T``; for the unstable block ``L = U[:, :k] X C1^T`` with X the stabilising solution of
+    the filter Riccati equation of ``(T11, C1 = C U[:, :k])``, so that ``U^T (A - L C) U`` is
+    block triangular with blocks ``T11 - X C1^T C1`` (Hurwitz) and T22.  None when the
+    Riccati equation has no stabilising solution (an unstable mode is not detectable).
+    Numerical (a candidate, certified afterwards).
+    """
+    T, U, k = scipy.linalg.schur(A, output="real", sort="rhp")
+    if k == 0:
+        return np.zeros((A.shape[0], C.shape[0]))
+    T11, C1 = T[:k, :k], C @ U[:, :k]
+    try:
+        X = scipy.linalg.solve_continuous_are(T11.T, C1.T, np.eye(k), np.eye(C.shape[0]))
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    if not np.all(np.isfinite(X)):
+        return None
+    return U[:, :k] @ (X @ C1.T)
+
+
+def _mirror_fraction(params: ParameterSet, shape: NDArray[np.float64]) -> float | None:
+    """Share of a mode shape antisymmetric under the fault's along-strike reflection."""
+    if params.element_x is None or params.element_z is None:
+        return None
+    x, z = np.asarray(params.element_x), np.asarray(params.element_z)
+    mirror = np.lexsort((-x, z))
+    order = np.lexsort((x, z))
+    perm = np.empty(params.n, dtype=int)
+    perm[order] = mirror
+    if not np.allclose(x[perm], x.min() + x.max() - x, rtol=1e-9, atol=1e-9 * np.ptp(x)):
+        return None
+    anti = 0.5 * (shape - shape[perm])
+    return float(np.linalg.norm(anti) / np.linalg.norm(shape))
+
+
+def check_observer_sliding_detectable(params: ParameterSet) -> Check:
+    """observer_sliding_detectable: the declared output sees every unstable sliding mode.
+
+    Detectability of ``(C, B(W0))`` (``C = [0, C_m]``, no gain), proved by an injection that
+    makes ``B(W0) - L C`` certified Hurwitz (:func:`stabilizing_injection`,
+    :func:`passivity_cert.observer.certify_decay`).  Margin: the smallest scale-free PBH
+    measure ``||C_m e3|| / (||C_m|| ||e3||)`` of an unstable mode minus ``PBH_TOLERANCE``.
+    Witness on failure: the unstable modes the output cannot see (eigenvalue, measure, slip-rate
+    shape, its antisymmetric share under the fault's mirror symmetry).
+    """
+    method = ("PBH on the unstable modes of the sliding error " + _PHYSICAL + " at the onset "
+              "slip; pass proved by a stabilising injection (Schur reordering + Riccati on the "
+              "unstable block) certified Hurwitz by Lyapunov + Rump's test")
+    try:
+        modes = sliding_modes(params)
+    except TypeError as exc:
+        return Check(id=DETECTABLE_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
+                     "PBH measure"), method=method, detail=f"no linearisation: {exc}")
+    k = modes.eigenvalues.size
+    smallest = float(np.min(modes.velocity_measure)) if k else math.inf
+    values: dict[str, Any] = {
+        "unstable_count": k, "unobservable_unstable_count": int(modes.unobservable.sum()),
+        "unstable_eigenvalues": [{"re": float(v.real), "im": float(v.imag)}
+                                 for v in modes.eigenvalues],
+        "velocity_pbh_measures": modes.velocity_measure, "outputs": params.m}
+    margin = Margin(smallest - PBH_TOLERANCE, 1.0 - PBH_TOLERANCE / smallest
+                    if smallest > 0 else -math.inf, "PBH measure")
+    A = sliding_error_enclosure(params, 1.0, gains=False)
+    Ab, exps = balance_matrix(A.value)
+    Cb = np.ldexp(_output(params), exps[None, :])
+    L = stabilizing_injection(Ab, Cb)
+    cert = None
+    if L is not None:
+        # back to the original coordinates: A - L C with L = D L_b, D = diag(2^e)
+        Lo = np.ldexp(L, exps[:, None])
+        C = _output(params)
+        LC = Lo @ C
+        g = gamma_bound(params.m)
+        radius = inflate(A.radius + g * (np.abs(Lo) @ np.abs(C))
+                         + UNIT_ROUNDOFF * np.abs(A.value - LC))
+        cert = certify_decay(A.value - LC, radius)
+    if cert is not None and cert.passed:
+        detail = (f"all {k} unstable sliding modes seen by the {params.m} output(s) (smallest "
+                  f"PBH measure {smallest:.3g}); an injection making the sliding error Hurwitz "
+                  f"(alpha = {cert.alpha:.3g} 1/s) is certified")
+        values["constructed_injection_alpha"] = cert.alpha
+        return Check(id=DETECTABLE_ID, status=Status.PASS, margin=margin, method=method,
+                     detail=detail, values=values)
+    hidden = np.flatnonzero(modes.unobservable | (modes.velocity_measure <= PBH_TOLERANCE))
+    witness = {"unobservable_unstable_modes": [
+        {"eigenvalue": {"re": float(modes.eigenvalues[j].real),
+                        "im": float(modes.eigenvalues[j].imag)},
+         "velocity_pbh_measure": float(modes.velocity_measure[j]),
+         "antisymmetric_share": _mirror_fraction(params, modes.shapes[:, j]),
+         "slip_rate_shape": modes.shapes[:, j]} for j in hidden]}
+    if hidden.size:
+        rates = ", ".join(f"{modes.eigenvalues[j].real:.3g}" for j in hidden)
+        detail = (f"{hidden.size} of {k} unstable sliding modes (growth {rates} 1/s) are not "
+                  f"seen by the {params.m} output(s) (PBH measure <= {PBH_TOLERANCE:g}): no gain "
+                  f"can stabilise the observer error while the fault slides")
+    else:
+        detail = (f"{k} unstable sliding modes, all with PBH measure > {PBH_TOLERANCE:g} "
+                  f"(smallest {smallest:.3g}), but no stabilising injection could be certified")
+        witness["certificate"] = None if cert is None else cert.method
+    return Check(id=DETECTABLE_ID, status=Status.FAIL, margin=margin, method=method,
+                 detail=detail, witness=witness, values=values)
+
+
+@dataclass(frozen=True)
+class SegmentCertificate:
+    """``B(s)`` Hurwitz for every s in [0, 1], proved on sub-intervals (common Lyapunov).
+
+    ``intervals`` lists ``(a, b, alpha)``: on [a, b] one Lyapunov matrix is verified at both
+    ends with decay ``alpha`` (so every ``B(s)``, s in [a, b], has ``Re lambda < -alpha``).
+    ``alpha`` is the smallest over the intervals.  On failure ``witness`` names the
+    sub-interval that could not be certified at the deepest level, and the rightmost eigenvalue
+    there if a matrix is not Hurwitz.
+    """
+
+    status: Status
+    alpha: float
+    intervals: tuple[tuple[float, float, float], ...]
+    method: str
+    witness: dict[str, Any] | None = None
+
+    @property
+    def passed(self) -> bool:
+        return self.status is Status.PASS
+
+
+class _Rebalance(Exception):
+    """The common balancing cannot be applied at some s: redo the proof unbalanced."""
+
+
+def certify_segment(matrix: Any, *, max_anchors: int = MAX_ANCHORS,
+                    exponents: NDArray[np.int64] | None = None) -> SegmentCertificate:
+    """Prove ``matrix(s)`` Hurwitz for every s in [0, 1], ``matrix`` affine in s.
+
+    ``matrix(s)`` returns an :class:`~passivity_cert.rigorous.EnclosedMatrix` (enclosing the
+    exact matrix at that s).  Every matrix is balanced by the same power-of-two similarity (of
+    the midpoint matrix; ``exponents`` fixes it, zeros when it cannot be applied at every s).
+    [0, 1] is covered from the left by sub-intervals [a, b]: an anchor c gets the Lyapunov
+    matrix P of ``(B(c) + alpha I)^T P + P (B(c) + alpha I) = -I`` (alpha a fraction
+    ``ANCHOR_DECAY_FRACTION`` of its decay rate); since
+    ``S(s) = -(B(s)^T P + P B(s) + 2 alpha P) = I - (s - c) (dB^T P + P dB)`` is affine in s,
+    the s where S stays positive definite follow in floating point from the eigenvalues of
+    ``dB^T P + P dB``, and the interval is then proved by Rump's test at its
+    two ends with the rounding enclosed (:func:`~passivity_cert.rigorous.verify_lyapunov_decay`):
+    S affine in s, positive at both ends, is positive in between.
+    """
+    ends: dict[float, EnclosedMatrix] = {}
+
+    def at(s: float) -> EnclosedMatrix:
+        if s not in ends:
+            ends[s] = matrix(s)
+        return ends[s]
+
+    exps = exponents
+    if exps is None:
+        _, _, exps = balanced_enclosure(at(0.5).value, at(0.5).radius)
+
+    def balanced(s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        enc = at(s)
+        value, radius, used = balanced_enclosure(enc.value, enc.radius, exps)
+        if not np.array_equal(used, exps):
+            raise _Rebalance
+        return value, radius
+
+    try:
+        return _cover(at, balanced, max_anchors)
+    except _Rebalance:
+        return certify_segment(matrix, max_anchors=max_anchors, exponents=np.zeros_like(exps))
+
+
+def _not_hurwitz(at: Any, s: float, proved: list[tuple[float, float, float]]
+                 ) -> SegmentCertificate:
+    w, V = np.linalg.eig(at(s).value)
+    j = int(np.argmax(w.real))
+    return SegmentCertificate(
+        Status.FAIL, math.nan, tuple(proved), f"eigenvalues of B(s) at s = {s:g}: not Hurwitz",
+        witness={"s": s, "eigenvalue": {"re": float(w[j].real), "im": float(w[j].imag)},
+                 "eigenvector": {"re": V[:, j].real, "im": V[:, j].imag}})
+
+
+def _cover(at: Any, balanced: Any, max_anchors: int) -> SegmentCertificate:
+    """The anchored covering of :func:`certify_segment` (``balanced(s)``: value, radius)."""
+    proved: list[tuple[float, float, float]] = []
+    for s in SCREEN_POINTS:                      # a matrix that is not Hurwitz fails at once
+        if not np.max(np.linalg.eigvals(balanced(s)[0]).real) < 0:
+            return _not_hurwitz(at, s, proved)
+    slope = balanced(1.0)[0] - balanced(0.0)[0]
+    lo, width = 0.0, 1.0
+    for _ in range(max_anchors):
+        if lo >= 1.0:
+            break
+        c = min(lo + 0.5 * width, 1.0)
+        lyap = ShiftedLyapunov(balanced(c)[0])
+        decay = -float(np.max(lyap.eigenvalues().real))
+        if not decay > 0:
+            return _not_hurwitz(at, c, proved)
+        alpha = ANCHOR_DECAY_FRACTION * decay
+        P = lyap.solve(alpha)
+        if P is None:
+            width *= 0.5
+            continue
+        T = slope.T @ P
+        mu = np.linalg.eigvalsh(T + T.T)           # S(c + t) = I - t (T + T^T)
+        reach_right = 1.0 / mu[-1] if mu[-1] > 0 else math.inf
+        reach_left = -1.0 / mu[0] if mu[0] < 0 else math.inf
+        if c - 0.9 * reach_left > lo:               # the anchor does not reach back to lo
+            width = max(1.8 * (c - lo) * min(1.0, reach_left / (c - lo)), 0.0)
+            if width <= 1e-12:
+                break
+            continue
+        b = min(1.0, c + 0.9 * reach_right)
+        B_lo, R_lo = balanced(lo)
+        B_b, R_b = balanced(b)
+        if (verify_lyapunov_decay(B_lo, P, alpha, A_radius=R_lo).passed
+                and verify_lyapunov_decay(B_b, P, alpha, A_radius=R_b).passed):
+            proved.append((lo, b, alpha))
+            width, lo = 1.5 * (b - lo), b
+        else:
+            width = 0.5 * (b - lo)
+    if lo < 1.0:
+        return SegmentCertificate(
+            Status.FAIL, math.nan, tuple(proved),
+            f"[0, {lo:.6g}] proved, no Lyapunov matrix verified beyond s = {lo:.6g} "
+            f"({len(proved)} sub-intervals, limit {max_anchors} anchors)",
+            witness={"covered_up_to": lo, "last_width": width})
+    return SegmentCertificate(
+        Status.PASS, min(p[2] for p in proved), tuple(proved),
+        f"B affine in s: [0, 1] covered by {len(proved)} sub-interval(s), each with one "
+        f"Lyapunov matrix (Bartels-Stewart at an anchor) verified at both ends by Rump's test, "
+        f"rounding enclosed, exact power-of-two balancing")
+
+
+def check_observer_sliding_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None = None,
+                                   L2: NDArray[np.float64] | None = None, *,
+                                   high_gain: bool = True) -> Check:
+    """observer_sliding_hurwitz: with the declared gains the sliding error decays at every slip.
+
+    ``B(s W0)`` (module docstring) certified Hurwitz for every s in [0, 1] by
+    :func:`certify_segment`: every uniform slip from the onset to full weakening, at the
+    unpressurised effective stress sigma'.  Margin: the smallest certified decay rate (1/s).
+    """
+    values: dict[str, Any] = {"family": "W = s W0, s in [0, 1] (uniform slip, sigma' at p = 0)",
+                              "epsilon": params.epsilon, "high_gain": high_gain}
+    missing = [k for k, v in (("L1", L1 if L1 is not None else params.L1),
+                              ("L2", L2 if L2 is not None else params.L2)) if v is None]
+    if missing:
+        return Check(id=HURWITZ_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
+                     "1/s"), method="input check", detail=f"observer.{missing[0]}: no observer "
+                     f"gain given; nothing to certify", values=values)
+    try:
+        cert = certify_segment(lambda s: sliding_error_enclosure(params, s, L1, L2,
+                                                                 high_gain=high_gain))
+    except TypeError as exc:
+        return Check(id=HURWITZ_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
+                     "1/s"), method="input check", detail=f"no linearisation: {exc}",
+                     values=values)
+    values["intervals"] = [list(iv) for iv in cert.intervals]
+    if cert.passed:
+        return Check(id=HURWITZ_ID, status=Status.PASS, margin=Margin(cert.alpha, 1.0, "1/s"),
+                     method=cert.method, values=values,
+                     detail=(f"sliding error {_PHYSICAL} certified Hurwitz for every uniform "
+                             f"slip (s = 0..1), decay rate >= {cert.alpha:.4g} 1/s on "
+                             f"{len(cert.intervals)} sub-interval(s)"))
+    witness = cert.witness or {}
+    if "eigenvalue" in witness:
+        lam = witness["eigenvalue"]
+        detail = (f"the sliding error grows at s = {witness['s']:g} (eigenvalue "
+                  f"{lam['re']:.4g} {lam['im']:+.4g}i 1/s): with these gains the estimate "
+                  f"diverges from a sliding fault")
+        margin = Margin(-lam["re"], -math.inf, "1/s")
+    else:
+        detail = f"not certified: {cert.method}"
+        margin = Margin(-math.inf, -math.inf, "1/s")
+    return Check(id=HURWITZ_ID, status=Status.FAIL, margin=margin, method=cert.method,
+                 detail=detail, witness=witness, values=values)
+
+
+@dataclass(frozen=True)
+class SlidingDesign:
+    """Observer gains designed for the sliding regime, with their certificates.
+
+    Attributes
+    ----------
+    L1, L2 : ndarray
+        n x m gains for eq. (observer) (multiplied there by lambda1 = 1/epsilon and
+        lambda2 = 1/epsilon^2 when ``high_gain``).
+    alpha_target : float
+        Decay rate asked of the onset's error (1/s): the shift of the Riccati design.
+    checks : tuple of Check
+        ``observer_sliding_detectable``, ``observer_sliding_hurwitz`` and the appendix's
+        ``observer_hurwitz`` on the returned gains.
+    method : str
+        How the gains were obtained.
+    timing_s : dict
+        Wall time of the stages.
+    """
+
+    L1: NDArray[np.float64]
+    L2: NDArray[np.float64]
+    alpha_target: float
+    checks: tuple[Check, ...]
+    method: str
+    timing_s: dict[str, float]
+
+    @property
+    def certified(self) -> bool:
+        return all(c.passed for c in self.checks)
+
+
+# Decay rates (1/s) asked of the onset's error by the Riccati design, tried in this order.
+DESIGN_ALPHAS = (0.2, 0.1, 0.3, 0.05)
+
+
+def design_sliding_observer(params: ParameterSet, *, alpha: float | None = None,
+                            high_gain: bool = True) -> SlidingDesign:
+    """Observer gains for the sliding regime (``docs/observer.md`` section 8), certified.
+
+    The filter Riccati equation of the onset's error ``B(W0) + alpha I`` with output
+    ``C = [0, C_m]`` (balanced coordinates, ``Q = I``, ``R = I``) gives an injection
+    ``L' = X C^T`` in ``(f, x~3)`` coordinates; ``G1 = (K0^or)^{-1} L'_f``, ``G2 = L'_3``
+    (``L1 = epsilon G1``, ``L2 = epsilon^2 G2`` for the high-gain form).  The gains are kept
+    when :func:`check_observer_sliding_hurwitz` (every uniform slip) and the appendix's
+    ``observer_hurwitz`` certify them; otherwise the next ``alpha`` of ``DESIGN_ALPHAS`` (or
+    halvings of the one given) is tried.
+
+    Parameters
+    ----------
+    params : ParameterSet
+    alpha : float or None
+        Decay rate asked of the onset's error (1/s); None tries ``DESIGN_ALPHAS``.
+    high_gain : bool
+        Return gains for eq. (observer) with the lambda factors.
+    """
+    t0 = time.perf_counter()
+    n, m = params.n, params.m
+    zero = np.zeros((n, m))
+    timing: dict[str, float] = {}
+    detect = check_observer_sliding_detectable(params)
+    timing["detectability"] = time.perf_counter() - t0
+    if not detect.passed:
+        none = Check(id=HURWITZ_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
+                     "1/s"), method="not attempted", detail="the sliding error is not "
+                     "detectable from the declared output: no gain can make it decay")
+        return SlidingDesign(zero, zero, math.nan, (detect, none), "none: not detectable",
+                             {**timing, "total": time.perf_counter() - t0})
+    A = sliding_error_enclosure(params, 1.0, gains=False).value
+    Ab, exps = balance_matrix(A)
+    Cb = np.ldexp(_output(params), exps[None, :])
+    K = np.asarray(params.nominal_stiffness, dtype=float)
+    eps = params.epsilon
+    targets = DESIGN_ALPHAS if alpha is None else tuple(alpha * 0.5**k for k in range(4))
+    checks: tuple[Check, ...] = ()
+    L1 = L2 = zero
+    for target in targets:
+        try:
+            X = scipy.linalg.solve_continuous_are((Ab + target * np.eye(2 * n)).T, Cb.T,
+                                                  np.eye(2 * n), np.eye(m))
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        L = np.ldexp(X @ Cb.T, exps[:, None])
+        G1, G2 = np.linalg.solve(K, L[:n]), L[n:]
+        L1, L2 = (eps * G1, eps * eps * G2) if high_gain else (G1, G2)
+        sliding = check_observer_sliding_hurwitz(params, L1, L2, high_gain=high_gain)
+        appendix = check_observer_hurwitz(params, L1, L2, high_gain=high_gain)
+        checks = (detect, sliding, appendix)
+        if sliding.passed and appendix.passed:
+            break
+    timing["total"] = time.perf_counter() - t0
+    return SlidingDesign(L1, L2, target, checks,
+                         f"filter Riccati equation of the onset's sliding error shifted by "
+                         f"alpha = {target:g} 1/s (balanced, Q = I, R = I)", timing)
