@@ -41,7 +41,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["FactorCache", "LCPResult", "solve_box_lcp", "warm_up"]
+__all__ = ["FactorCache", "LCPResult", "solve_box_lcp", "solve_warm", "warm_up"]
 
 _AT_LO, _FREE, _AT_HI = -1, 0, 1
 
@@ -535,6 +535,28 @@ def solve_box_lcp(W: ArrayLike, b: ArrayLike, lo: ArrayLike, hi: ArrayLike,
     status = "solved" if res <= tol else "failed"
     return LCPResult(lam=lam, w=w, status=status, sweeps=int(sweeps), iterations=int(abs(iters)),
                      method=method, residual=float(res), active=state.astype(np.int8))
+
+
+def solve_warm(factors: FactorCache, b: NDArray, lo: NDArray, hi: NDArray, x0: NDArray | None,
+               active0: NDArray, inverse_b: NDArray | None = None,
+               tol: float = 1e-9) -> LCPResult:
+    """``solve_box_lcp`` from a known active set, for callers that pass valid arrays.
+
+    ``b``, ``lo``, ``hi`` contiguous float (n,) with finite ``lo <= hi`` (no checks);
+    ``active0`` the active set of a previous solution.  The cached finisher starts from it;
+    should it not close the problem, the general ``solve_box_lcp`` (from ``x0``) does.
+    """
+    n = b.size
+    lam = np.zeros(n)
+    state = active0.astype(np.int64)
+    iters, w = _finish(factors, b, lo, hi, lam, state, _CACHED_ROUNDS, True, inverse_b)
+    if iters >= 0:
+        res = float(_kkt_violation(w - b, b, lo, hi, lam, w))
+        if res <= tol:
+            return LCPResult(lam=lam, w=w, status="solved", sweeps=0, iterations=iters,
+                             method="pdas", residual=res, active=state.astype(np.int8))
+    return solve_box_lcp(factors.W, b, lo, hi, x0, factors=factors, inverse_b=inverse_b,
+                         tol=tol)
 
 
 def warm_up() -> float:

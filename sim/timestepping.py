@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 from passivity_cert.friction import FrictionLaw
 from sim._threads import single_threaded
 from sim.closed_loop import Controller, ControllerStepFailure, PlantState, implicit_stepper
-from sim.lcp import FactorCache, solve_box_lcp, warm_up
+from sim.lcp import FactorCache, LCPResult, solve_box_lcp, solve_warm, warm_up
 from sim.modes import consistent_modes
 from sim.result import EventRecord, SimulationResult, empty_counters, peak_of_rows
 from sim.system import FrictionSystem
@@ -203,9 +203,21 @@ def _thresholds(law: FrictionLaw, strength: NDArray) -> Thresholds:
     return thresholds
 
 
+_EPS = float(np.finfo(float).eps)
+
+
 def _amax(x: NDArray) -> float:
     """max |x| (0 for an empty array)."""
     return float(np.abs(x).max()) if x.size else 0.0
+
+
+def _lcp(factors: FactorCache, free: NDArray, bound: NDArray, lam: NDArray | None,
+         active: NDArray | None, rhs: NDArray) -> LCPResult:
+    """The friction LCP of a step (box +-bound), warm-started from ``active`` when known."""
+    if active is None:
+        return solve_box_lcp(factors.W, free, -bound, bound, lam, factors=factors,
+                             inverse_b=rhs)
+    return solve_warm(factors, free, -bound, bound, lam, active, rhs)
 
 
 def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDArray,
@@ -252,13 +264,13 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
     prep = prepared if prepared is not None else PreparedStep(op, h, theta, slip0, u0, v0,
                                                               force, drift)
     drift = prep.drift
-    W, what, factors = prep.W, prep.what, prep.factors
+    what, factors = prep.what, prep.factors
     c = prep.c
     rhs, free = prep.rhs, prep.free
     if extra_rhs is not None:
         rhs = rhs + extra_rhs
         free = free + extra_free
-    vtiny = 64 * np.finfo(float).eps * (_amax(free) + _amax(v0))
+    vtiny = 64 * _EPS * (_amax(free) + _amax(v0))
     stuck0 = mode0 == 0
     mu_s, mu_k = prep.guess_coefficients(law)
     fs, fk = mu_s * strength, mu_k * strength
@@ -268,8 +280,7 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
     active = active_guess
     solves = 0
     while True:
-        res = solve_box_lcp(W, free, -bound, bound, lam, factors=factors, active0=active,
-                            inverse_b=rhs)
+        res = _lcp(factors, free, bound, lam, active, rhs)
         solves += 1
         if not res.solved:
             raise StepFailure(f"friction LCP not solved (residual {res.residual:.2e})")
@@ -284,7 +295,7 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
     slip1 = slip0 + h * np.abs(c + theta * v1)
     mu_k1 = np.asarray(law.mu(slip1), dtype=float)
     fs1, fk1 = _static(law, slip1, mu_k1) * strength, mu_k1 * strength
-    scale = 1e-13 * (np.max(fs1, initial=0.0) + 1e-300)
+    scale = 1e-13 * ((fs1.max() if fs1.size else 0.0) + 1e-300)
     exact = True
     if _amax(fs1 - fs) > scale or _amax(fk1 - fk) > scale:
         solved = None
@@ -303,8 +314,7 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
             # asked for: the LCP with the thresholds frozen at the predicted end-of-step slip.
             exact = False
             frozen = h * np.where(stuck0, fs1, fk1)
-            res = solve_box_lcp(W, free, -frozen, frozen, lam, factors=factors,
-                                active0=active, inverse_b=rhs)
+            res = _lcp(factors, free, frozen, lam, active, rhs)
             solves += 1
             if not res.solved:
                 raise StepFailure("friction LCP not solved") from None
@@ -516,7 +526,7 @@ class _Integrator:
         tol = self.newton_tol * self.p_scale
         key = (float(h), self.theta)
         jac = self._jacobians.get(key)
-        fresh = False
+        fresh = retried = False
         for _ in range(self.max_newton):
             size = _amax(R)
             if size <= tol + 1e-14 * _amax(p):
@@ -539,12 +549,19 @@ class _Integrator:
                     R_new, mech_new, z_new = evaluate(p + dp)
                 except StepFailure:
                     R_new = None
-                if R_new is not None and _amax(R_new) <= _CONTRACTION * size:
+                if R_new is not None:
                     # Broyden's rank-one secant update keeps the kept Jacobian on this piece
-                    jac = jac + np.outer(R_new - R - jac @ dp, dp) / float(dp @ dp)
-                    self._jacobians[key] = jac
-                    p, R, mech, z1 = p + dp, R_new, mech_new, z_new
-                    continue
+                    updated = jac + np.outer(R_new - R - jac @ dp, dp) / float(dp @ dp)
+                    if _amax(R_new) <= _CONTRACTION * size:
+                        jac = self._jacobians[key] = updated
+                        p, R, mech, z1 = p + dp, R_new, mech_new, z_new
+                        retried = False
+                        continue
+                    if not retried:
+                        # one more try with the secant information of the failed step (the
+                        # piece changed along dp) before a finite-difference Jacobian
+                        jac, retried = updated, True
+                        continue
                 jac = None
                 continue
             step = 1.0

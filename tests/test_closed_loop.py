@@ -96,7 +96,8 @@ def test_control_laws_by_hand():
 
 
 def test_observer_converges_on_frictionless_linear_plant():
-    params = params2(mu=0.0)
+    # mu = 1e-12: effectively frictionless (the loader refuses a zero coefficient)
+    params = params2(mu=1e-12)
     plant = FrictionSystem.from_parameters(params)
     ctrl = passivity_controller(params, "regulation", observer=True)
     delta0, u0, _ = shifted_origin(params)
