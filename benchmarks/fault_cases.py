@@ -85,8 +85,12 @@ def case_certify(nx: int | None, nz: int | None) -> dict[str, Any]:
             "failed": [c.id for c in cert.checks if c.status != "pass"]}
 
 
-def _compile_s(res: Any) -> float:
-    return float(getattr(res, "compile_s", 0.0))
+def _first_run(run: Any) -> float:
+    """Seconds of a first, tiny run: the compiled kernels are loaded (or compiled) there, also
+    for a baseline whose integrators do not report ``compile_s``."""
+    t = time.perf_counter()
+    run()
+    return time.perf_counter() - t
 
 
 def _peak(res: Any) -> tuple[float, float]:
@@ -107,11 +111,7 @@ def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0,
     system = sim.FrictionSystem.from_parameters(params)
     delta0, u_star, v0 = shifted_origin(params)
     x0 = (delta0, (1.0 + 1e-5) * u_star, v0)
-    t = time.perf_counter()
-    # a first tiny run: the compiled kernels are loaded (or compiled) here, for a baseline
-    # whose integrators do not report compile_s
-    first = sim.simulate(system, (0.0, 1e-3), x0, method="events")
-    compile_s = time.perf_counter() - t - first.wall_s + _compile_s(first)
+    compile_s = _first_run(lambda: sim.simulate(system, (0.0, 1e-3), x0, method="events"))
     t = time.perf_counter()
     rtol = float(rtol)
     res = sim.simulate(system, (0.0, t_end), x0, method="events", rtol=rtol, atol=1e-3 * rtol)
@@ -131,8 +131,13 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
 
     params = fault_parameters(nx, nz)
     system = FrictionSystem.from_parameters(params)
-    ctrl = passivity_controller(params, "actuated", observer=feedback == "observer")
+    def controller() -> Any:
+        return passivity_controller(params, "actuated", observer=feedback == "observer")
+
     x0 = shifted_origin(params)
+    compile_s = _first_run(lambda: integrate(system, (0.0, 1.0), x0, controller=controller(),
+                                             rtol=1e-3, atol=dict(ATOL), h0=1.0))
+    ctrl = controller()
     t = time.perf_counter()
     res = integrate(system, (0.0, days * DAY), x0, controller=ctrl, rtol=1e-3, atol=dict(ATOL),
                     h0=1.0, h_max=2e4)
@@ -140,7 +145,7 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
     mean_slip = np.mean(res.slip - x0[0], axis=1)
     ref = np.array([reference(tk, params.d_max, params.t_op)[0] for tk in res.t])
     value, when = _peak(res)
-    return {"wall_s": res.wall_s, "process_wall_s": wall, "compile_s": _compile_s(res),
+    return {"wall_s": wall, "compile_s": compile_s,
             "n": params.n, "status": res.status, "t_end_days": float(res.t[-1] / DAY),
             "steps": res.counters["steps"], "rejected": res.counters["rejected"],
             "evaluations": res.counters["rhs_evals"], "lcp_solves": res.counters["lcp_solves"],
