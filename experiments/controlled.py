@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments import analysis, verdicts
+from experiments import analysis, monitors, verdicts
 from experiments.figures import DAY, depth_colours, plot_series, plot_states, save
 from experiments.runner import Experiment, RunContext, integrate
 from passivity_cert.parameters import ParameterSet
@@ -183,6 +183,8 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
                 f"p -> p_bar (Theorem 3): final |p - p_bar| within {P_TILDE_REL_TOL:.0%} of "
                 "max |p|",
                 final_max_abs_Pa=float(np.max(np.abs(ptilde[-1]))), max_abs_p_Pa=p_scale),
+            **{f"assumption_{name}": v for name, v in monitors.assumption_monitors(
+                params, res, s, observer=opts["observer"]).items()},
         },
         "highlights": {
             "final mean slip / r [m]": f"{mean_slip[-1]:.4g} / {s['r'][-1]:.4g}",

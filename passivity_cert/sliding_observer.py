@@ -131,7 +131,8 @@ def onset_weakening(params: ParameterSet) -> EnclosedMatrix:
 
 def sliding_error_enclosure(params: ParameterSet, s: float, L1: NDArray[np.float64] | None = None,
                             L2: NDArray[np.float64] | None = None, *, gains: bool = True,
-                            high_gain: bool = True) -> EnclosedMatrix:
+                            high_gain: bool = True,
+                            weakening: NDArray[np.float64] | None = None) -> EnclosedMatrix:
     """``B(s W0)`` of the module docstring with an entrywise bound of its formation error.
 
     Parameters
@@ -146,13 +147,20 @@ def sliding_error_enclosure(params: ParameterSet, s: float, L1: NDArray[np.float
         False gives the open-loop matrix (no output injection), for detectability.
     high_gain : bool
         Multiply the gains by ``lambda1 = 1/epsilon``, ``lambda2 = 1/epsilon^2`` (eq. observer).
+    weakening : ndarray or None
+        The diagonal of W (Pa/m, exact as given) instead of ``s W0``: the linearisation at
+        any state (e.g. along a simulated trajectory).
     """
     n = params.n
     u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
     K = np.asarray(params.nominal_stiffness, dtype=float)
-    w0 = onset_weakening(params)
-    w = s * w0.value
-    rw = inflate(s * w0.radius + u * np.abs(w))
+    if weakening is None:
+        w0 = onset_weakening(params)
+        w = s * w0.value
+        rw = inflate(s * w0.radius + u * np.abs(w))
+    else:
+        w = np.asarray(weakening, dtype=float)
+        rw = np.zeros(n)
     minv = divided_by_mass(params, np.eye(n))
     h0 = divided_by_mass(params, params.nominal_viscosity)
     B12 = K + np.diag(w)

@@ -1,0 +1,144 @@
+"""Monitors of the assumptions a certificate relies on, evaluated on a controlled trajectory.
+
+Each monitor is a verdict (``experiments.verdicts.verdict``): ``confirmed`` when the
+assumption holds at every saved point, else ``not confirmed`` with the first violation (time,
+element or well, value).  They check on the simulated run what ``passivity-cert check``
+assumed or predicted before it:
+
+* ``effective_stress``: sigma' - C_p p >= ``actuation.effective_stress_margin`` on every
+  element (the fault stays closed; the prediction of ``pressure_feasibility``);
+* ``friction_positive``: the friction mu(delta) A (sigma' - C_p p) of every element stays
+  positive (eq. Coulomb with a closed fault; A4 is stated for it);
+* ``well_pressure_bounds``: the well pressures p_inf the law commands stay within
+  ``actuation.well_pressure_min`` / ``max`` (when given);
+* ``forward_motion``: no element (and, with the observer, no estimate) slides backward: the
+  sign(x3) of eqs. (pt), (pinfnom) stays constant, the domain where Theorems 2-3 and the
+  derivation of eq. (pinfnom) hold;
+* ``friction_bound_A4``: mu(delta) A >= mu_min on the trajectory (assumption A4);
+* ``sliding_observer_frozen`` (observer-fed runs): the observer error linearised at the
+  trajectory's own weakening, ``W = diag(mu'(delta) A (sigma' - C_p p))`` element by element
+  (``passivity_cert.sliding_observer``), is Hurwitz at every sampled point (numerical
+  eigenvalues, at most ``FROZEN_SAMPLES`` points): the certificate covers proportional
+  weakening W = s W0 of a uniform slip, the run has its own slips and pressures.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from experiments.verdicts import verdict
+from passivity_cert.parameters import ParameterSet
+
+__all__ = ["assumption_monitors"]
+
+DAY = 86400.0
+BACKWARD_FRACTION = 1e-6
+"""A slip rate below -BACKWARD_FRACTION x max r3 counts as backward motion."""
+FROZEN_SAMPLES = 60
+"""Saved points (evenly spread) at which the frozen sliding observer error is checked."""
+
+
+def _frozen_sliding_error(params: ParameterSet, t: NDArray[np.float64],
+                          slip: NDArray[np.float64], stress: NDArray[np.float64]
+                          ) -> dict[str, Any]:
+    """Spectral abscissa of the sliding observer error at the run's own weakening."""
+    from passivity_cert.sliding_observer import sliding_error_enclosure
+
+    picks = np.unique(np.linspace(0, t.size - 1, min(FROZEN_SAMPLES, t.size)).astype(int))
+    abscissa = np.empty(picks.size)
+    for j, k in enumerate(picks):
+        w = params.friction.slope(slip[k]) * params.area * np.maximum(stress[k], 0.0)
+        B = sliding_error_enclosure(params, 0.0, weakening=w).value
+        abscissa[j] = float(np.max(np.linalg.eigvals(B).real))
+    bad = np.flatnonzero(abscissa >= 0)
+    first = ({"first_violation_day": float(t[picks[bad[0]]] / DAY),
+              "first_violation_abscissa": float(abscissa[bad[0]])} if bad.size else {})
+    return verdict(not bad.size,
+                   "the observer error linearised at the run's own slips and pressures (both "
+                   "sliding) is Hurwitz at every sampled point",
+                   max_abscissa=float(np.max(abscissa)), samples=int(picks.size),
+                   unstable_samples=int(bad.size), **first)
+
+
+def _first_violation(t: NDArray[np.float64], bad: NDArray[np.bool_],
+                     values: NDArray[np.float64], where: str) -> dict[str, Any]:
+    """Time (days), index and value of the first violation in a (points, items) mask."""
+    rows = np.flatnonzero(bad.any(axis=1))
+    if not rows.size:
+        return {"violations": 0}
+    k = int(rows[0])
+    i = int(np.flatnonzero(bad[k])[0])
+    return {"violations": int(bad.sum()), "first_violation_day": float(t[k] / DAY),
+            f"first_violation_{where}": i, "first_violation_value": float(values[k, i])}
+
+
+def assumption_monitors(params: ParameterSet, res: Any, series: dict[str, Any], *,
+                        observer: bool) -> dict[str, dict[str, Any]]:
+    """The monitor verdicts of one controlled run (module docstring).
+
+    Parameters
+    ----------
+    params : ParameterSet
+    res : sim.result.SimulationResult
+        The closed-loop run.
+    series : dict
+        ``experiments.controlled.controller_series`` of the run.
+    observer : bool
+        Whether the law was fed by the observer (adds the estimate to ``forward_motion`` and
+        the ``sliding_observer_domain`` monitor).
+    """
+    t = res.t
+    stress = series["sigma_eff_unclamped"]
+    margin = params.effective_stress_margin
+    slip = params.initial_slip[None, :] + series["x1"]
+    mu_a = params.friction.mu(slip) * params.area[None, :]
+    out = {
+        "effective_stress": verdict(
+            bool(np.all(stress >= margin)),
+            f"every element keeps an effective normal stress sigma' - C_p p >= {margin:g} Pa "
+            "(the fault stays closed)",
+            min_Pa=float(np.min(stress)), margin_Pa=margin,
+            **_first_violation(t, stress < margin, stress, "element")),
+        "friction_positive": verdict(
+            bool(np.all(stress > 0)),
+            "every element's friction mu A (sigma' - C_p p) stays positive",
+            **_first_violation(t, stress <= 0, mu_a * stress, "element")),
+    }
+    p_inf = series["p_inf"][1:]
+    bounds = []
+    for key, sign in ((params.well_pressure_min, -1.0), (params.well_pressure_max, 1.0)):
+        if key is not None:
+            bounds.append(sign * (p_inf - key[None, :]) > 0)
+    if bounds:
+        outside = np.logical_or.reduce(bounds)
+        out["well_pressure_bounds"] = verdict(
+            not bool(outside.any()),
+            "the well pressures p_inf the law commands stay within the pumps' bounds",
+            min_Pa=float(np.nanmin(p_inf)), max_Pa=float(np.nanmax(p_inf)),
+            **_first_violation(t[1:], outside, p_inf, "well"))
+    r3_max = float(np.max(np.abs(series["rdot"]))) or 1.0
+    tol = BACKWARD_FRACTION * r3_max
+    rates = [("element", series["x3"])]
+    if observer:
+        rates.append(("estimate", series["xhat3"]))
+    backward = {name: x3 < -tol for name, x3 in rates}
+    details: dict[str, Any] = {"tolerance_m_s": tol}
+    for name, x3 in rates:
+        details[name] = _first_violation(t, backward[name], x3, name)
+    out["forward_motion"] = verdict(
+        not any(b.any() for b in backward.values()),
+        "no element" + (" or estimate" if observer else "") + " slides backward (sign(x3) of "
+        "eqs. pt, pinfnom constant: the domain of Theorems 2-3)", **details)
+    mu_min = params.mu_min if params.mu_min is not None else float(
+        np.min(params.friction.mu_lower_bound() * params.area))
+    out["friction_bound_A4"] = verdict(
+        bool(np.all(mu_a >= mu_min)),
+        f"mu(delta) A >= mu_min = {mu_min:g} on the trajectory (assumption A4)",
+        min_mu_area=float(np.min(mu_a)),
+        **_first_violation(t, mu_a < mu_min, mu_a, "element"))
+    if observer:
+        out["sliding_observer_frozen"] = _frozen_sliding_error(params, t, slip, stress)
+    return out

@@ -1,0 +1,78 @@
+"""pressure_feasibility: the quasi-static pressures along r(t), closed forms and witnesses."""
+
+import numpy as np
+import pytest
+
+from passivity_cert.feasibility import (
+    check_pressure_feasibility,
+    quasi_static_path,
+    reference_path,
+)
+from passivity_cert.parameters import parameters_from_dict
+from passivity_cert.results import Status
+
+
+def one_block(*, k=2.0e6, sigma=3.0e6, d_max=0.5, margin=0.0, bounds=None, c_h=1e-6):
+    doc = {
+        "plant": {"mass": [[1000.0]], "stiffness": [[k]], "viscosity": [[1e4]]},
+        "friction": {"law": "slip_weakening", "mu_res": 0.5, "dmu": -0.1, "d_c": 0.1,
+                     "normal_stress": sigma},
+        "actuation": {"relation_matrix": [[1.0]], "diffusion": [[c_h]],
+                      "effective_stress_margin": margin},
+        "control": {"lambda_delta": 1e9, "lambda_v": 1e3, "lambda_xi": 1e4},
+        "reference": {"d_max": d_max, "t_op": 1e7},
+        "observer": {"output": [[1.0]], "L1": 0.0, "L2": 1.0, "epsilon": 1.0},
+    }
+    if bounds is not None:
+        doc["actuation"]["well_pressure_min"], doc["actuation"]["well_pressure_max"] = bounds
+    return parameters_from_dict(doc)
+
+
+def closed_form(p, r):
+    """One element, one well (C_t = 1): x = r, p = sigma' - (F_s* - k r)/mu(r)."""
+    mu = 0.5 + 0.1 * np.exp(-r / 0.1)
+    stress = (p.equilibrium_friction[0] - p.stiffness[0, 0] * r) / mu
+    return p.normal_stress[0] - stress, stress
+
+
+def test_one_block_path_is_the_closed_form():
+    p = one_block()
+    path = quasi_static_path(p, points=51)
+    pressure, stress = closed_form(p, path.reference)
+    np.testing.assert_allclose(path.pressure[:, 0], pressure, rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(path.effective_stress[:, 0], stress, rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(path.slip[:, 0], path.reference, atol=1e-12)
+    # p_inf = p + C_h^-1 dp/dr r3 with dp/dr from the closed form
+    _, r, r3 = reference_path(p, np.linspace(0.0, 1.0, 51))
+    dr = 1e-7
+    slope = (closed_form(p, r + dr)[0] - closed_form(p, r - dr)[0]) / (2 * dr)
+    np.testing.assert_allclose(path.well_pressure[:, 0], pressure + slope * r3 / 1e-6,
+                               rtol=1e-5, atol=1.0)
+
+
+def test_fault_opens_where_the_shear_stress_runs_out():
+    """sigma_eff = (F_s* - k r)/mu(r) vanishes at r = F_s*/k = 0.6 sigma'/k = 0.9 m here: a
+    target of 1 m fails with the first slip beyond it as witness, 0.8 m passes."""
+    assert check_pressure_feasibility(one_block(d_max=0.8)).status is Status.PASS
+    check = check_pressure_feasibility(one_block(d_max=1.0))
+    assert check.status is Status.FAIL
+    w = check.witness
+    assert w["condition"] == "effective stress below the margin" and w["element"] == 0
+    r_open = 0.6 * 3.0e6 / 2.0e6
+    assert r_open <= w["reference_slip_m"] < r_open + 0.02
+    assert w["effective_stress_Pa"] < 0
+
+
+def test_margin_and_bounds_are_enforced_with_witnesses():
+    p = one_block(d_max=0.8)
+    stress_end = closed_form(p, 0.8)[1]
+    assert check_pressure_feasibility(one_block(d_max=0.8, margin=0.5 * stress_end)).passed
+    tight = check_pressure_feasibility(one_block(d_max=0.8, margin=2.0 * stress_end))
+    assert tight.status is Status.FAIL and tight.margin.absolute < 0
+    path = quasi_static_path(p)
+    top = float(np.max(path.well_pressure))
+    low = check_pressure_feasibility(one_block(d_max=0.8, bounds=(-1e9, 0.5 * top)))
+    assert low.status is Status.FAIL
+    assert low.witness["condition"] == "well pressure above its maximum"
+    assert low.witness["well_pressure_Pa"] > 0.5 * top
+    assert check_pressure_feasibility(one_block(d_max=0.8, bounds=(-1e9, 2 * top))).passed

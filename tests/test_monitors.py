@@ -1,0 +1,80 @@
+"""The assumption monitors of the controlled runs, on hand-made trajectories."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from experiments.monitors import assumption_monitors
+from passivity_cert.parameters import parameters_from_dict
+
+DAY = 86400.0
+
+
+def params(margin=1e5, bounds=(-1e6, 2e6)):
+    return parameters_from_dict({
+        "plant": {"mass": np.eye(2).tolist(), "stiffness": (2e6 * np.eye(2)).tolist(),
+                  "viscosity": (1e4 * np.eye(2)).tolist()},
+        "friction": {"law": "slip_weakening", "mu_res": 0.5, "dmu": -0.1, "d_c": 0.1,
+                     "normal_stress": [1e6, 3e6]},
+        "actuation": {"relation_matrix": [[1.0], [1.0]], "diffusion": [[1e-6]],
+                      "well_pressure_min": bounds[0], "well_pressure_max": bounds[1],
+                      "effective_stress_margin": margin},
+        "control": {"lambda_delta": 1e8, "lambda_v": 1e3, "lambda_xi": 1e4, "mu_min": 0.25},
+        "reference": {"d_max": 0.1, "t_op": 10 * DAY},
+        "observer": {"output": [[0.5, 0.5]], "L1": 0.0, "L2": 1.0, "epsilon": 1.0},
+    })
+
+
+def trajectory(p, *, pressure, velocity, estimate=None):
+    """Saved points one day apart; x1 = integral of |x3|, p_inf = p (held)."""
+    t = np.arange(len(pressure)) * DAY
+    x3 = np.asarray(velocity, dtype=float)
+    x1 = np.vstack([np.zeros(2), np.cumsum(np.abs(x3[1:]) * DAY, axis=0)])
+    pressure = np.asarray(pressure, dtype=float)[:, None]
+    series = {"sigma_eff_unclamped": p.normal_stress[None, :] - pressure @ p.relation_matrix.T,
+              "x1": x1, "x3": x3, "xhat3": x3 if estimate is None else np.asarray(estimate),
+              "p_inf": pressure.copy(), "rdot": np.full(t.size, 1e-8)}
+    return SimpleNamespace(t=t), series
+
+
+def test_a_trajectory_inside_every_assumption_is_confirmed():
+    p = params()
+    res, s = trajectory(p, pressure=[0.0, 1e5, 2e5, 3e5], velocity=np.full((4, 2), 1e-9))
+    out = assumption_monitors(p, res, s, observer=False)
+    assert {k: v["verdict"] for k, v in out.items()} == dict.fromkeys(
+        ("effective_stress", "friction_positive", "well_pressure_bounds", "forward_motion",
+         "friction_bound_A4"), "confirmed")
+
+
+def test_first_violation_is_reported_with_time_element_and_value():
+    p = params(margin=1e5)
+    # element 0 (sigma' = 1 MPa) keeps 0.15 MPa at day 2, 0.05 MPa at day 3 (< margin), then
+    # -0.1 MPa at day 4 (open: friction vanishes); the well leaves its 2 MPa bound at day 5
+    res, s = trajectory(p, pressure=[0.0, 5e5, 8.5e5, 9.5e5, 1.1e6, 2.5e6],
+                        velocity=np.full((6, 2), 1e-9))
+    out = assumption_monitors(p, res, s, observer=False)
+    stress = out["effective_stress"]
+    assert stress["verdict"] == "not confirmed"
+    assert stress["first_violation_day"] == 3.0 and stress["first_violation_element"] == 0
+    assert stress["first_violation_value"] == pytest.approx(5e4)
+    positive = out["friction_positive"]
+    assert positive["verdict"] == "not confirmed" and positive["first_violation_day"] == 4.0
+    wells = out["well_pressure_bounds"]
+    assert wells["verdict"] == "not confirmed" and wells["first_violation_day"] == 5.0
+    assert wells["first_violation_value"] == pytest.approx(2.5e6)
+
+
+def test_backward_estimate_breaks_the_domain_even_when_the_fault_moves_forward():
+    p = params()
+    v = np.full((4, 2), 1e-9)
+    est = v.copy()
+    est[2, 1] = -1e-11
+    res, s = trajectory(p, pressure=np.zeros(4), velocity=v, estimate=est)
+    full_state = assumption_monitors(p, res, s, observer=False)["forward_motion"]
+    assert full_state["verdict"] == "confirmed"
+    fed = assumption_monitors(p, res, s, observer=True)["forward_motion"]
+    assert fed["verdict"] == "not confirmed"
+    assert fed["estimate"]["first_violation_day"] == 2.0
+    assert fed["estimate"]["first_violation_estimate"] == 1
+    assert fed["element"]["violations"] == 0
