@@ -466,14 +466,17 @@ def _cover(at: Any, balanced: Any, max_anchors: int) -> SegmentCertificate:
 
 def check_observer_sliding_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None = None,
                                    L2: NDArray[np.float64] | None = None, *,
-                                   high_gain: bool = True) -> Check:
+                                   high_gain: bool = True, weakening_scale: float = 1.0) -> Check:
     """observer_sliding_hurwitz: with the declared gains the sliding error decays at every slip.
 
     ``B(s W0)`` (module docstring) certified Hurwitz for every s in [0, 1] by
     :func:`certify_segment`: every uniform slip from the onset to full weakening, at the
-    unpressurised effective stress sigma'.  Margin: the smallest certified decay rate (1/s).
+    unpressurised effective stress sigma'.  ``weakening_scale`` widens the family to
+    s in [0, scale] (e.g. a box of d_c or of the stress gradient, which scale W0 along the
+    same direction).  Margin: the smallest certified decay rate (1/s).
     """
-    values: dict[str, Any] = {"family": "W = s W0, s in [0, 1] (uniform slip, sigma' at p = 0)",
+    values: dict[str, Any] = {"family": f"W = s W0, s in [0, {weakening_scale:g}] (uniform slip, "
+                                        f"sigma' at p = 0)",
                               "epsilon": params.epsilon, "high_gain": high_gain}
     missing = [k for k, v in (("L1", L1 if L1 is not None else params.L1),
                               ("L2", L2 if L2 is not None else params.L2)) if v is None]
@@ -482,7 +485,8 @@ def check_observer_sliding_hurwitz(params: ParameterSet, L1: NDArray[np.float64]
                      "1/s"), method="input check", detail=f"observer.{missing[0]}: no observer "
                      f"gain given; nothing to certify", values=values)
     try:
-        cert = certify_segment(lambda s: sliding_error_enclosure(params, s, L1, L2,
+        cert = certify_segment(lambda s: sliding_error_enclosure(params, s * weakening_scale,
+                                                                 L1, L2,
                                                                  high_gain=high_gain))
     except TypeError as exc:
         return Check(id=HURWITZ_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
@@ -493,7 +497,8 @@ def check_observer_sliding_hurwitz(params: ParameterSet, L1: NDArray[np.float64]
         return Check(id=HURWITZ_ID, status=Status.PASS, margin=Margin(cert.alpha, 1.0, "1/s"),
                      method=cert.method, values=values,
                      detail=(f"sliding error {_PHYSICAL} certified Hurwitz for every uniform "
-                             f"slip (s = 0..1), decay rate >= {cert.alpha:.4g} 1/s on "
+                             f"slip (s = 0..{weakening_scale:g}), decay rate >= "
+                             f"{cert.alpha:.4g} 1/s on "
                              f"{len(cert.intervals)} sub-interval(s)"))
     witness = cert.witness or {}
     if "eigenvalue" in witness:
