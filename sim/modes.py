@@ -195,6 +195,7 @@ class ModeDynamics:
             # large modes: the applied force from the full matrices (no O(n^2) copies per mode)
             self.k_ss = self.h_ss = self.load_s = None
         self.all_stuck = S.size == 0
+        self._stress_s: NDArray | None = None
         self.rhs_evals = 0
         self.uses_direction = accepts_direction(controller)
         self.direction = np.where(self.modes != STUCK, self.sign, 1.0)
@@ -300,6 +301,8 @@ class ModeDynamics:
         """dx/dt of the reduced state in this mode."""
         self.rhs_evals += 1
         ns = self.ns
+        if self.k == 0 and self.k_ss is not None:
+            return self._plant_rhs(t, x)
         y = self.full(x)
         net, _ = self.slipping_force(t, y)
         out = np.empty_like(x)
@@ -308,6 +311,29 @@ class ModeDynamics:
         if self.k:
             out[2 * ns:] = self.state_derivative(t, y)
         return out
+
+    def _plant_rhs(self, t: float, x: NDArray) -> NDArray:
+        """``rhs`` without a controller: the same arithmetic without the full state."""
+        system, S, ns, n = self.system, self.slipping, self.ns, self.system.n
+        u_s, v_s = x[:ns], x[ns:2 * ns]
+        delta = self.base[:n].copy()
+        delta[S] = self.base[S] + np.maximum(self.sign[S] * (u_s - self.base[n + S]), 0.0)
+        f = self.load_s - self.k_ss @ u_s - self.h_ss @ v_s
+        if system.external_force is not None:
+            f = f + system.external(t)[S]
+        stress = self._free_stress
+        kinetic = system.friction.mu(delta)[S] * system.area[S] * stress
+        out = np.empty_like(x)
+        out[:ns] = v_s
+        out[ns:2 * ns] = self.apply_minv(f - self.sign[S] * kinetic)
+        return out
+
+    @property
+    def _free_stress(self) -> NDArray:
+        """sigma' of the slipping elements at zero pressure (no controller)."""
+        if self._stress_s is None:
+            self._stress_s = self.system.effective_stress(None)[self.slipping]
+        return self._stress_s
 
     def forces(self, ts: ArrayLike, Y: NDArray) -> tuple[NDArray, NDArray, NDArray | None]:
         """Friction forces, static thresholds and pressures at full states ``Y`` (m, size).
