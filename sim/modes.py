@@ -510,13 +510,20 @@ def consistent_modes(system: FrictionSystem, t: float, delta: NDArray, u: NDArra
         if cand.size == 0:
             break
         slip_force = np.where(modes != STUCK, modes * kinetic, 0.0)
-        free_accel = (minv @ (f - slip_force))[cand]
-        W = minv[np.ix_(cand, cand)]
-        res = solve_box_lcp(W, -free_accel, -threshold[cand], threshold[cand], x0=warm)
+        if system.mass_is_diagonal:
+            # W = (M^-1)_CC is diagonal: the LCP decouples, r_i = clip(a_free,i / W_ii, +-F_s,i)
+            w_cc = np.diag(minv)[cand]
+            free_accel = (np.diag(minv) * (f - slip_force))[cand]
+            r = np.clip(free_accel / w_cc, -threshold[cand], threshold[cand])
+            wr = w_cc * r
+        else:
+            free_accel = (minv @ (f - slip_force))[cand]
+            W = minv[np.ix_(cand, cand)]
+            r = solve_box_lcp(W, -free_accel, -threshold[cand], threshold[cand], x0=warm).lam
+            wr = W @ r
         solves += 1
-        r = res.lam
-        a = -res.w
-        scale = np.abs(free_accel) + np.abs(W @ r) + 1e-300
+        a = free_accel - wr
+        scale = np.abs(free_accel) + np.abs(wr) + 1e-300
         moving = np.abs(a) > ACCELERATION_TOL * scale
         at_threshold = np.abs(r) >= threshold[cand] * (1.0 - THRESHOLD_TOL)
         pushed = released[cand] & at_threshold & (threshold[cand] > 0) & ~moving
