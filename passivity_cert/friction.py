@@ -41,6 +41,7 @@ from passivity_cert.enclosure import (
 
 __all__ = [
     "CANCELLATION_LIMIT",
+    "SMALLEST_COEFFICIENT",
     "Coulomb",
     "FrictionLaw",
     "FrictionLawError",
@@ -52,6 +53,9 @@ __all__ = [
 CANCELLATION_LIMIT = 2.0**20
 """Largest accepted ratio (sum of |terms|)/|mu| of a law's closed form on [delta_0, inf): beyond
 it binary64 evaluation (simulator, witnesses) keeps fewer than 33 of its 53 bits of mu."""
+SMALLEST_COEFFICIENT = 2.0**-1000
+"""Smallest accepted infimum of mu: below it (near binary64's subnormal range) the simulator
+and the witnesses would evaluate the coefficient without relative precision."""
 
 Parameters = Mapping[str, arb]
 
@@ -93,9 +97,10 @@ class FrictionLaw(ABC):
 
         Per element, with interval arithmetic: the coefficient must grow nowhere unless
         ``allow_strengthening`` (the law's strengthening sign), its infimum over
-        [delta_0, inf) and its static value at delta_0 must be proved > 0, and its closed
-        form must not cancel by more than ``CANCELLATION_LIMIT`` (binary64 evaluation would
-        lose the digits the simulator and the witnesses need).
+        [delta_0, inf) and its static value at delta_0 must be proved > 0, and, so that
+        binary64 evaluation keeps the digits the simulator and the witnesses need, the
+        infimum must be at least ``SMALLEST_COEFFICIENT`` and the closed form must not cancel
+        by more than ``CANCELLATION_LIMIT``.
 
         Parameters
         ----------
@@ -135,6 +140,11 @@ class FrictionLaw(ABC):
                     f"(interval arithmetic; binary64 gives "
                     f"{float(np.broadcast_to(self.mu(np.full(size, slip)), (size,))[i]):.6g} at "
                     f"delta_0)")
+        if not inf >= SMALLEST_COEFFICIENT:
+            raise FrictionLawError(
+                self.weakest_key(prm), f"mu = {self.formula} falls to {nearest(inf):.3g} {where}, "
+                f"below {SMALLEST_COEFFICIENT:.3g}: binary64 (simulator, witnesses) cannot "
+                f"evaluate it to relative precision there")
         kappa = self.cancellation(prm, delta0)
         if not kappa <= CANCELLATION_LIMIT:
             bits = max(0, int(53 - math.log2(max(lower(kappa), 1.0))))

@@ -224,8 +224,8 @@ def _lemma1_witness(params: ParameterSet, e: _Element, i: int, x1_i: float, *,
                    - law.mu_static_enclosure(g.prm, g.delta0)) * g.stress
         quad = e.quad * law.mu_enclosure(g.prm, g.delta0 + slip)
         q, f = nearest(quad), nearest(phi)
-        if params.lambda_v < 0:
-            s = 2.0 * (abs(f) + 1.0) / (-q) if q < 0 else 1.0
+        if params.lambda_v < 0:            # large enough to beat s phi, if a float is
+            s = min(2.0 * (abs(f) + 1.0) / (-q), 1e150) if q < 0 else 1.0
         else:
             s = 1e-3 if not q > 0 or not f < 0 else min(1e-3, 0.5 * -f / q)
         rate = point(s)

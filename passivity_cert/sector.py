@@ -364,7 +364,7 @@ def _sector_witness(params: ParameterSet, b: FrictionBounds, i: int) -> dict[str
             g = groups[inverse[i]]
             gap = (law.mu_enclosure(g.prm, g.delta0)
                    - law.mu_static_enclosure(g.prm, g.delta0)) * g.stress
-            x1_i, x3_i = 0.0, 2.0 * (abs(nearest(gap)) + 1.0) / (-b.l_v)
+            x1_i, x3_i = 0.0, min(2.0 * (abs(nearest(gap)) + 1.0) / (-b.l_v), 1e150)
         elif b.tight_l_delta_ball is None:
             g = groups[inverse[i]]
             x1_i = 0.0

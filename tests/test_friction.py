@@ -116,6 +116,11 @@ def test_negative_mu_file_is_refused_naming_the_key():
     ({"law": "linear_slip_weakening", "mu_s": 0.6, "mu_d": 0.0, "d_c": 0.1}, "friction.mu_d",
      "<= 0"),
     ({"law": "static_kinetic", "mu_s": 0.6, "mu_k": 0.0}, "friction.mu_k", "<= 0"),
+    ({"law": "coulomb", "mu": 1e-310}, "friction.mu", "relative precision"),
+    # positive (1e-324, beyond binary64) and no cancellation, but subnormal
+    ({"law": "slip_weakening", "mu_res": 5e-324, "dmu": 0.01, "d_c": 1.0,
+      "initial_slip": 744.0, "allow_strengthening": True}, "friction.dmu",
+     "relative precision"),
     # binary64 cannot evaluate these to the digits the simulator and the witnesses need
     ({"law": "linear_slip_weakening", "mu_s": 0.6, "mu_d": 1e-12, "d_c": 0.1},
      "friction.mu_d", "cancels"),
