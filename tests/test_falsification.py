@@ -580,21 +580,14 @@ def _declare_constants(draw, raw: dict) -> None:
     ctl = raw["control"]
     mu_fl, l_fl = min_mu(raw), max_chord(raw)
     ulps = st.sampled_from([-3, -1, 0, 0, 0, 0, 1, 3])   # the float closed form itself, mostly
-    mu_near, l_near = nearest_tightest(raw)
-    how = draw(st.sampled_from(["omit", "float", "float", "nearest", "nearest", "scaled"]))
-    if how == "float":
-        ctl["mu_min"] = next_float(mu_fl, draw(ulps))
-    elif how == "nearest":
-        ctl["mu_min"] = next_float(mu_near, draw(ulps))
-    elif how == "scaled":
-        ctl["mu_min"] = mu_fl * draw(st.floats(-0.1, 1.2))
-    how = draw(st.sampled_from(["omit", "float", "float", "nearest", "nearest", "scaled"]))
-    if how == "float":
-        ctl["l_delta"] = next_float(l_fl, draw(ulps))
-    elif how == "nearest":
-        ctl["l_delta"] = next_float(l_near, draw(ulps))
-    elif how == "scaled":
-        ctl["l_delta"] = l_fl * draw(st.floats(0.0, 2.0))
+    for key, fl, near, factors in zip(("mu_min", "l_delta"), (mu_fl, l_fl),
+                                      nearest_tightest(raw), ((-0.1, 1.2), (0.0, 2.0)),
+                                      strict=True):
+        how = draw(st.sampled_from(["omit", "float", "float", "nearest", "nearest", "scaled"]))
+        if how in ("float", "nearest"):
+            ctl[key] = next_float(fl if how == "float" else near, draw(ulps))
+        elif how == "scaled":
+            ctl[key] = fl * draw(st.floats(*factors))
     how = draw(st.sampled_from(["omit", "omit", "value"]))
     if how == "value":
         ctl["l_v"] = draw(st.sampled_from([0.0, 1.0, 1e-300, -1.0, 3.0e5]))
