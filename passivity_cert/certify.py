@@ -73,6 +73,9 @@ def _registry(params: ParameterSet) -> dict[str, Callable[[], Check]]:
         "observer_sliding_hurwitz": _guarded(
             "observer_sliding_hurwitz", _NOMINAL_MASS,
             partial(sliding_observer.check_observer_sliding_hurwitz, p)),
+        "observer_friction_well_posed": _guarded(
+            "observer_friction_well_posed", _NOMINAL_MASS,
+            partial(sliding_observer.check_observer_friction_well_posed, p)),
         "pressure_feasibility": _guarded(
             "pressure_feasibility", "a nonsingular diffusion matrix (actuation.diffusion) and "
             "relation matrix Gram C_p^T C_p (A6)",
@@ -85,7 +88,7 @@ CHECK_IDS: tuple[str, ...] = (
     "A3_viscosity_pd", "A3_diffusion_symmetric", "A3_diffusion_pd", "A4_mu_min", "A5_sector",
     "A6_relation_matrix", "Ct_left_inverse", "cond1_lambda_delta", "cond1_lambda_v",
     "lemma1_passivity_map", "observer_hurwitz", "observer_sliding_detectable",
-    "observer_sliding_hurwitz", "pressure_feasibility",
+    "observer_sliding_hurwitz", "observer_friction_well_posed", "pressure_feasibility",
 )
 
 

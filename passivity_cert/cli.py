@@ -92,7 +92,10 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _cmd_design(args: argparse.Namespace) -> int:
     from passivity_cert.observer import design_observer
-    from passivity_cert.sliding_observer import design_sliding_observer
+    from passivity_cert.sliding_observer import (
+        check_observer_friction_well_posed,
+        design_sliding_observer,
+    )
 
     params = _load(args)
     try:
@@ -103,7 +106,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
         else:
             appendix = design_observer(params)
             L1, L2, how = appendix.L1, appendix.L2, appendix.path
-            checks = (sliding.checks[0], appendix.check)
+            checks = (sliding.checks[0],
+                      check_observer_friction_well_posed(params, L1, L2), appendix.check)
     except np.linalg.LinAlgError as exc:
         raise ParameterError("observer.nominal_mass",
                              f"expected a nonsingular matrix (default plant.mass); M_0^-1 "
@@ -145,6 +149,7 @@ def _observer_checks(params: ParameterSet, L1: np.ndarray, L2: np.ndarray, *,
     """The observer checks on the gains as written (detectability does not depend on them)."""
     from passivity_cert.observer import check_observer_hurwitz
     from passivity_cert.sliding_observer import (
+        check_observer_friction_well_posed,
         check_observer_sliding_detectable,
         check_observer_sliding_hurwitz,
     )
@@ -152,7 +157,8 @@ def _observer_checks(params: ParameterSet, L1: np.ndarray, L2: np.ndarray, *,
     out = [check_observer_sliding_detectable(params)]
     if sliding:
         out.append(check_observer_sliding_hurwitz(params, L1, L2))
-    out.append(check_observer_hurwitz(params, L1, L2))
+    out += [check_observer_friction_well_posed(params, L1, L2),
+            check_observer_hurwitz(params, L1, L2)]
     return tuple(out)
 
 

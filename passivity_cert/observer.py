@@ -51,6 +51,7 @@ __all__ = [
     "check_observer_hurwitz",
     "design_observer",
     "divided_by_mass",
+    "estimate_mechanics",
     "injection_enclosure",
     "nominal_model",
     "observer_error_enclosure",
@@ -497,6 +498,32 @@ def certify_decay(A: NDArray[np.float64], A_radius: NDArray[np.float64] | None =
                             balance_exponents=exps)
 
 
+def estimate_mechanics(params: ParameterSet, L1: NDArray[np.float64] | None = None,
+                       L2: NDArray[np.float64] | None = None, *, high_gain: bool = True
+                       ) -> tuple[EnclosedMatrix, EnclosedMatrix]:
+    """Stiffness and damping of the observer's own mechanics, enclosed.
+
+    The estimate of eq. (observer) obeys ``x^2' = B x^3 + G1 y``, ``M0 x^3' = -K0^or x^2
+    - D x^3 - F^_r + ...`` with ``B = I - G1 C_m``, ``D = H0^or + M0 G2 C_m`` (``G1 =
+    lambda1 L1``, ``G2 = lambda2 L2``); returned: ``K0^or B`` and ``D`` with entrywise
+    bounds of their formation errors.
+    """
+    M0 = np.asarray(params.nominal_mass, dtype=float)
+    K0 = np.asarray(params.nominal_stiffness, dtype=float)
+    H0 = np.asarray(params.nominal_viscosity, dtype=float)
+    u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+    g = gamma_bound(params.n + 1)
+    A, rA, B, rB = injection_enclosure(params, L1, L2, high_gain)
+    out = []
+    for base, left, G, rG, sign in ((K0, K0, A, rA, -1.0), (H0, M0, B, rB, 1.0)):
+        prod = left @ G
+        rprod = (g * (np.abs(left) @ np.abs(G)) + np.abs(left) @ (rG + u * np.abs(G))
+                 + u * np.abs(prod))
+        value = base + sign * prod
+        out.append(EnclosedMatrix(value, inflate(inflate(rprod + u * np.abs(value)))))
+    return out[0], out[1]
+
+
 def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = None,
                         L2: NDArray[np.float64] | None = None, *,
                         high_gain: bool = True) -> DecayCertificate:
@@ -517,15 +544,8 @@ def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = N
                                 "error energy: applies to L1 = 0 only")
     M0 = np.asarray(params.nominal_mass, dtype=float)
     K0 = np.asarray(params.nominal_stiffness, dtype=float)
-    H0 = np.asarray(params.nominal_viscosity, dtype=float)
-    u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
-    _, _, B, rB = injection_enclosure(params, L1, L2, high_gain)
-    rB = rB + u * np.abs(B)
-    MB = M0 @ B
-    g = gamma_bound(params.n + 1)
-    rMB = g * (np.abs(M0) @ np.abs(B)) + np.abs(M0) @ rB + u * np.abs(MB)
-    D = H0 + MB
-    rD = inflate(inflate(rMB + u * np.abs(D)))
+    _, damping = estimate_mechanics(params, L1, L2, high_gain=high_gain)
+    D, rD = damping.value, damping.radius
     if not (np.all(np.isfinite(D)) and np.all(np.isfinite(rD))):
         return DecayCertificate(Status.FAIL, math.nan, math.nan,
                                 "error energy: D = H0^or + M0 lambda2 L2 C_m overflows")

@@ -326,9 +326,13 @@ SENSOR_LAYOUTS = ("mean", "per_well")
 def _output_matrix(sec: Mapping[str, Mapping[str, Any]], n: int,
                    relation_matrix: NDArray[np.float64]) -> NDArray[np.float64]:
     """C_m: a matrix, or a named layout: ``"mean"`` (one sensor averaging the slip rate of
-    every element, Section 6) or ``"per_well"`` (one averaged slip-rate sensor per well, row j
-    the mean over the elements well j acts on, from C_p)."""
+    every element, Section 6), ``"per_well"`` (one averaged slip-rate sensor per well, row j
+    the mean over the elements well j acts on, from C_p) or ``{blocks = [bx, bz]}`` (one
+    averaged sensor per block of a bx x bz partition of the element grid, from the geometry
+    ``element_x``, ``element_z``)."""
     value = sec["observer"].get("output")
+    if isinstance(value, Mapping):
+        return _block_sensors(sec, value, n)
     if not isinstance(value, str):
         return _matrix(sec, "observer", "output", (None, n))
     if value == "mean":
@@ -339,9 +343,36 @@ def _output_matrix(sec: Mapping[str, Mapping[str, Any]], n: int,
             raise ParameterError("observer.output", "per_well: a well of actuation."
                                                     "relation_matrix acts on no element")
         return _frozen((relation_matrix != 0).T / counts[:, None])
-    raise ParameterError("observer.output", f"expected a matrix or one of "
-                                            f"{', '.join(map(repr, SENSOR_LAYOUTS))}, got "
-                                            f"{value!r}")
+    raise ParameterError("observer.output", f"expected a matrix, one of "
+                                            f"{', '.join(map(repr, SENSOR_LAYOUTS))} or "
+                                            f"{{blocks = [bx, bz]}}, got {value!r}")
+
+
+def _block_sensors(sec: Mapping[str, Mapping[str, Any]], value: Mapping[str, Any], n: int
+                   ) -> NDArray[np.float64]:
+    """One averaged slip-rate sensor per block of a bx x bz partition of the element grid
+    (blocks split as evenly as possible, ``floor(i bx / nx)``, like the wells)."""
+    key = "observer.output"
+    blocks = value.get("blocks")
+    if set(value) != {"blocks"} or not (isinstance(blocks, list) and len(blocks) == 2 and all(
+            isinstance(b, int) and not isinstance(b, bool) and b > 0 for b in blocks)):
+        raise ParameterError(key, f"expected {{blocks = [bx, bz]}} with two positive integers, "
+                                  f"got {dict(value)!r}")
+    coords = [_vector(sec, "geometry", k, n, optional=True) for k in ("element_x", "element_z")]
+    if any(c is None for c in coords):
+        raise ParameterError(key, "blocks: needs the element grid (geometry.element_x, "
+                                  "element_z, or a [fault] section)")
+    index = []
+    for c, b in zip(coords, blocks, strict=True):
+        levels, inverse = np.unique(np.round(c, 9), return_inverse=True)
+        if b > levels.size:
+            raise ParameterError(key, f"blocks: {b} blocks along an axis of {levels.size} "
+                                      f"elements")
+        index.append(inverse * b // levels.size)
+    group = index[0] + blocks[0] * index[1]
+    C = np.zeros((blocks[0] * blocks[1], n))
+    C[group, np.arange(n)] = 1.0
+    return _frozen(C / C.sum(axis=1, keepdims=True))
 
 
 def _gain_matrix(sec: Mapping[str, Mapping[str, Any]], key: str, n: int, m: int

@@ -95,6 +95,8 @@ def _toml_value(value: Any) -> str:
         if value and isinstance(value[0], list | tuple | np.ndarray):
             return "[" + ",\n  ".join(inner) + "]"
         return "[" + ", ".join(inner) + "]"
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
     raise ValueError(f"cannot write a {type(value).__name__} to TOML")
 
 
@@ -102,7 +104,8 @@ def to_toml(document: Mapping[str, Any], header: str = "") -> str:
     """Write a parameter document (top-level keys, then one table per section) as TOML.
 
     Only what parameter files contain is supported: strings, numbers, booleans, (nested) lists
-    of numbers, and one level of tables.  Floats are written with ``repr`` (round-trip exact).
+    of numbers, inline tables (``output = {blocks = [5, 5]}``) and one level of tables.
+    Floats are written with ``repr`` (round-trip exact).
     """
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     tables = {k: v for k, v in document.items() if isinstance(v, Mapping)}

@@ -51,6 +51,7 @@ from passivity_cert.observer import (
     certify_decay,
     check_observer_hurwitz,
     divided_by_mass,
+    estimate_mechanics,
     injection_enclosure,
     unobservable_modes,
 )
@@ -62,6 +63,7 @@ from passivity_cert.rigorous import (
     gamma_bound,
     inflate,
     verify_lyapunov_decay,
+    verify_positive_definite,
 )
 
 __all__ = [
@@ -70,6 +72,7 @@ __all__ = [
     "SlidingDesign",
     "SlidingModes",
     "certify_segment",
+    "check_observer_friction_well_posed",
     "check_observer_sliding_detectable",
     "check_observer_sliding_hurwitz",
     "design_sliding_observer",
@@ -526,8 +529,9 @@ class SlidingDesign:
     alpha_target : float
         Decay rate asked of the onset's error (1/s): the shift of the Riccati design.
     checks : tuple of Check
-        ``observer_sliding_detectable``, ``observer_sliding_hurwitz`` and the appendix's
-        ``observer_hurwitz`` on the returned gains.
+        ``observer_sliding_detectable``, ``observer_sliding_hurwitz``,
+        ``observer_friction_well_posed`` and the appendix's ``observer_hurwitz`` on the
+        returned gains.
     method : str
         How the gains were obtained.
     timing_s : dict
@@ -548,25 +552,132 @@ class SlidingDesign:
 
 # Decay rates (1/s) asked of the onset's error by the Riccati design, tried in this order.
 DESIGN_ALPHAS = (0.2, 0.1, 0.3, 0.05)
+# Damping of the passive injection, in units of its stiffness gamma times sqrt(M0/K0) (s).
+PASSIVE_DAMPING = (0.1, 0.03, 0.3, 1.0)
+WELL_POSED_ID = "observer_friction_well_posed"
+
+
+def check_observer_friction_well_posed(params: ParameterSet,
+                                       L1: NDArray[np.float64] | None = None,
+                                       L2: NDArray[np.float64] | None = None, *,
+                                       high_gain: bool = True) -> Check:
+    """observer_friction_well_posed: the estimate's own friction problem has a unique solution.
+
+    The observer carries the nominal set-valued friction F^_r(x^) (eq. observer): at every
+    instant its stuck forces solve a complementarity problem whose matrix, in the implicit step
+    of h that any simulation or implementation takes, is ``(M0 + theta h D + theta^2 h^2 K0^or
+    B)^{-1}`` (:func:`passivity_cert.observer.estimate_mechanics`).  With M0, the symmetric
+    parts of ``D = H0^or + M0 G2 C_m`` and of ``K0^or B = K0^or (I - G1 C_m)`` positive
+    definite, that matrix has a positive definite symmetric part for every h, so the box LCP
+    has exactly one solution (a P-matrix); a position injection that makes ``K0^or B``
+    indefinite leaves the estimate's stick/slip ambiguous at large steps.  Sufficient, proved
+    with Rump's test on the enclosed symmetric parts.  Margin: the smaller certified
+    ``lambda_min`` of the two, relative to the norm (Pa/m for the stiffness).
+    """
+    method = ("Rump's test on the symmetric parts of the estimate's stiffness K0^or (I - "
+              "lambda1 L1 C_m) and damping H0^or + M0 lambda2 L2 C_m, rounding enclosed "
+              "(sufficient for a unique friction LCP at every step size)")
+    try:
+        stiffness, damping = estimate_mechanics(params, L1, L2, high_gain=high_gain)
+    except ValueError as exc:
+        return Check(id=WELL_POSED_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
+                     ""), method="input check", detail=f"{exc}; nothing to certify")
+    results = {}
+    for name, enc in (("stiffness K0^or B", stiffness), ("damping D", damping)):
+        if not (np.all(np.isfinite(enc.value)) and np.all(np.isfinite(enc.radius))):
+            results[name] = None
+            continue
+        results[name] = verify_positive_definite(enc.value, radius=enc.radius, symmetrize=True)
+    failed = [k for k, r in results.items() if r is None or not r.passed]
+    scale = float(np.linalg.norm(stiffness.value)) or 1.0
+    if not failed:
+        lower = float(results["stiffness K0^or B"].lower_bound)
+        return Check(id=WELL_POSED_ID, status=Status.PASS, margin=Margin(lower, lower / scale,
+                     "Pa/m"), method=method,
+                     detail=(f"the estimate's stiffness and damping have positive definite "
+                             f"symmetric parts (lambda_min > {lower:.4g} Pa/m and > "
+                             f"{float(results['damping D'].lower_bound):.4g} Pa s/m): its "
+                             f"friction problem is well posed at every step size"))
+    name = failed[0]
+    res = results[name]
+    witness: dict[str, Any] = {"matrix": name}
+    estimate = math.nan
+    if res is not None:
+        estimate = float(res.eigenvalue_estimate)
+        witness.update({"reason": res.reason, **(res.witness or {})})
+    return Check(id=WELL_POSED_ID, status=Status.FAIL,
+                 margin=Margin(estimate if math.isfinite(estimate) else -math.inf,
+                               estimate / scale if math.isfinite(estimate) else -math.inf,
+                               "Pa/m"), method=method, witness=witness,
+                 detail=(f"the estimate's {name} has an indefinite symmetric part "
+                         f"(lambda_min ~ {estimate:.4g}): the observer's stick/slip is not "
+                         f"unique at large steps (a position injection lambda1 L1 that is "
+                         f"not passive)"))
+
+
+def _passive_gains(params: ParameterSet) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                                   float, NDArray[np.float64]] | None:
+    """Passive injection (module docstring of :func:`design_sliding_observer`): G1, G2 for the
+    first damping of ``PASSIVE_DAMPING`` with the best onset/stuck abscissa, gamma, and the
+    abscissae; None when the weakened stiffness is not positive definite on ker C_m."""
+    K = np.asarray(params.nominal_stiffness, dtype=float)
+    M = np.asarray(params.nominal_mass, dtype=float)
+    C = np.asarray(params.output, dtype=float)
+    if not (np.array_equal(K, K.T) and np.array_equal(M, M.T)):
+        return None
+    S = K + np.diag(onset_weakening(params).value)
+    kernel = scipy.linalg.null_space(C)
+    bound = (float(np.linalg.eigvalsh(kernel.T @ S @ kernel)[0]) if kernel.shape[1]
+             else float(np.linalg.eigvalsh(K)[0]))
+    if not bound > 0:
+        return None
+    target = 0.5 * bound
+    CtC = C.T @ C
+    lo, hi = 0.0, max(float(np.max(np.abs(S))), 1.0)
+    while np.linalg.eigvalsh(S + hi * CtC)[0] < target:
+        hi *= 2.0
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if np.linalg.eigvalsh(S + mid * CtC)[0] >= target else (mid, hi)
+    gamma = hi
+    G1 = -np.linalg.solve(K, C.T * gamma)
+    tau = math.sqrt(float(np.max(np.diag(M))) / float(np.max(np.diag(K))))
+    best = None
+    for factor in PASSIVE_DAMPING:
+        G2 = np.linalg.solve(M, C.T * (factor * gamma * tau))
+        ends = []
+        for s in (0.0, 0.5, 1.0):
+            B = sliding_error_enclosure(params, s, G1, G2, high_gain=False).value
+            ends.append(float(np.max(np.linalg.eigvals(B).real)))
+        if best is None or max(ends) < max(best[3]):
+            best = (G1, G2, gamma, np.array(ends))
+    return best
 
 
 def design_sliding_observer(params: ParameterSet, *, alpha: float | None = None,
                             high_gain: bool = True) -> SlidingDesign:
     """Observer gains for the sliding regime (``docs/observer.md`` section 8), certified.
 
-    The filter Riccati equation of the onset's error ``B(W0) + alpha I`` with output
-    ``C = [0, C_m]`` (balanced coordinates, ``Q = I``, ``R = I``) gives an injection
-    ``L' = X C^T`` in ``(f, x~3)`` coordinates; ``G1 = (K0^or)^{-1} L'_f``, ``G2 = L'_3``
-    (``L1 = epsilon G1``, ``L2 = epsilon^2 G2`` for the high-gain form).  The gains are kept
-    when :func:`check_observer_sliding_hurwitz` (every uniform slip) and the appendix's
-    ``observer_hurwitz`` certify them; otherwise the next ``alpha`` of ``DESIGN_ALPHAS`` (or
-    halvings of the one given) is tried.
+    Preferred, a **passive** injection: ``G1 = -(K0^or)^{-1} C_m^T gamma``,
+    ``G2 = M0^{-1} C_m^T delta``, which adds the stiffness ``gamma C_m^T C_m`` and the damping
+    ``delta C_m^T C_m`` to the estimate's own (symmetric) mechanics; the error's stiffness at
+    slip factor s is ``K0^or + s W0 + gamma C_m^T C_m``, positive definite for every s in
+    [0, 1] once it is at s = 1 (W0 <= 0).  Such a gamma exists iff ``K0^or + W0`` is positive
+    definite on the null space of C_m (Finsler's lemma): the sensors must see every unstable
+    sliding mode *and* their layout must resolve them.  gamma is the least value giving the
+    error stiffness half the bound on ker C_m, delta the best of ``PASSIVE_DAMPING`` (in
+    units of gamma sqrt(M0/K0)).  Otherwise the filter Riccati equation of the onset's error
+    ``B(W0) + alpha I`` (balanced, ``Q = I``, ``R = I``) gives an injection ``L' = X C^T``,
+    ``G1 = (K0^or)^{-1} L'_f``, ``G2 = L'_3``, whose position part is in general not passive
+    (``observer_friction_well_posed`` then fails).  Gains are kept when the observer checks
+    certify them; ``L1 = epsilon G1``, ``L2 = epsilon^2 G2`` for the high-gain form.
 
     Parameters
     ----------
     params : ParameterSet
     alpha : float or None
-        Decay rate asked of the onset's error (1/s); None tries ``DESIGN_ALPHAS``.
+        Decay rate asked of the onset's error by the Riccati design (1/s); None tries
+        ``DESIGN_ALPHAS``.
     high_gain : bool
         Return gains for eq. (observer) with the lambda factors.
     """
@@ -582,14 +693,35 @@ def design_sliding_observer(params: ParameterSet, *, alpha: float | None = None,
                      "detectable from the declared output: no gain can make it decay")
         return SlidingDesign(zero, zero, math.nan, (detect, none), "none: not detectable",
                              {**timing, "total": time.perf_counter() - t0})
+    eps = params.epsilon
+
+    def scaled(G1: NDArray[np.float64], G2: NDArray[np.float64]
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return (eps * G1, eps * eps * G2) if high_gain else (G1, G2)
+
+    def certified(L1: NDArray[np.float64], L2: NDArray[np.float64]) -> tuple[Check, ...]:
+        return (detect, check_observer_sliding_hurwitz(params, L1, L2, high_gain=high_gain),
+                check_observer_friction_well_posed(params, L1, L2, high_gain=high_gain),
+                check_observer_hurwitz(params, L1, L2, high_gain=high_gain))
+
+    passive = _passive_gains(params)
+    if passive is not None:
+        L1, L2 = scaled(passive[0], passive[1])
+        checks = certified(L1, L2)
+        if all(c.passed for c in checks):
+            timing["total"] = time.perf_counter() - t0
+            return SlidingDesign(L1, L2, float(-np.max(passive[3])), checks,
+                                 f"passive injection: stiffness gamma C_m^T C_m with gamma = "
+                                 f"{passive[2]:.4g} Pa/m (Finsler), damping delta C_m^T C_m",
+                                 timing)
     A = sliding_error_enclosure(params, 1.0, gains=False).value
     Ab, exps = balance_matrix(A)
     Cb = np.ldexp(_output(params), exps[None, :])
     K = np.asarray(params.nominal_stiffness, dtype=float)
-    eps = params.epsilon
     targets = DESIGN_ALPHAS if alpha is None else tuple(alpha * 0.5**k for k in range(4))
     checks: tuple[Check, ...] = ()
     L1 = L2 = zero
+    target = math.nan
     for target in targets:
         try:
             X = scipy.linalg.solve_continuous_are((Ab + target * np.eye(2 * n)).T, Cb.T,
@@ -597,14 +729,13 @@ def design_sliding_observer(params: ParameterSet, *, alpha: float | None = None,
         except (np.linalg.LinAlgError, ValueError):
             continue
         L = np.ldexp(X @ Cb.T, exps[:, None])
-        G1, G2 = np.linalg.solve(K, L[:n]), L[n:]
-        L1, L2 = (eps * G1, eps * eps * G2) if high_gain else (G1, G2)
-        sliding = check_observer_sliding_hurwitz(params, L1, L2, high_gain=high_gain)
-        appendix = check_observer_hurwitz(params, L1, L2, high_gain=high_gain)
-        checks = (detect, sliding, appendix)
-        if sliding.passed and appendix.passed:
+        L1, L2 = scaled(np.linalg.solve(K, L[:n]), L[n:])
+        checks = certified(L1, L2)
+        if all(c.passed for c in checks):
             break
     timing["total"] = time.perf_counter() - t0
     return SlidingDesign(L1, L2, target, checks,
                          f"filter Riccati equation of the onset's sliding error shifted by "
-                         f"alpha = {target:g} 1/s (balanced, Q = I, R = I)", timing)
+                         f"alpha = {target:g} 1/s (balanced, Q = I, R = I); the sensors "
+                         f"cannot carry a passive injection (K0^or + W0 not positive "
+                         f"definite on ker C_m)", timing)

@@ -73,8 +73,8 @@ def test_subset_keeps_the_fixed_order_and_unknown_ids_are_rejected():
         certify(p, checks=["A7"])
 
 
-def test_paper_fault_per_well_sensors_certifies():
-    cert = certify(load_parameters("paper_fault_per_well_sensors.toml"))
+def test_paper_fault_patch_sensors_certifies():
+    cert = certify(load_parameters("paper_fault_patch_sensors.toml"))
     assert cert.certified, [c.detail for c in cert.failed]
     assert cert["observer_sliding_detectable"].values["unobservable_unstable_count"] == 0
     assert cert["observer_sliding_hurwitz"].margin.absolute > 0
@@ -83,7 +83,8 @@ def test_paper_fault_per_well_sensors_certifies():
 def test_missing_observer_gains_fail_the_gain_checks_only():
     p = dataclasses.replace(load_parameters(DATA / "valid_two_block.toml"), L1=None, L2=None)
     cert = certify(p)
-    assert [c.id for c in cert.failed] == ["observer_hurwitz", "observer_sliding_hurwitz"]
+    assert [c.id for c in cert.failed] == ["observer_hurwitz", "observer_sliding_hurwitz",
+                                           "observer_friction_well_posed"]
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])

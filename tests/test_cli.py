@@ -133,7 +133,7 @@ def test_design_writes_a_loadable_certified_file(capsys, tmp_path):
     code, out, _ = run(capsys, "design", source, "--out", target)
     assert code == 0 and "L1, L2 (2x1)" in out
     for check_id in ("observer_sliding_detectable", "observer_sliding_hurwitz",
-                     "observer_hurwitz"):
+                     "observer_friction_well_posed", "observer_hurwitz"):
         assert f"{check_id}: certified" in out
     designed = load_parameters(target)
     original = load_parameters(source)
@@ -155,7 +155,7 @@ def test_console_script_and_module_on_embedded_default():
     assert failed == {"observer_sliding_detectable", "observer_sliding_hurwitz",
                       "pressure_feasibility"}
     good = subprocess.run([sys.executable, "-m", "passivity_cert", "check",
-                           "paper_fault_per_well_sensors.toml"],
+                           "paper_fault_patch_sensors.toml"],
                           capture_output=True, text=True, env=env, timeout=300, cwd="/")
     assert good.returncode == 0 and "CERTIFIED" in good.stdout
     bad = subprocess.run([sys.executable, "-m", "passivity_cert", "check",

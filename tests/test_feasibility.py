@@ -1,7 +1,6 @@
 """pressure_feasibility: the quasi-static pressures along r(t), closed forms and witnesses."""
 
 import numpy as np
-import pytest
 
 from passivity_cert.feasibility import (
     check_pressure_feasibility,
