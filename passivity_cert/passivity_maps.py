@@ -27,7 +27,16 @@ import numpy as np
 from flint import arb
 from numpy.typing import NDArray
 
-from passivity_cert.enclosure import PRECISION, lower, nearest, point, precision, upper
+from passivity_cert.enclosure import (
+    PRECISION,
+    Infimum,
+    lower,
+    nearest,
+    point,
+    precision,
+    upper,
+)
+from passivity_cert.friction import FrictionLaw
 from passivity_cert.parameters import ParameterSet
 from passivity_cert.results import Check, Margin, Status
 from passivity_cert.sector import (
@@ -48,6 +57,7 @@ __all__ = [
     "lemma1_element_margin",
     "lemma1_map",
     "lemma1_pressure",
+    "psi_infimum",
 ]
 
 
@@ -158,6 +168,17 @@ class _Element:
     mu_low: arb          # inf over x1 >= 0 of mu A (the reduction needs >= 0)
 
 
+def psi_infimum(law: FrictionLaw | type[FrictionLaw], g: ElementGroup, c_ii: arb,
+                lambda_delta: arb, storage_weight: arb) -> Infimum:
+    """inf over x1 > 0 of psi_i(x1) = c_ii lambda_delta mu A - w - chord_i(x1), enclosed.
+
+    The law's ``margin_infimum`` with gain c_ii lambda_delta A and stress A sigma', minus w;
+    not finite with a static drop.  Every argument may be a ball of a parameter box.
+    """
+    inf = law.margin_infimum(g.prm, g.delta0, c_ii * lambda_delta * g.area, g.stress)
+    return Infimum(inf.value - storage_weight if inf.bounded else arb.neg_inf(), inf.at)
+
+
 def _reduction(params: ParameterSet) -> tuple[list[_Element], NDArray[np.intp]]:
     """inf over x1 > 0 of psi_i, enclosed, for every distinct element."""
     law = params.friction
@@ -168,12 +189,11 @@ def _reduction(params: ParameterSet) -> tuple[list[_Element], NDArray[np.intp]]:
     with precision():
         for g in groups:
             c_ii = sum((point(v) * point(v) for v in g.extra), arb(0))
-            gain = c_ii * lam_d * g.area
-            inf = law.margin_infimum(g.prm, g.delta0, gain, g.stress)
-            psi = inf.value - w if inf.bounded else arb.neg_inf()
+            inf = psi_infimum(law, g, c_ii, lam_d, w)
             load = law.mu_static_enclosure(g.prm, g.delta0) * g.stress
             mu_low = law.margin_infimum(g.prm, g.delta0, g.area, arb(0)).value
-            out.append(_Element(g, gain, c_ii * lam_v * g.area, psi, inf.at, load, mu_low))
+            out.append(_Element(g, c_ii * lam_d * g.area, c_ii * lam_v * g.area, inf.value,
+                                inf.at, load, mu_low))
     return out, inverse
 
 

@@ -43,6 +43,7 @@ __all__ = [
     "check_mu_min",
     "check_sector",
     "coefficient_drop",
+    "element_bounds",
     "element_groups",
     "friction_bounds",
     "mu_area",
@@ -186,7 +187,29 @@ def onset_friction(params: ParameterSet) -> tuple[NDArray[np.float64], NDArray[n
     return (mu - mu_s) * scale, (mu + mu_s) * scale
 
 
-def _expand(values: list[arb], inverse: NDArray[np.intp], default: float) -> NDArray:
+def element_bounds(law: FrictionLaw | type[FrictionLaw], g: ElementGroup,
+                   ) -> tuple[arb, arb, arb]:
+    """A4/A5 bounds of one group of elements, enclosed (its balls may be parameter boxes).
+
+    Returns
+    -------
+    mu_inf : arb
+        inf over x1 >= 0 of mu(delta_0 + x1) A (A4).
+    chord_sup : arb
+        sup over x1 > 0 of the chord slope of eq. (gsector) (A5); an infinite ball when no
+        finite bound exists (static drop, or a backward onset not proved >= 0).
+    backward : arb
+        The backward onset (mu(delta_0) + mu_static(delta_0)) A sigma'.
+    """
+    mu_inf = law.margin_infimum(g.prm, g.delta0, g.area, arb(0)).value
+    slope = law.margin_infimum(g.prm, g.delta0, arb(0), g.stress)
+    backward = (law.mu_enclosure(g.prm, g.delta0)
+                + law.mu_static_enclosure(g.prm, g.delta0)) * g.stress
+    chord = -slope.value if slope.bounded and backward >= 0 else arb.pos_inf()
+    return mu_inf, chord, backward
+
+
+def _expand(values: tuple[arb, ...], inverse: NDArray[np.intp], default: float) -> NDArray:
     """Per-element floats nearest the group balls (``default`` for an unbounded ball)."""
     near = np.array([nearest(v) if v.is_finite() else default for v in values])
     return near[inverse]
@@ -209,15 +232,8 @@ def friction_bounds(params: ParameterSet) -> FrictionBounds:
     """
     law = params.friction
     groups, inverse = element_groups(params)
-    mu_inf, chord, backward = [], [], []
     with precision():
-        for g in groups:
-            mu_inf.append(law.margin_infimum(g.prm, g.delta0, g.area, arb(0)).value)
-            slope = law.margin_infimum(g.prm, g.delta0, arb(0), g.stress)
-            onset = (law.mu_enclosure(g.prm, g.delta0)
-                     + law.mu_static_enclosure(g.prm, g.delta0)) * g.stress
-            backward.append(onset)
-            chord.append(-slope.value if slope.bounded and onset >= 0 else arb.pos_inf())
+        mu_inf, chord, backward = zip(*(element_bounds(law, g) for g in groups), strict=True)
         tight_mu = mu_inf[0]
         for value in mu_inf[1:]:
             tight_mu = tight_mu.min(value)

@@ -17,6 +17,7 @@ from hypothesis.errors import NoSuchExample
 from hypothesis.extra import numpy as hnp
 
 from passivity_cert import load_parameters, parameters_from_dict
+from passivity_cert.enclosure import box, lower, point, precision
 from passivity_cert.friction import Coulomb, LinearSlipWeakening, SlipWeakening
 from passivity_cert.passivity_maps import (
     actuator_dissipation_slack,
@@ -26,9 +27,10 @@ from passivity_cert.passivity_maps import (
     lemma1_element_margin,
     lemma1_map,
     lemma1_pressure,
+    psi_infimum,
 )
 from passivity_cert.results import Status
-from passivity_cert.sector import friction_bounds, mu_area
+from passivity_cert.sector import ElementGroup, friction_bounds, mu_area
 from passivity_cert.testing import strategies as pst
 
 DATA = Path(__file__).parent / "data"
@@ -343,3 +345,19 @@ def test_violation_only_at_slips_below_1e_12_m_is_found_and_proved():
     assert w["violated"] and 0 < w["x1"] < 1e-12 and w["e2_y2_enclosure"][1] < 0
     ok = check_lemma1_passivity_map(one_block(law, 4e6, 1.4e6 - 1e-6))
     assert ok.passed
+
+
+def test_psi_infimum_of_a_d_c_box_bounds_every_point_of_it():
+    """Issue 13's use: the same function on a box d_c in [0.05, 0.3] (the paper's law) gives a
+    lower bound of inf psi for every d_c in the box, and the point case is tight."""
+    law = SlipWeakening(0.5, -0.1, 0.1)
+    with precision():
+        group = ElementGroup(first=0, prm={"mu_res": point(0.5), "dmu": point(-0.1),
+                                           "d_c": box(0.05, 0.3)},
+                             delta0=point(0.0), area=point(1.0), stress=point(4.275e7),
+                             extra=(1.0,))
+        boxed = psi_infimum(law, group, flint.arb(1), point(4e8), point(1e7))
+    for d_c in (0.05, 0.1, 0.2, 0.3):
+        raw_law = {"law": "slip_weakening", "mu_res": 0.5, "dmu": -0.1, "d_c": d_c}
+        check = check_lemma1_passivity_map(one_block(raw_law, 4e8, 1e7, 4.275e7))
+        assert check.values["psi_min_enclosure"][0] >= lower(boxed.value)
