@@ -301,7 +301,7 @@ class ModeDynamics:
         """dx/dt of the reduced state in this mode."""
         self.rhs_evals += 1
         ns = self.ns
-        if self.k == 0 and self.k_ss is not None:
+        if self.controller is None and self.k_ss is not None:
             return self._plant_rhs(t, x)
         y = self.full(x)
         net, _ = self.slipping_force(t, y)
@@ -313,7 +313,8 @@ class ModeDynamics:
         return out
 
     def _plant_rhs(self, t: float, x: NDArray) -> NDArray:
-        """``rhs`` without a controller: the same arithmetic without the full state."""
+        """``rhs`` without a controller (zero pressure): the same arithmetic without the full
+        state."""
         system, S, ns, n = self.system, self.slipping, self.ns, self.system.n
         u_s, v_s = x[:ns], x[ns:2 * ns]
         delta = self.base[:n].copy()

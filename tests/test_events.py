@@ -303,3 +303,36 @@ def test_peak_slip_rate_from_the_dense_output_does_not_depend_on_the_tolerance()
     rows = np.abs(loose.velocity).max()
     assert rows < (1 - 2e-3) * b.value          # the saved rows miss the peak
     assert b.value >= np.abs(tight.velocity).max()
+
+
+class _ConstantPressure:
+    """A controller without states: a constant pressure p on the single element."""
+
+    n_states = 0
+
+    def __init__(self, p: float) -> None:
+        self.p = p
+
+    def initial_state(self):
+        return np.zeros(0)
+
+    def pressure(self, t, slip, u, v, z):
+        return np.array([self.p])
+
+    def state_derivative(self, t, slip, u, v, z):
+        return np.zeros(0)
+
+
+def test_stateless_controller_pressure_sets_the_kinetic_friction():
+    """A Coulomb oscillator (k = m = 1, mu sigma' = 1) under a constant pressure 0.5: the
+    friction is mu (sigma' - p) = 0.5, so from u = -2.2 the half-cycle extremes are 1.2 and
+    -0.2 (each 2 F / k = 1 smaller), where it sticks; with the pressure ignored (F = 1) it
+    would stick at +0.2 after one half cycle."""
+    system = sim.FrictionSystem(mass=[[1.0]], stiffness=[[1.0]], viscosity=[[0.0]],
+                                friction=sim.Coulomb(1.0), normal_stress=1.0,
+                                relation_matrix=[[1.0]])
+    res = sim.simulate(system, (0.0, 20.0), (0.0, -2.2, 0.0), method="events",
+                       controller=_ConstantPressure(0.5), rtol=1e-10, atol=1e-12)
+    assert res.status == "success"
+    assert res.displacement[-1, 0] == pytest.approx(-0.2, abs=1e-6)
+    assert res.displacement[:, 0].max() == pytest.approx(1.2, abs=1e-6)
