@@ -17,28 +17,13 @@ reported as such (and left out of the fit).
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
+from fault_cases import run_case
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-
-
-def run(args: list[str], timeout: float) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    try:
-        out = subprocess.run([sys.executable, str(HERE / "fault_cases.py"), *args], cwd=ROOT,
-                             env=env, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return {"error": f"> {timeout:g} s"}
-    if out.returncode != 0:
-        return {"error": out.stderr.strip().splitlines()[-1][:50]}
-    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def stage_args(stage: str, size: int, days: float, feedback: str) -> list[str]:
@@ -67,7 +52,8 @@ def main() -> None:
     for stage in args.stages.split(","):
         done_n, done_wall = [], []
         for size in sizes:
-            row = run(stage_args(stage, size, args.days, args.feedback), args.timeout)
+            row = run_case(stage_args(stage, size, args.days, args.feedback), ROOT,
+                           args.timeout)
             n = size * size
             if "wall_s" in row:
                 done_n.append(n)

@@ -23,11 +23,9 @@ tiny run loads the kernels), the ratio baseline / new, and the results that must
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
 from pathlib import Path
+
+from fault_cases import run_case
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -38,20 +36,6 @@ CASES = {
     "fs": ["loop", "paper", "360", "full"],
     "obs": ["loop", "paper", "360", "observer"],
 }
-
-
-def run_case(args: list[str], tree: Path, timeout: float) -> dict:
-    """One case in a fresh process importing the code of ``tree``."""
-    env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1",
-               OMP_NUM_THREADS="1")
-    try:
-        out = subprocess.run([sys.executable, str(HERE / "fault_cases.py"), *args], cwd=tree,
-                             env=env, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return {"error": f"> {timeout:g} s"}
-    if out.returncode != 0:
-        return {"error": out.stderr.strip().splitlines()[-1][:60]}
-    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def _cell(row: dict, key: str, fmt: str) -> str:

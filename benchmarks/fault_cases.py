@@ -29,10 +29,12 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import json
 import resource
+import subprocess
 import sys
 import time
 import tomllib
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,6 +42,21 @@ import numpy as np
 DAY = 86400.0
 ATOL = {"slip": 1e-4, "displacement": 1e-4, "velocity": 1e-6, "controller": 1e-4}
 """The per-block tolerances of ``experiments/controlled.py`` (copied: baselines may differ)."""
+
+
+def run_case(args: list[str], tree: Path, timeout: float) -> dict[str, Any]:
+    """Run one case in a fresh process importing the code of ``tree``; its JSON line as a dict
+    (``{"error": ...}`` on a timeout or failure)."""
+    env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1",
+               OMP_NUM_THREADS="1")
+    try:
+        out = subprocess.run([sys.executable, __file__, *args], cwd=tree, env=env,
+                             capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"error": f"> {timeout:g} s"}
+    if out.returncode != 0:
+        return {"error": out.stderr.strip().splitlines()[-1][:60]}
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def fault_parameters(nx: int | None, nz: int | None) -> Any:

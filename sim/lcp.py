@@ -350,25 +350,7 @@ def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal):  # pragm
         if lj != 0.0:
             for i in range(n):
                 w[i] += W[i, j] * lj
-    changed = False
-    for i in range(n):
-        new = 0
-        if lo[i] == hi[i]:
-            new = -1
-        else:
-            trial = lam[i] - w[i] / diag[i]
-            if trial <= lo[i]:
-                new = -1
-            elif trial >= hi[i]:
-                new = 1
-        if new != state[i]:
-            changed = True
-            state[i] = new
-        if new == -1:
-            lam[i] = lo[i]
-        elif new == 1:
-            lam[i] = hi[i]
-    return changed, w
+    return _set_update(diag, w, lo, hi, lam, state), w
 
 
 class FactorCache:
