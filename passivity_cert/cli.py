@@ -81,6 +81,8 @@ def _source_document(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    if args.box or args.split:
+        return _cmd_check_box(args)
     params = _load(args)
     cert = certify(params)
     if args.out:
@@ -88,6 +90,23 @@ def _cmd_check(args: argparse.Namespace) -> int:
     sys.stdout.write(cert.to_json() + "\n" if args.json else
                      render_certificate(cert, params.source))
     return EXIT_PASS if cert.certified else EXIT_FAIL
+
+
+def _cmd_check_box(args: argparse.Namespace) -> int:
+    """``check --box``: one certificate for every parameter set of the box."""
+    from passivity_cert.box import parse_box
+    from passivity_cert.box_certify import certify_box, render_box
+
+    if not args.box:
+        raise ParameterError("--split", "needs a box (--box SECTION.KEY=LOW:HIGH)")
+    if args.split < 0:
+        raise ParameterError("--split", f"expected a depth >= 0, got {args.split}")
+    result = certify_box(args.file, parse_box(args.box),
+                         overrides=parse_assignments(args.param, "--param"), split=args.split)
+    if args.out:
+        _write(args.out, result.to_json() + "\n")
+    sys.stdout.write(result.to_json() + "\n" if args.json else render_box(result))
+    return EXIT_PASS if result.certified else EXIT_FAIL
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
@@ -198,6 +217,12 @@ def _parser() -> argparse.ArgumentParser:
                         help=param_help)
     check.add_argument("--json", action="store_true", help="print the certificate as JSON")
     check.add_argument("--out", metavar="PATH", help="also write the JSON certificate to PATH")
+    check.add_argument("--box", action="append", default=[], metavar="SECTION.KEY=LOW:HIGH",
+                       help="certify every parameter set with KEY in [LOW, HIGH] at once "
+                            "(repeatable: a box; docs/box_certificates.md)")
+    check.add_argument("--split", type=int, default=0, metavar="DEPTH",
+                       help="with --box: bisect a box that is not certified down to DEPTH "
+                            "levels and report the certified sub-boxes")
     check.set_defaults(func=_cmd_check)
 
     design = sub.add_parser("design", help="synthesise observer gains L1, L2 for the sliding "
