@@ -178,11 +178,7 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
                 max_mean_slip_error_m=float(np.abs(slip_error[ks])),
                 at_time_days=float(res.t[ks] / DAY),
                 final_integral_error_max_m=float(np.max(np.abs(s["xi"][-1])))),
-            "pressure_error": verdicts.verdict(
-                bool(np.max(np.abs(ptilde[-1])) <= P_TILDE_REL_TOL * p_scale),
-                f"p -> p_bar (Theorem 3): final |p - p_bar| within {P_TILDE_REL_TOL:.0%} of "
-                "max |p|",
-                final_max_abs_Pa=float(np.max(np.abs(ptilde[-1]))), max_abs_p_Pa=p_scale),
+            "pressure_error": _pressure_error(res.t, ptilde, p_scale, s, opts["observer"]),
             **{f"assumption_{name}": v for name, v in monitors.assumption_monitors(
                 params, res, s, observer=opts["observer"]).items()},
         },
@@ -194,6 +190,38 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
             "final p_inf [MPa]": np.array2string(s["p_inf"][-1] / 1e6, precision=3),
         },
     }
+
+
+def _pressure_error(t: np.ndarray, ptilde: np.ndarray, p_scale: float, s: dict[str, Any],
+                    observer: bool) -> dict[str, Any]:
+    """Theorem 3's p -> p_bar, with the reason when it fails.
+
+    With the sampled-data feed-forward p - p_bar follows the discrete form of
+    dp~/dt = C_h (p~_inf - p~) exactly; what can still move it away is a reversal of sign(x3)
+    (eq. pinfnom omits its derivative: docs/paper_notes.md #28).  The detail names the first
+    time |p - p_bar| exceeds the tolerance and the first reversal before it, if any.
+    """
+    tol = P_TILDE_REL_TOL * p_scale
+    final = float(np.max(np.abs(ptilde[-1])))
+    numbers: dict[str, Any] = {"final_max_abs_Pa": final, "max_abs_p_Pa": p_scale}
+    above = np.flatnonzero(np.max(np.abs(ptilde), axis=1) > tol)
+    if final > tol and above.size:
+        k = int(above[0])
+        numbers["first_exceeds_day"] = float(t[k] / DAY)
+        rates = s["xhat3"] if observer else s["x3"]
+        back = np.flatnonzero(np.any(rates[:k + 1] < 0, axis=1))
+        if back.size:
+            j = int(back[0])
+            who = "an estimate" if observer else "an element"
+            numbers["explanation"] = (
+                f"{who} ({int(np.flatnonzero(rates[j] < 0)[0])}) reversed at day "
+                f"{t[j] / DAY:.6g}: sign(x3) flipped in the law's integral term, so p_bar "
+                f"jumped and p follows it only through the actuator (eq. pinfnom omits "
+                f"d sign(x3)/dt; docs/paper_notes.md #28)")
+        else:
+            numbers["explanation"] = "no reversal of sign(x3) before it: unexplained"
+    return verdicts.verdict(final <= tol, f"p -> p_bar (Theorem 3): final |p - p_bar| within "
+                                          f"{P_TILDE_REL_TOL:.0%} of max |p|", **numbers)
 
 
 def _robust_limits(ax, p: np.ndarray, p_inf: np.ndarray) -> str:

@@ -78,3 +78,20 @@ def test_backward_estimate_breaks_the_domain_even_when_the_fault_moves_forward()
     assert fed["estimate"]["first_violation_day"] == 2.0
     assert fed["estimate"]["first_violation_estimate"] == 1
     assert fed["element"]["violations"] == 0
+
+
+def test_pressure_error_names_the_reversal_that_moved_p_away_from_p_bar():
+    from experiments.controlled import _pressure_error
+
+    t = np.arange(5) * DAY
+    ptilde = np.array([[0.0], [1e-7], [1e-7], [5e8], [4e8]])
+    x3 = np.full((5, 2), 1e-9)
+    x3[3, 1] = -1e-11
+    explained = _pressure_error(t, ptilde, 1e7, {"x3": x3, "xhat3": x3}, observer=True)
+    assert explained["verdict"] == "not confirmed" and explained["first_exceeds_day"] == 3.0
+    assert "estimate (1) reversed at day 3" in explained["explanation"]
+    plain = _pressure_error(t, ptilde, 1e7, {"x3": np.abs(x3), "xhat3": np.abs(x3)},
+                            observer=False)
+    assert plain["explanation"].endswith("unexplained")
+    assert _pressure_error(t, ptilde * 1e-9, 1e7, {"x3": x3}, observer=False)["verdict"] == \
+        "confirmed"
