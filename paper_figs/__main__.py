@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from paper_figs.build import FIGURES, BuildError, build
+from paper_figs.build import FIGURES, VARIANTS, BuildError, build
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -24,7 +24,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--quick", action="store_true",
                     help="use the experiments' quick variants (coarser, shorter)")
     ap.add_argument("--only", nargs="+", metavar="NAME", default=None,
-                    help=f"only these figures: {', '.join(FIGURES)}")
+                    help=f"only these figures or variants: {', '.join([*FIGURES, *VARIANTS])}")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -32,10 +32,10 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
-    unknown = sorted(set(args.only or ()) - set(FIGURES))
+    unknown = sorted(set(args.only or ()) - set(FIGURES) - set(VARIANTS))
     if unknown:
         print(f"error: --only: unknown figure {unknown[0]!r}; expected one of "
-              f"{', '.join(FIGURES)}", file=sys.stderr)
+              f"{', '.join([*FIGURES, *VARIANTS])}", file=sys.stderr)
         return 2
     status = 0
     try:

@@ -16,7 +16,7 @@ from experiments.runner import run
 from paper_figs.friction import friction_figure
 from passivity_cert.parameters import load_parameters
 
-__all__ = ["FIGURES", "BuildError", "build"]
+__all__ = ["FIGURES", "VARIANTS", "BuildError", "build"]
 
 FIGURES: dict[str, tuple[str | None, str]] = {
     "Fr": (None, "Fig. Fr: a friction component F_r^or against slip and slip rate (passive, "
@@ -38,6 +38,16 @@ FIGURES: dict[str, tuple[str | None, str]] = {
                                        "(cond1) (the paper's numbers read as SI) e2^T y2 < 0, V "
                                        "rises and the earthquake happens."),
 }
+
+VARIANTS: dict[str, tuple[str, str, tuple[str, ...], str]] = {
+    "patch_sensors": ("controlled", "paper_fault_patch_sensors.toml", ("x", "p", "theorem3"),
+                      "The certified design (25 patch sensors, passive observer gains, "
+                      "d_max = 0.3 m): Figs. x, p and Theorem 3 of its 360-day run, every "
+                      "verdict and monitor confirmed."),
+}
+"""Variant -> (experiment, embedded parameter set, figures, caption): the same figures of
+another parameter set, drawn into ``<out>/<variant>/`` (the paper's layout stays the default
+of the figures above)."""
 
 
 class BuildError(RuntimeError):
@@ -61,29 +71,36 @@ def build(out: Path, *, quick: bool = False, only: list[str] | None = None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     names = list(FIGURES) if only is None else [n for n in FIGURES if n in only]
+    variants = list(VARIANTS) if only is None else [v for v in VARIANTS if v in only]
     experiments = list(dict.fromkeys(FIGURES[n][0] for n in names if FIGURES[n][0]))
     made: dict[str, list[Path]] = {}
     failed: dict[str, str] = {}
-    tasks = (["Fr"] if "Fr" in names else []) + experiments
+    tasks = (["Fr"] if "Fr" in names else []) + experiments + variants
     bar = tqdm(tasks, desc="paper figures", unit="task", disable=not progress)
     for task in bar:
         bar.set_postfix_str(task)
         if task == "Fr":
             made["Fr"] = friction_figure(load_parameters(), out, stem="fig_Fr")
             continue
-        experiment = registry.get(task)
+        if task in VARIANTS:
+            name, params, wanted, _ = VARIANTS[task]
+            targets = {task: tuple(f"fig_{f}" for f in wanted)}
+            where = out / task
+        else:
+            name, params, where = task, None, out
+            targets = {n: (f"fig_{n}",) for n in names if FIGURES[n][0] == task}
+        experiment = registry.get(name)
         try:
-            output = run(experiment, quick=quick, out=out / "data" / task, progress=progress,
-                         write_figures=False, cache_root=cache_root)
+            output = run(experiment, params, quick=quick, out=out / "data" / task,
+                         progress=progress, write_figures=False, cache_root=cache_root)
         except Exception as exc:  # a simulator failure must not lose the other figures
-            for name in names:
-                if FIGURES[name][0] == task:
-                    failed[name] = f"{task} raised {type(exc).__name__}: {exc}"
+            for target in targets:
+                failed[target] = f"{task} raised {type(exc).__name__}: {exc}"
             continue
-        paths = experiment.figures(output.params, output.results, output.summary, out)
-        for name in names:
-            if FIGURES[name][0] == task:
-                made[name] = [p for p in paths if p.stem.startswith(f"fig_{name}")]
+        where.mkdir(parents=True, exist_ok=True)
+        paths = experiment.figures(output.params, output.results, output.summary, where)
+        for target, stems in targets.items():
+            made[target] = [p for p in paths if p.stem.startswith(stems)]
     _write_index(out, made)
     if failed:
         raise BuildError(made, failed)
@@ -92,7 +109,8 @@ def build(out: Path, *, quick: bool = False, only: list[str] | None = None,
 
 def _write_index(out: Path, made: dict[str, list[Path]]) -> None:
     """figures.json (name, caption, files) and figures.md (Markdown for the README)."""
-    entries = [{"name": name, "caption": FIGURES[name][1],
+    captions = {**{k: v[1] for k, v in FIGURES.items()}, **{k: v[3] for k, v in VARIANTS.items()}}
+    entries = [{"name": name, "caption": captions[name],
                 "files": [str(p.relative_to(out)) for p in paths]}
                for name, paths in made.items()]
     (out / "figures.json").write_text(json.dumps(entries, indent=2) + "\n")

@@ -182,9 +182,12 @@ def read_parameter_text(path: str | Path | None) -> tuple[str, str]:
                 f"<embedded {name}>")
     p = Path(path)
     try:
-        return p.read_text(), str(p)
+        return p.read_text(encoding="utf-8"), str(p)
     except OSError as exc:
         raise ParameterError("file", f"cannot read {str(p)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError("file", f"{str(p)!r} is not a UTF-8 text file (byte "
+                                     f"{exc.start}); expected a TOML parameter set") from None
 
 
 def parse_assignments(items: Sequence[str], flag: str) -> dict[str, Any]:
@@ -207,11 +210,16 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
     """A copy of the parsed TOML ``raw`` with ``{"section.key": value}`` entries replaced.
 
     The result is validated like any file (an unknown key or a bad value is a
-    ``ParameterError`` naming it); here only the ``section.key`` form is checked.
+    ``ParameterError`` naming it); here only the ``section.key`` form is checked.  The one
+    top-level key, ``name``, is replaced as given (a value that is not a string is written
+    back as its text: ``--param name=5`` names the set "5").
     """
     out = {key: dict(value) if isinstance(value, Mapping) else value
            for key, value in raw.items()}
     for dotted, value in overrides.items():
+        if dotted == "name":            # the one top-level key: the set's name, a string
+            out["name"] = value if isinstance(value, str) else json.dumps(value)
+            continue
         section, sep, key = str(dotted).partition(".")
         if not sep or not key or "." in key:
             raise ParameterError(str(dotted), "expected SECTION.KEY=VALUE, e.g. "
@@ -426,8 +434,12 @@ def _section(raw: Mapping[str, Any], name: str) -> Mapping[str, Any]:
 
 
 def _numeric_array(value: Any, key: str) -> NDArray[np.float64]:
-    if isinstance(value, bool) or (isinstance(value, list) and _has_bool(value)):
+    if value is None or (isinstance(value, list) and _has(value, type(None))):
+        raise ParameterError(key, "expected numbers, got null (leave the key out to unset it)")
+    if isinstance(value, bool) or (isinstance(value, list) and _has(value, bool)):
         raise ParameterError(key, "expected numbers, got a boolean")
+    if isinstance(value, str) or (isinstance(value, list) and _has(value, str)):
+        raise ParameterError(key, "expected numbers, got a string (write 0.1, not \"0.1\")")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -439,10 +451,11 @@ def _numeric_array(value: Any, key: str) -> NDArray[np.float64]:
     return arr
 
 
-def _has_bool(value: Any) -> bool:
+def _has(value: Any, kind: type) -> bool:
+    """Whether a (nested) list holds an item of ``kind``."""
     if isinstance(value, list):
-        return any(_has_bool(v) for v in value)
-    return isinstance(value, bool)
+        return any(_has(v, kind) for v in value)
+    return isinstance(value, kind)
 
 
 def _require(sec: Mapping[str, Mapping[str, Any]], section: str, key: str) -> Any:

@@ -127,3 +127,54 @@ def test_overrides_replace_entries_without_touching_the_source():
     p = load_parameters(overrides={"observer.epsilon": 0.1, "friction.d_c": 0.2})
     assert p.epsilon == 0.1
     assert p.source.endswith("with observer.epsilon = 0.1, friction.d_c = 0.2")
+
+
+@pytest.mark.parametrize("override, words", [
+    ({"observer.epsilon": "0.1"}, "observer.epsilon: expected numbers, got a string"),
+    ({"reference.d_max": "0.5"}, "reference.d_max: expected numbers, got a string"),
+    ({"plant.mass": [["1.0"]]}, "plant.mass: expected numbers, got a string"),
+    ({"observer.L1": None}, "observer.L1: expected numbers, got null"),
+])
+def test_strings_and_null_are_not_numbers(override, words):
+    with pytest.raises(ParameterError, match=words):
+        load_parameters(overrides=override)
+
+
+def test_binary_file_is_an_input_error_not_a_traceback(tmp_path):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(bytes(range(256)))
+    with pytest.raises(ParameterError, match="file: .* is not a UTF-8 text file"):
+        load_parameters(path)
+
+
+def test_name_is_overridable_and_stays_a_string():
+    assert load_parameters(overrides={"name": "my_run"}).name == "my_run"
+    assert load_parameters(overrides={"name": 5}).name == "5"
+
+
+def test_sensor_layouts_and_broadcast_gains():
+    p = load_parameters(overrides={"observer.output": "per_well", "observer.L1": 0.0,
+                                   "observer.L2": [1.0, 2.0, 3.0, 4.0]})
+    assert p.output.shape == (4, 100) and np.allclose(p.output.sum(axis=1), 1.0)
+    assert np.array_equal(p.output != 0, p.relation_matrix.T != 0)
+    assert p.L1.shape == (100, 4) and np.all(p.L1 == 0)
+    assert np.array_equal(p.L2[37], [1.0, 2.0, 3.0, 4.0])
+    patches = load_parameters(overrides={"observer.output": {"blocks": [5, 5]},
+                                         "observer.L1": 0.0, "observer.L2": 0.0})
+    assert patches.output.shape == (25, 100)
+    assert list(np.flatnonzero(patches.output[0])) == [0, 1, 10, 11]
+    for bad, words in ((("wrong",), "expected a matrix, one of"),
+                       ({"blocks": [5, 0]}, "two positive integers"),
+                       ({"blocks": [11, 1]}, "11 blocks along an axis of 10")):
+        with pytest.raises(ParameterError, match=words):
+            load_parameters(overrides={"observer.output": bad[0] if isinstance(bad, tuple)
+                                       else bad})
+
+
+def test_pressure_bounds_must_be_ordered():
+    with pytest.raises(ParameterError, match="actuation.well_pressure_min: expected "
+                                             "well_pressure_min < well_pressure_max"):
+        load_parameters(overrides={"actuation.well_pressure_min": 1e7,
+                                   "actuation.well_pressure_max": 1e6})
+    with pytest.raises(ParameterError, match="actuation.effective_stress_margin"):
+        load_parameters(overrides={"actuation.effective_stress_margin": -1.0})
