@@ -143,7 +143,7 @@ def test_strings_and_null_are_not_numbers(override, words):
 def test_binary_file_is_an_input_error_not_a_traceback(tmp_path):
     path = tmp_path / "binary.toml"
     path.write_bytes(bytes(range(256)))
-    with pytest.raises(ParameterError, match="file: .* is not a UTF-8 text file"):
+    with pytest.raises(ParameterError, match=r"file: .* is not a UTF-8 text file"):
         load_parameters(path)
 
 
@@ -172,9 +172,9 @@ def test_sensor_layouts_and_broadcast_gains():
 
 
 def test_pressure_bounds_must_be_ordered():
-    with pytest.raises(ParameterError, match="actuation.well_pressure_min: expected "
-                                             "well_pressure_min < well_pressure_max"):
+    with pytest.raises(ParameterError, match=r"actuation\.well_pressure_min: expected "
+                                             r"well_pressure_min < well_pressure_max"):
         load_parameters(overrides={"actuation.well_pressure_min": 1e7,
                                    "actuation.well_pressure_max": 1e6})
-    with pytest.raises(ParameterError, match="actuation.effective_stress_margin"):
+    with pytest.raises(ParameterError, match=r"actuation\.effective_stress_margin"):
         load_parameters(overrides={"actuation.effective_stress_margin": -1.0})
