@@ -77,6 +77,10 @@ _OVERFLOW = ("the nominal model M0^{-1} K0^or, M0^{-1} H0^or overflows in floati
 # Observable eigenvector bases worse conditioned than this use the orthonormal Kalman form.
 MODAL_CONDITION_LIMIT = 1e6
 _BISECTION_TOLERANCE = 0.005     # stop refining once alpha is known within 0.5 %
+# Above this many states the check tries the error-energy certificate (n x n Cholesky tests)
+# before any dense Schur form (O(N^3) with a large constant; 725 s at N = 5000), and skips the
+# eigendecomposition behind the unobservable-mode report.
+DENSE_SPECTRUM_LIMIT = 1600
 # A decay rate below LMI_RESOLUTION * dim * u * ||A||_F (of the balanced matrix) is lost in the
 # rounding of forming A^T P + P A; the candidates are not tried (they all fail, slowly).
 LMI_RESOLUTION = 16.0
@@ -603,17 +607,20 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
     A0 = observer_system_matrix(params)
     if not np.all(np.isfinite(A0)):
         return _fail_check(_OVERFLOW, "input check", {"state_dimension": A0.shape[0]})
-    modes = unobservable_modes(A0, output_matrix(params))
-    values: dict[str, Any] = {
-        "unobservable_count": modes.count,
-        "unobservable_decay_bound": modes.decay_bound,
-        "unobservable_slowest": None if modes.count == 0 else {
-            "re": float(modes.eigenvalues[np.argmax(modes.eigenvalues.real)].real),
-            "im": float(abs(modes.eigenvalues[np.argmax(modes.eigenvalues.real)].imag))},
-        "state_dimension": A0.shape[0],
-        "high_gain": high_gain,
-        "epsilon": params.epsilon,
-    }
+    large = A0.shape[0] > DENSE_SPECTRUM_LIMIT
+    values: dict[str, Any] = {"state_dimension": A0.shape[0], "high_gain": high_gain,
+                              "epsilon": params.epsilon}
+    if large:
+        values["unobservable_count"] = None   # a dense eigendecomposition: skipped, see below
+        modes = None
+    else:
+        modes = unobservable_modes(A0, output_matrix(params))
+        values.update({
+            "unobservable_count": modes.count,
+            "unobservable_decay_bound": modes.decay_bound,
+            "unobservable_slowest": None if modes.count == 0 else {
+                "re": float(modes.eigenvalues[np.argmax(modes.eigenvalues.real)].real),
+                "im": float(abs(modes.eigenvalues[np.argmax(modes.eigenvalues.real)].imag))}})
     try:
         _gains(params, L1, L2)
     except ValueError as exc:
@@ -621,9 +628,13 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
     results = {}
     for hg in (high_gain, not high_gain):
         enc = observer_error_enclosure(params, L1, L2, high_gain=hg)
+        energy = certify_dissipation(params, L1, L2, high_gain=hg) if large else None
+        if energy is not None and energy.passed:
+            results[hg] = (enc, energy)      # no dense Schur form at this size
+            continue
         cert = certify_decay(enc.value, enc.radius)
         if not cert.passed and math.isfinite(cert.spectral_abscissa):
-            energy = certify_dissipation(params, L1, L2, high_gain=hg)
+            energy = energy or certify_dissipation(params, L1, L2, high_gain=hg)
             if energy.passed:
                 cert = dataclasses.replace(energy, spectral_abscissa=cert.spectral_abscissa,
                                            tries=cert.tries)
@@ -642,8 +653,14 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
                   "spectral_abscissa": other.spectral_abscissa},
         "time_s": time.perf_counter() - start,
     })
-    unobs = (f"{modes.count} of {A0.shape[0]} modes unobservable from y_m (any gain: "
-             f"alpha < {modes.decay_bound:.6g} 1/s)" if modes.count else "all modes observable")
+    if modes is None:
+        unobs = (f"observability not analysed (dense eigendecomposition skipped above "
+                 f"{DENSE_SPECTRUM_LIMIT} states)")
+    elif modes.count:
+        unobs = (f"{modes.count} of {A0.shape[0]} modes unobservable from y_m (any gain: "
+                 f"alpha < {modes.decay_bound:.6g} 1/s)")
+    else:
+        unobs = "all modes observable"
     if not cert.passed:
         decay = -cert.spectral_abscissa        # estimate; <= 0 when an eigenvalue is unstable
         if not math.isfinite(decay):
@@ -657,10 +674,12 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
     other_text = f"{other_name}: " + (f"alpha = {other.alpha:.6g}" if other.passed
                                       else "not certified Hurwitz")
     if cert.dissipation is not None:
+        why = (f"spectral abscissa {cert.spectral_abscissa:.6g} 1/s, too close to 0 against "
+               f"||A~|| = {norm:.3g} for the LMI" if math.isfinite(cert.spectral_abscissa)
+               else f"the LMI not tried above {DENSE_SPECTRUM_LIMIT} states")
         detail = (f"{name}: certified Hurwitz by the error energy (dissipation "
                   f"lambda_min(sym D) > {cert.dissipation.absolute:.6g} Pa s/m), no decay rate "
-                  f"certified (spectral abscissa {cert.spectral_abscissa:.6g} 1/s, too close "
-                  f"to 0 against ||A~|| = {norm:.3g} for the LMI); {unobs}; {other_text}")
+                  f"certified ({why}); {unobs}; {other_text}")
         margin = cert.dissipation
     else:
         detail = (f"{name}: certified decay rate alpha = {cert.alpha:.6g} 1/s (spectral "

@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from passivity_cert.friction import Coulomb, LinearSlipWeakening, SlipWeakening, StaticKinetic
 from passivity_cert.lmi import ShiftedLyapunov
 from passivity_cert.observer import (
+    DENSE_SPECTRUM_LIMIT,
     PBH_TOLERANCE,
     balance_matrix,
     balanced_enclosure,
@@ -284,6 +285,8 @@ def check_observer_sliding_detectable(params: ParameterSet) -> Check:
     method = ("PBH on the unstable modes of the sliding error " + _PHYSICAL + " at the onset "
               "slip; pass proved by a stabilising injection (Schur reordering + Riccati on the "
               "unstable block) certified Hurwitz by Lyapunov + Rump's test")
+    if 2 * params.n > DENSE_SPECTRUM_LIMIT:
+        return _detectable_by_stiffness(params)
     try:
         modes = sliding_modes(params)
     except TypeError as exc:
@@ -337,6 +340,119 @@ def check_observer_sliding_detectable(params: ParameterSet) -> Check:
         witness["certificate"] = None if cert is None else cert.method
     return Check(id=DETECTABLE_ID, status=Status.FAIL, margin=margin, method=method,
                  detail=detail, witness=witness, values=values)
+
+
+def _onset_stiffness(params: ParameterSet, scale: float = 1.0) -> EnclosedMatrix:
+    """``K0^or + scale W0`` (the error's stiffness, no injection; scale 1: the onset),
+    enclosed."""
+    w0 = onset_weakening(params)
+    K = np.asarray(params.nominal_stiffness, dtype=float)
+    S = K + np.diag(scale * w0.value)
+    radius = np.diag(scale * w0.radius) + 2 * UNIT_ROUNDOFF * np.abs(S)
+    return EnclosedMatrix(S, inflate(radius))
+
+
+def _unseen_negative_directions(params: ParameterSet, S: NDArray[np.float64]
+                                ) -> list[dict[str, Any]]:
+    """Directions of negative onset stiffness (``S phi = nu M0 phi``, nu < 0) with the share of
+    their slip-rate shape the sensors see: the unstable sliding modes of a large system."""
+    M = np.asarray(params.nominal_mass, dtype=float)
+    nu, phi = scipy.linalg.eigh(0.5 * (S + S.T), M)
+    Cm = np.asarray(params.output, dtype=float)
+    out = []
+    for j in np.flatnonzero(nu < 0):
+        shape = phi[:, j] / np.linalg.norm(phi[:, j])
+        out.append({"stiffness_eigenvalue": float(nu[j]),
+                    "velocity_pbh_measure": float(np.linalg.norm(Cm @ shape)
+                                                  / np.linalg.norm(Cm, 2)),
+                    "antisymmetric_share": _mirror_fraction(params, shape),
+                    "slip_rate_shape": shape})
+    return out
+
+
+def _detectable_by_stiffness(params: ParameterSet) -> Check:
+    """Detectability for a system too large for the dense Schur form: a passive injection
+    ``gamma C_m^T C_m`` that makes ``K0^or + W0 + gamma C_m^T C_m`` positive definite (Rump's
+    test) together with any damping ``delta C_m^T C_m`` makes the sliding error decay (error
+    energy, LaSalle), hence the pair is detectable.  When no such gamma is proved the check
+    fails (detectability not proved), with the negative-stiffness directions as witness."""
+    method = (f"above {DENSE_SPECTRUM_LIMIT} states: a passive injection gamma C_m^T C_m with "
+              f"K0^or + W0 + gamma C_m^T C_m > 0 proved by Rump's test (with a damping "
+              f"injection the error energy then decays: LaSalle), sufficient for detectability")
+    S = _onset_stiffness(params)
+    C = np.asarray(params.output, dtype=float)
+    CtC = C.T @ C
+    rC = inflate(gamma_bound(params.m) * (np.abs(C).T @ np.abs(C)))
+    directions = _unseen_negative_directions(params, S.value)
+    values: dict[str, Any] = {"negative_stiffness_directions": len(directions),
+                              "outputs": params.m, "route": "passive injection (large system)"}
+    if not directions:
+        gammas: tuple[float, ...] = (0.0,)
+    else:
+        top = float(np.max(np.abs(S.value)))
+        gammas = tuple(top * 4.0**k for k in range(-2, 12))
+    for gamma in gammas:
+        X = S.value + gamma * CtC
+        radius = inflate(S.radius + gamma * rC + UNIT_ROUNDOFF * (np.abs(X) + gamma * CtC))
+        test = verify_positive_definite(X, radius=radius, symmetrize=True)
+        if test.passed:
+            values["gamma"] = gamma
+            lower = float(test.lower_bound)
+            return Check(id=DETECTABLE_ID, status=Status.PASS,
+                         margin=Margin(lower, lower / (float(np.linalg.norm(X)) or 1.0), "Pa/m"),
+                         method=method, values=values,
+                         detail=(f"{len(directions)} negative-stiffness directions of the onset, "
+                                 f"all removed by the passive injection gamma = {gamma:.4g} "
+                                 f"Pa/m (lambda_min > {lower:.4g} Pa/m certified): detectable"))
+    unseen = [d for d in directions if d["velocity_pbh_measure"] <= PBH_TOLERANCE]
+    return Check(id=DETECTABLE_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
+                 "Pa/m"), method=method, values=values,
+                 witness={"unobservable_unstable_modes": unseen or directions},
+                 detail=(f"detectability not proved: no passive injection makes K0^or + W0 "
+                         f"positive definite ({len(directions)} negative-stiffness directions, "
+                         f"{len(unseen)} with PBH measure <= {PBH_TOLERANCE:g}: the sensors "
+                         f"cannot see them)"))
+
+
+def _hurwitz_by_energy(params: ParameterSet, L1: NDArray[np.float64] | None,
+                       L2: NDArray[np.float64] | None, high_gain: bool,
+                       weakening_scale: float) -> Check | None:
+    """``observer_sliding_hurwitz`` for L1 = 0 by the error energy, in n x n matrices.
+
+    With L1 = 0 the error's stiffness ``K0^or + s W0`` is symmetric and decreasing in s; with
+    ``sym(D)``, ``D = H0^or + M0 G2 C_m``, positive definite, ``V = f^T S^{-1} f / 2 +
+    x~3^T M0 x~3 / 2`` decays by ``-x~3^T D x~3``: Hurwitz for every s in [0, scale] once
+    ``K0^or + scale W0 > 0`` (LaSalle).  A negative direction of that stiffness is the failing
+    witness (with dissipative damping the energy cannot return from below zero).  None when
+    L1 != 0 (no such structure)."""
+    if np.any(np.asarray(params.L1 if L1 is None else L1) != 0):
+        return None
+    _, damping = estimate_mechanics(params, L1, L2, high_gain=high_gain)
+    S = _onset_stiffness(params, weakening_scale)
+    method = (f"L1 = 0 above {DENSE_SPECTRUM_LIMIT} states: error energy V = f^T S^-1 f/2 + "
+              f"x~3^T M0 x~3/2 with S = K0^or + s W0 (symmetric, smallest at s = "
+              f"{weakening_scale:g}), dV/dt = -x~3^T D x~3 (LaSalle); Rump's test on S and on "
+              f"sym(D)")
+    d_test = verify_positive_definite(damping.value, radius=damping.radius, symmetrize=True)
+    s_test = verify_positive_definite(S.value, radius=S.radius, symmetrize=True)
+    if d_test.passed and s_test.passed:
+        lower = float(s_test.lower_bound)
+        return Check(id=HURWITZ_ID, status=Status.PASS, margin=Margin(lower, lower / (
+            float(np.linalg.norm(S.value)) or 1.0), "Pa/m"), method=method,
+            values={"route": "error energy (large system)"},
+            detail=(f"sliding error Hurwitz for every s in [0, {weakening_scale:g}] by its "
+                    f"energy (stiffness lambda_min > {lower:.4g} Pa/m, dissipation lambda_min "
+                    f"> {float(d_test.lower_bound):.4g} Pa s/m); no decay rate certified"))
+    if not d_test.passed:
+        return None
+    nu, phi = scipy.linalg.eigh(0.5 * (S.value + S.value.T))
+    witness = {"s": weakening_scale, "stiffness_eigenvalue": float(nu[0]),
+               "direction": phi[:, 0]}
+    return Check(id=HURWITZ_ID, status=Status.FAIL, margin=Margin(float(nu[0]), -math.inf,
+                 "Pa/m"), method=method, witness=witness,
+                 detail=(f"the error's stiffness K0^or + W0 has a negative direction "
+                         f"({nu[0]:.4g} Pa/m): with dissipative damping and L1 = 0 the "
+                         f"estimate cannot converge to a sliding fault"))
 
 
 @dataclass(frozen=True)
@@ -487,6 +603,10 @@ def check_observer_sliding_hurwitz(params: ParameterSet, L1: NDArray[np.float64]
         return Check(id=HURWITZ_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
                      "1/s"), method="input check", detail=f"observer.{missing[0]}: no observer "
                      f"gain given; nothing to certify", values=values)
+    if 2 * params.n > DENSE_SPECTRUM_LIMIT:
+        energy = _hurwitz_by_energy(params, L1, L2, high_gain, weakening_scale)
+        if energy is not None:
+            return energy
     try:
         cert = certify_segment(lambda s: sliding_error_enclosure(params, s * weakening_scale,
                                                                  L1, L2,

@@ -130,3 +130,33 @@ def test_a_pass_means_hurwitz_at_every_weakening(g1, g2, coupling, dmu):
     elif abscissa < -1e-3:
         # a Hurwitz family the covering could not prove must say why, never crash
         assert check.detail
+
+
+def test_large_system_routes_agree_with_the_dense_ones(monkeypatch):
+    """Above DENSE_SPECTRUM_LIMIT states the checks use n x n proofs (passive injection for
+    detectability, the error energy for L1 = 0); on the paper's fault both routes give the
+    same verdicts, and the unseen directions are the antisymmetric ones."""
+    import passivity_cert.observer as observer
+    import passivity_cert.sliding_observer as sliding
+    from passivity_cert import load_parameters
+
+    paper = load_parameters()
+    patches = load_parameters("paper_fault_patch_sensors.toml")
+    dense = [(f(p).status, p.name) for p in (paper, patches)
+             for f in (check_observer_sliding_detectable,)]
+    monkeypatch.setattr(sliding, "DENSE_SPECTRUM_LIMIT", 100)
+    monkeypatch.setattr(observer, "DENSE_SPECTRUM_LIMIT", 100)
+    large = [(f(p).status, p.name) for p in (paper, patches)
+             for f in (check_observer_sliding_detectable,)]
+    assert dense == large == [(Status.FAIL, "paper_fault"),
+                              (Status.PASS, "paper_fault_patch_sensors")]
+    fail = check_observer_sliding_detectable(paper)
+    unseen = fail.witness["unobservable_unstable_modes"]
+    assert len(unseen) == 2 and all(u["antisymmetric_share"] > 0.999 for u in unseen)
+    energy = check_observer_sliding_hurwitz(paper)
+    assert energy.status is Status.FAIL and energy.witness["stiffness_eigenvalue"] < 0
+    # L1 = 0 with a stiffness that stays positive (k = 2e6 > |W0| = 3e5): the energy passes
+    monkeypatch.setattr(sliding, "DENSE_SPECTRUM_LIMIT", 3)
+    stiff = block(n=2, coupling=1e5, dmu=-0.001, L1=[0.0, 0.0], L2=[5.0, 5.0])
+    passed = check_observer_sliding_hurwitz(stiff)
+    assert passed.status is Status.PASS and passed.values["route"].startswith("error energy")
