@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 
 from passivity_cert.parameters import ParameterSet
@@ -39,6 +40,8 @@ CHECK_ID = "pressure_feasibility"
 PATH_POINTS = 201
 # Relative residual at which a Newton solve of the equilibrium counts as converged.
 NEWTON_TOL = 1e-12
+# Above this many unknowns (n + q) Newton keeps its LU factors while they contract (chords).
+CHORD_SIZE = 1000
 
 
 def reference_path(params: ParameterSet, s: NDArray[np.float64]
@@ -85,31 +88,48 @@ def _residual(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float
     return res, jac
 
 
+def _factor(jac: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int32]] | None:
+    """LU factors of a Jacobian, None when singular."""
+    lu = scipy.linalg.lu_factor(jac, check_finite=False)
+    return None if not np.all(np.isfinite(lu[0])) or np.any(np.diag(lu[0]) == 0) else lu
+
+
 def _solve(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64], r: float,
-           scale: NDArray[np.float64]) -> tuple[NDArray[np.float64] | None, NDArray[np.float64]]:
-    """Damped Newton on the equilibrium at r from z (backtracking on the scaled residual, so
-    that it stays in the basin of the root nearest z); (solution or None, Jacobian there)."""
+           scale: NDArray[np.float64], lu: Any = None) -> tuple[NDArray[np.float64] | None, Any]:
+    """Damped chord-Newton on the equilibrium at r from z: the LU factors ``lu`` of an earlier
+    Jacobian are reused while they contract the scaled residual by half, refreshed when they
+    do not (an (n + q)^3 factorisation is the cost at n = 2500); backtracking keeps the
+    iteration in the basin of the root nearest z.  Returns (solution or None, the factors)."""
     res, jac = _residual(params, ct, z, r)
     size = float(np.max(np.abs(res) / scale))
-    for _ in range(60):
+    fresh = False
+    for _ in range(80):
         if size <= NEWTON_TOL:
-            return z, jac
-        try:
-            dz = np.linalg.solve(jac, res)
-        except np.linalg.LinAlgError:
-            return None, jac
-        step = 1.0
+            return z, lu
+        if lu is None:
+            lu, fresh = _factor(jac), True
+            if lu is None:
+                return None, None
+        dz = scipy.linalg.lu_solve(lu, res, check_finite=False)
+        step, accepted = 1.0, None
         for _ in range(30):
             trial = z - step * dz
             res_t, jac_t = _residual(params, ct, trial, r)
             size_t = float(np.max(np.abs(res_t) / scale))
             if size_t < (1.0 - 1e-4 * step) * size:
+                accepted = (trial, res_t, jac_t, size_t)
                 break
             step *= 0.5
-        else:
-            return None, jac
-        z, res, jac, size = trial, res_t, jac_t, size_t
-    return (z if size <= 1e3 * NEWTON_TOL else None), jac
+        if accepted is None or (not fresh and accepted[3] > 0.5 * size):
+            if fresh:
+                return None, lu
+            lu = None                      # refresh the Jacobian here and retry
+            continue
+        z, res, jac, size = accepted
+        fresh = False
+        if z.size <= CHORD_SIZE:           # small: a fresh Jacobian is cheaper than chords
+            lu = None
+    return (z if size <= 1e3 * NEWTON_TOL else None), lu
 
 
 def _uniform_guess(params: ParameterSet, ct: NDArray[np.float64], r: float
@@ -145,20 +165,21 @@ def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS) -> QuasiS
     rows_dz: list[NDArray[np.float64]] = []
     message = ""
     previous = np.zeros(n + q)
+    lu = None
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(points):
-            sol, jac = _solve(params, ct, _uniform_guess(params, ct, float(r[k])), float(r[k]),
-                              scale)
+            sol, lu = _solve(params, ct, _uniform_guess(params, ct, float(r[k])), float(r[k]),
+                             scale, lu)
             if sol is None:
-                sol, jac = _solve(params, ct, previous, float(r[k]), scale)
+                sol, lu = _solve(params, ct, previous, float(r[k]), scale)
             if sol is None:
                 message = f"no equilibrium found at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
                 break
-            try:
-                dz = -np.linalg.solve(jac, rhs_r)
-            except np.linalg.LinAlgError:
+            fresh = _factor(_residual(params, ct, sol, float(r[k]))[1])
+            if fresh is None:
                 message = f"singular equilibrium at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
                 break
+            dz = -scipy.linalg.lu_solve(fresh, rhs_r, check_finite=False)
             rows_z.append(sol)
             rows_dz.append(dz)
             previous = sol
