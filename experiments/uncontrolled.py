@@ -67,8 +67,7 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
     slip = res.slip[-1] - res.slip[0]
     window = analysis.event_window(res.t, res.velocity)
     mean_rate = np.mean(np.abs(res.velocity), axis=1)
-    speed = np.abs(res.velocity)
-    k, elem = np.unravel_index(np.argmax(speed), speed.shape)
+    peak = res.peak        # the exact maximum of the dense output (event-driven runs)
     area = analysis.element_area(params)
     shear = analysis.shear_modulus(params)
     m0, mw = (analysis.moment_magnitude(slip, area, shear) if area and shear
@@ -90,8 +89,8 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
         "element_slip_min": float(slip.min()), "element_slip_max": float(slip.max()),
         "peak_mean_slip_rate": float(mean_rate.max()),
         "peak_mean_slip_rate_time_s": float(res.t[int(np.argmax(mean_rate))]),
-        "peak_element_slip_rate": float(speed[k, elem]),
-        "peak_element": int(elem), "peak_element_time_s": float(res.t[k]),
+        "peak_element_slip_rate": peak.value,
+        "peak_element": peak.element, "peak_element_time_s": peak.time,
         "released_elastic_energy_per_area": released,
         "released_elastic_energy_J": released * area if released is not None and area else None,
         "element_area_m2": area, "shear_modulus_Pa": shear,
@@ -101,7 +100,7 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
                 "verdict": "confirmed" if seismic and stuck_at_end else "not confirmed",
                 "claim": "without control the fault slips seismically (some element above "
                          f"{window.rate:g} m/s) and arrests",
-                "peak_element_slip_rate": float(speed[k, elem]),
+                "peak_element_slip_rate": peak.value,
                 "all_stuck_at_end": stuck_at_end,
             },
             "nucleation_rate": {
