@@ -1,5 +1,6 @@
 """Command line: ``python -m experiments NAME [--out DIR] [--quick] [--params FILE]
-[--param SECTION.KEY=VALUE] [--set KEY=VALUE]``.
+[--param SECTION.KEY=VALUE] [--set KEY=VALUE]``, and ``python -m experiments sweep SPEC.toml
+--out DIR [--scheduler ADDRESS] [--workers N]`` (parameter studies on Dask, docs/sweeps.md).
 
 Exit status: 0 when the simulations succeeded and every verdict is ``confirmed``, 1 when a
 simulation failed (including an exception inside the simulator, reported in one line with
@@ -45,7 +46,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit status."""
+    """Entry point; returns the exit status (``sweep`` has its own options:
+    :mod:`experiments.sweep`)."""
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["sweep"]:
+        from experiments.sweep import main as sweep_main
+
+        return sweep_main(argv[1:])
     args = _parser().parse_args(argv)
     try:
         experiment = get(args.name)

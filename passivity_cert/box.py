@@ -17,8 +17,8 @@ check knows which of its inputs vary over the box and how:
 
 Every other key has no box method and is refused (``ParameterError``, exit code 2).
 :class:`BoxModel` loads the base set at the box's vertices (every vertex must load) and builds
-the interval balls the box checks use (:mod:`passivity_cert.box_friction`, :mod:`passivity_cert.box_observer`,
-:mod:`passivity_cert.box_certify`).
+the interval balls the box checks use (:mod:`passivity_cert.box_friction`,
+:mod:`passivity_cert.box_observer`, orchestrated by :mod:`passivity_cert.box_certify`).
 """
 
 from __future__ import annotations
@@ -230,6 +230,13 @@ class BoxModel:
     def __init__(self, sets: VertexSets, box: ParameterBox) -> None:
         self.sets = sets
         self.box = box
+        gradients = tuple(k for k in box.keys if k.startswith("fault."))
+        if gradients and (_base_table(sets, "fault") is None
+                          or "friction.normal_stress" in sets.overrides
+                          or "normal_stress" in (_base_table(sets, "friction") or {})):
+            raise ParameterError(gradients[0], "a box over the fault's stress gradients needs "
+                                               "a [fault] section that generates friction."
+                                               "normal_stress (not written explicitly)")
         self.vertices = box.vertices()
         self.vertex_sets = [sets.at(v) for v in self.vertices]
         self.reference = self.vertex_sets[0]
@@ -288,14 +295,8 @@ class BoxModel:
         return FaultSpec.from_mapping(self.reference.raw["fault"])
 
     def _check_gradients(self, keys: tuple[str, ...]) -> None:
-        """A box over the generator's gradients scales sigma' uniformly: a [fault] section
-        that generates sigma' (not written in [friction]) with the stress cap inactive."""
-        if (_base_table(self.sets, "fault") is None
-                or "friction.normal_stress" in self.sets.overrides
-                or "normal_stress" in (_base_table(self.sets, "friction") or {})):
-            raise ParameterError(keys[0], "a box over the fault's stress gradients needs a "
-                                          "[fault] section that generates friction."
-                                          "normal_stress (not written explicitly)")
+        """A box over the generator's gradients scales sigma' uniformly when the stress cap
+        stays inactive (the [fault] section itself is checked before loading)."""
         spec = self._fault_spec()
         with precision():
             gs = self.scalar("fault.normal_stress_gradient", spec.normal_stress_gradient)

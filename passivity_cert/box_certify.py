@@ -325,12 +325,26 @@ def _split(prover: _Prover, model: BoxModel, cert: Certificate, depth: int,
     return out
 
 
+def _readable(check: Check) -> Check:
+    """The check with long lists of records in its witness (e.g. the unseen modes of the
+    point check) shortened for the table (``--json`` keeps them whole)."""
+    if not check.witness:
+        return check
+    witness = {k: (f"<{len(v)} entries; --json lists them>"
+                   if isinstance(v, list | tuple) and len(v) > 6
+                   and not all(isinstance(x, int | float) for x in v) else v)
+               for k, v in check.witness.items()}
+    return replace(check, witness=witness)
+
+
 def render_box(result: BoxCertificate) -> str:
     """The readable form of ``check --box``: the box, the certificate table, the split."""
     lines = [f"box: {result.box.label()} (every check decided for every point; reference "
              f"corner {_label(result.reference)})",
              "proofs: " + ", ".join(f"{k} {v}" for k, v in result.proofs.items()), ""]
-    text = "\n".join(lines) + render_certificate(result.certificate, result.source)
+    shown = replace(result.certificate,
+                    checks=tuple(_readable(c) for c in result.certificate.checks))
+    text = "\n".join(lines) + render_certificate(shown, result.source)
     if not result.split_depth:
         return text
     leaves = result.leaves

@@ -1,0 +1,288 @@
+"""Parameter studies on Dask: ``python -m experiments sweep SPEC.toml --out DIR``.
+
+Every point of the SPEC (``experiments.sweep_spec``, ``docs/sweeps.md``) is one Dask task
+(:func:`experiments.sweep_point.evaluate`) submitted to a ``LocalCluster`` of single-threaded
+workers on this machine, or to the cluster whose scheduler address is given; Dask schedules,
+retries (``run.retries``, for a worker lost under a task) and returns the rows, consumed with
+``as_completed``.  Each row is stored the moment it arrives (``experiments.sweep_store``), so a
+sweep killed at any moment and started again with the same SPEC and DIR computes only the
+points without a row.  At the end the rows are consolidated into ``DIR/results.parquet``, one
+figure per pair of axes is drawn (``DIR/figures``), and the summary lists the certified but
+seismic points (counterexamples) first; the exit status is 1 when there is one, 2 for an
+invalid SPEC or option, else 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+import uuid
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import pandas as pd
+
+from experiments.sweep_figures import pair_figures
+from experiments.sweep_point import evaluate
+from experiments.sweep_spec import CONTROLLED, Point, SweepSpec, SweepSpecError, load_spec
+from experiments.sweep_store import RowStore
+
+__all__ = ["SweepOutcome", "main", "run_sweep"]
+
+EXIT_OK, EXIT_COUNTEREXAMPLE, EXIT_INPUT = 0, 1, 2
+_SINGLE_THREAD = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@dataclass(frozen=True)
+class SweepOutcome:
+    """What a sweep produced: the table, the files, how many points this run computed."""
+
+    table: pd.DataFrame
+    table_path: Path
+    figures: tuple[Path, ...]
+    computed: int
+    resumed: int
+    wall_s: float
+    summary: dict[str, Any]
+
+    @property
+    def counterexamples(self) -> pd.DataFrame:
+        """Certified points where a controlled experiment was seismic."""
+        if "counterexample" not in self.table:
+            return self.table.iloc[0:0]
+        return self.table[self.table["counterexample"].fillna(False).astype(bool)]
+
+
+def _task(spec: SweepSpec, point: Point, out: Path, run_id: str) -> dict[str, Any]:
+    return {"hash": point.hash, "index": point.index, "values": dict(point.values),
+            "base": spec.base, "fixed": dict(spec.fixed), "run": spec.run_section(),
+            "controlled": sorted(CONTROLLED),
+            "point_dir": str((out / "points" / point.hash).resolve()), "run_id": run_id,
+            "timeout_s": spec.timeout_s}
+
+
+def _error_row(task: dict[str, Any], exc: BaseException) -> dict[str, Any]:
+    """A point whose task raised through Dask (after its retries): a failed row."""
+    return {"point": task["hash"], "index": task["index"], "status": "failed",
+            "message": f"the task failed on the cluster: {type(exc).__name__}: {exc}",
+            "run_id": task["run_id"],
+            **{f"param.{k}": v for k, v in task["values"].items()}}
+
+
+@contextmanager
+def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    """A Dask client: on the given scheduler, else a LocalCluster of single-threaded workers
+    (one per core by default)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        with Client(scheduler) as client:
+            yield client
+        return
+    for name in _SINGLE_THREAD:                    # inherited by the worker processes
+        os.environ.setdefault(name, "1")
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    n = workers or len(os.sched_getaffinity(0))
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as client:
+        yield client
+
+
+def _duration(seconds: float) -> str:
+    seconds = max(0.0, seconds)
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+class _Progress:
+    """One stderr line per finished point: done, failed, running, time left."""
+
+    def __init__(self, stream: TextIO, total: int, resumed: int, slots: int) -> None:
+        self.stream, self.total, self.done, self.slots = stream, total, resumed, slots
+        self.failed, self.computed, self.started = 0, 0, time.perf_counter()
+
+    def update(self, row: dict[str, Any]) -> None:
+        self.done += 1
+        self.computed += 1
+        self.failed += row.get("status") != "ok"
+        elapsed = time.perf_counter() - self.started
+        remaining = self.total - self.done
+        left = elapsed / self.computed * remaining
+        running = min(self.slots, remaining)
+        self.stream.write(f"sweep: {self.done}/{self.total} done ({self.failed} failed), "
+                          f"{running} running, {remaining - running} queued; elapsed "
+                          f"{_duration(elapsed)}, ~{_duration(left)} left\n")
+        self.stream.flush()
+
+
+def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
+              workers: int | None = None, stream: TextIO | None = None) -> SweepOutcome:
+    """Run (or resume) a sweep and write its table, figures and summary into ``out``.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        From :func:`experiments.sweep_spec.load_spec`.
+    out : path
+        The sweep's directory (created); rows already in ``out/rows`` are not recomputed.
+    scheduler : str or None
+        Address of a running Dask scheduler; None starts a LocalCluster.
+    workers : int or None
+        Workers of the LocalCluster (default: one per core); ignored with ``scheduler``.
+    stream : text stream or None
+        Where progress goes (default stderr).
+
+    Returns
+    -------
+    SweepOutcome
+    """
+    stream = sys.stderr if stream is None else stream
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    store = RowStore(out / "rows")
+    points = spec.points()
+    finished = store.finished()
+    pending = [p for p in points if p.hash not in finished]
+    resumed = len(points) - len(pending)
+    started = time.perf_counter()
+    run_id = uuid.uuid4().hex[:12]
+    if pending:
+        with _client(scheduler, workers) as client:
+            slots = sum(client.nthreads().values()) or 1
+            stream.write(f"sweep {spec.name}: {len(points)} points, {resumed} already done"
+                         f"{' (resumed)' if resumed else ''}, {len(pending)} to compute on "
+                         f"{slots} worker thread(s) ({scheduler or 'LocalCluster'})\n")
+            progress = _Progress(stream, len(points), resumed, slots)
+            _compute(client, spec, pending, out, run_id, store, progress)
+    else:
+        stream.write(f"sweep {spec.name}: all {len(points)} points already done\n")
+    table = store.consolidate([p.hash for p in points], out / "results.parquet")
+    figures = tuple(pair_figures(table, spec, out / "figures"))
+    wall = time.perf_counter() - started
+    summary = _summary(spec, table, out, figures, len(pending), resumed, wall)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    return SweepOutcome(table, out / "results.parquet", figures, len(pending), resumed, wall,
+                        summary)
+
+
+def _compute(client: Any, spec: SweepSpec, pending: list[Point], out: Path, run_id: str,
+             store: RowStore, progress: _Progress) -> None:
+    """Submit the pending points and store each row as it arrives."""
+    from dask.distributed import as_completed
+
+    tasks, futures = {}, []
+    for point in pending:
+        task = _task(spec, point, out, run_id)
+        future = client.submit(evaluate, task, key=f"sweep-point-{point.hash}",
+                               retries=spec.retries, pure=False)
+        tasks[future.key] = task
+        futures.append(future)
+    for future, result in as_completed(futures, with_results=True, raise_errors=False):
+        task = tasks[future.key]
+        row = result if isinstance(result, dict) else _error_row(task, result)
+        store.write(row)
+        progress.update(row)
+
+
+def _describe(row: pd.Series, spec: SweepSpec) -> str:
+    values = ", ".join(f"{a.key} = {row[f'param.{a.key}']}" for a in spec.axes)
+    return f"#{int(row['index'])} ({values})"
+
+
+def _summary(spec: SweepSpec, table: pd.DataFrame, out: Path, figures: Sequence[Path],
+             computed: int, resumed: int, wall: float) -> dict[str, Any]:
+    """Counts, counterexamples first, failures, files."""
+    status = table["status"].value_counts().to_dict() if not table.empty else {}
+    counter = table[table["counterexample"].fillna(False).astype(bool)] \
+        if "counterexample" in table else table.iloc[0:0]
+    failed = table[table["status"] != "ok"] if not table.empty else table
+    runs = {}
+    for e in spec.experiments:
+        column = f"{e.label}.seismic"
+        if column in table:
+            seismic = table[column].dropna().astype(bool)
+            runs[e.label] = {"seismic": int(seismic.sum()), "with_result": int(seismic.size),
+                             "controlled": e.controlled}
+    return {
+        "name": spec.name, "spec": spec.source, "points": len(table),
+        "counterexamples": [{"index": int(r["index"]), "point": r["point"],
+                             "description": _describe(r, spec)} for _, r in counter.iterrows()],
+        "status": {str(k): int(v) for k, v in status.items()},
+        "certified": int(table["certified"].fillna(False).astype(bool).sum())
+        if "certified" in table else 0,
+        "experiments": runs,
+        "failed": [{"index": int(r["index"]), "status": r["status"], "message": r["message"],
+                    "description": _describe(r, spec)} for _, r in failed.iterrows()],
+        "computed_this_run": computed, "resumed": resumed, "wall_s": wall,
+        "table": str(out / "results.parquet"), "figures": [str(f) for f in figures],
+    }
+
+
+def render_summary(summary: dict[str, Any]) -> str:
+    """The readable summary: counterexamples first, then the counts and the failures."""
+    lines = [f"sweep {summary['name']}: {summary['points']} points ({summary['spec']})"]
+    counter = summary["counterexamples"]
+    lines.append(f"  certified but seismic (counterexamples): {len(counter)}")
+    lines += [f"    {c['description']}" for c in counter]
+    lines.append("  status: " + ", ".join(f"{v} {k}" for k, v in summary["status"].items()))
+    lines.append(f"  certified: {summary['certified']} of {summary['points']}")
+    for label, r in summary["experiments"].items():
+        kind = "control law" if r["controlled"] else "no control"
+        lines.append(f"  {label} ({kind}): {r['seismic']} seismic of {r['with_result']} with "
+                     f"a result")
+    for f in summary["failed"][:10]:
+        lines.append(f"  {f['status']}: {f['description']}: {f['message']}")
+    if len(summary["failed"]) > 10:
+        lines.append(f"  ... and {len(summary['failed']) - 10} more (see the table)")
+    lines.append(f"  this run: {summary['computed_this_run']} computed, {summary['resumed']} "
+                 f"resumed, {_duration(summary['wall_s'])} wall")
+    lines.append(f"  table: {summary['table']}")
+    lines += [f"  figure: {f}" for f in summary["figures"]]
+    return "\n".join(lines) + "\n"
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments sweep",
+        description="Certify and simulate every point of a parameter sweep on Dask.")
+    ap.add_argument("spec", help="the SPEC (TOML, docs/sweeps.md), or the name of an embedded "
+                                 "one (e.g. dc_gradient_sweep.toml)")
+    ap.add_argument("--out", type=Path, required=True,
+                    help="the sweep's directory (rows, table, figures); rerun with the same "
+                         "SPEC and DIR to resume")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="address of a running Dask scheduler (default: a LocalCluster here)")
+    ap.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="LocalCluster workers (default: one per core)")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m experiments sweep ...``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    if args.workers is not None and args.workers < 1:
+        print("error: --workers: expected a positive integer", file=sys.stderr)
+        return EXIT_INPUT
+    try:
+        spec = load_spec(args.spec)
+    except SweepSpecError as exc:
+        print(f"error: invalid sweep SPEC {args.spec}: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    try:
+        outcome = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers)
+    except OSError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    sys.stdout.write(render_summary(outcome.summary))
+    return EXIT_COUNTEREXAMPLE if len(outcome.counterexamples) else EXIT_OK

@@ -1,0 +1,367 @@
+"""The SPEC of a parameter sweep (TOML, ``docs/sweeps.md``): base set, axes, what runs per point.
+
+Every point is the base parameter set with one value per axis (and the ``[fixed]`` entries)
+replacing its keys, exactly as ``load_parameters(base, overrides={...})`` does; the points are
+the Cartesian product of the axes, first axis slowest.  A point is identified by a content
+hash of everything that determines its row (the base file's text, its overrides and the
+``[run]`` section), so a resumed sweep recognises the points it has already finished.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from passivity_cert.certify import CHECK_IDS
+from passivity_cert.parameters import (
+    SECTIONS,
+    ParameterError,
+    embedded_sets,
+    load_parameters,
+    read_parameter_text,
+)
+
+__all__ = ["CONTROLLED", "Axis", "ExperimentRun", "Point", "SweepSpec", "SweepSpecError",
+           "embedded_specs", "load_spec", "spec_text"]
+
+CONTROLLED = frozenset({"stabilization", "regulation", "controlled", "certify_then_simulate"})
+"""Experiments that run a control law: a certified point where one of them is seismic is a
+counterexample to the theory or to the implementation."""
+SEISMIC_RATE = 1e-4
+"""Default element slip rate (m/s) from which a run counts as seismic (the aseismic bound of
+the controlled experiment)."""
+
+_RANGE_KEYS = {"linspace", "logspace"}
+_RANDOM_KEYS = {"random", "low", "high", "mean", "std", "samples", "seed"}
+_DISTRIBUTIONS = ("uniform", "loguniform", "normal")
+_RUN_KEYS = {"checks", "experiments", "timeout_s", "retries", "seismic_rate"}
+_EXPERIMENT_KEYS = {"name", "quick", "set", "label"}
+
+
+class SweepSpecError(ValueError):
+    """An invalid SPEC; the message names the entry (``axes.friction.d_c: ...``)."""
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept key and its values; ``log`` when it was given on a logarithmic scale."""
+
+    key: str
+    values: tuple[Any, ...]
+    log: bool = False
+
+
+@dataclass(frozen=True)
+class ExperimentRun:
+    """An experiment run at every point: registry name, ``quick``, ``--set`` options, and the
+    label of its columns (default: the name)."""
+
+    name: str
+    quick: bool = False
+    options: Mapping[str, Any] = field(default_factory=dict)
+    label: str = ""
+
+    @property
+    def controlled(self) -> bool:
+        return self.name in CONTROLLED
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "quick": self.quick, "set": dict(self.options),
+                "label": self.label}
+
+
+@dataclass(frozen=True)
+class Point:
+    """One parameter set of the sweep: its index, key values and content hash."""
+
+    index: int
+    values: Mapping[str, Any]
+    hash: str
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A validated SPEC (``docs/sweeps.md``).
+
+    ``base`` is a path or the name of an embedded parameter set (None: the embedded default);
+    ``checks`` the certificate's check ids; ``timeout_s`` the per-point limit (None: none).
+    """
+
+    name: str
+    base: str | None
+    base_text: str
+    fixed: Mapping[str, Any]
+    axes: tuple[Axis, ...]
+    checks: tuple[str, ...]
+    experiments: tuple[ExperimentRun, ...]
+    timeout_s: float | None
+    retries: int
+    seismic_rate: float
+    source: str
+
+    def run_section(self) -> dict[str, Any]:
+        """What runs per point, as plain data (part of every point's hash)."""
+        return {"checks": list(self.checks),
+                "experiments": [e.to_dict() for e in self.experiments],
+                "timeout_s": self.timeout_s, "seismic_rate": self.seismic_rate}
+
+    def points(self) -> list[Point]:
+        """The Cartesian product of the axes (first axis slowest), hashed."""
+        keys = [a.key for a in self.axes]
+        grids = np.meshgrid(*[np.arange(len(a.values)) for a in self.axes], indexing="ij")
+        flat = [g.reshape(-1) for g in grids]
+        base = hashlib.sha256(self.base_text.encode()).hexdigest()
+        out = []
+        for index in range(flat[0].size if flat else 0):
+            values = {k: self.axes[j].values[int(flat[j][index])] for j, k in enumerate(keys)}
+            token = json.dumps({"base": base, "fixed": dict(self.fixed), "values": values,
+                                "run": self.run_section()}, sort_keys=True)
+            out.append(Point(index, values, hashlib.sha256(token.encode()).hexdigest()[:20]))
+        return out
+
+
+def _fail(where: str, message: str) -> SweepSpecError:
+    return SweepSpecError(f"{where}: {message}")
+
+
+def _number(value: Any, where: str, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise _fail(where, f"expected a finite number, got {value!r}")
+    if positive and not value > 0:
+        raise _fail(where, f"expected a positive number, got {value!r}")
+    return float(value)
+
+
+def _count(value: Any, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise _fail(where, f"expected a positive integer, got {value!r}")
+    return value
+
+
+def _check_key(key: str, where: str) -> None:
+    section, sep, name = key.partition(".")
+    if not sep or not name or "." in name or (section not in SECTIONS and section != "fault"):
+        raise _fail(where, f"expected SECTION.KEY with SECTION one of fault, "
+                           f"{', '.join(SECTIONS)}")
+
+
+def _range(spec: Mapping[str, Any], where: str) -> tuple[tuple[float, ...], bool]:
+    (kind,) = spec
+    args = spec[kind]
+    if not isinstance(args, list) or len(args) != 3:
+        raise _fail(where, f"{kind}: expected [start, stop, count]")
+    start, stop = (_number(a, f"{where}.{kind}") for a in args[:2])
+    num = _count(args[2], f"{where}.{kind}")
+    if kind == "logspace":
+        if not (start > 0 and stop > 0):
+            raise _fail(where, "logspace: expected positive start and stop")
+        return tuple(float(v) for v in np.geomspace(start, stop, num)), True
+    return tuple(float(v) for v in np.linspace(start, stop, num)), False
+
+
+def _random(spec: Mapping[str, Any], where: str) -> tuple[tuple[float, ...], bool]:
+    unknown = set(spec) - _RANDOM_KEYS
+    if unknown:
+        raise _fail(f"{where}.{sorted(unknown)[0]}", f"unknown key; expected "
+                                                     f"{', '.join(sorted(_RANDOM_KEYS))}")
+    kind = spec["random"]
+    if kind not in _DISTRIBUTIONS:
+        raise _fail(f"{where}.random", f"expected one of {', '.join(_DISTRIBUTIONS)}, "
+                                       f"got {kind!r}")
+    for key in ("samples", "seed"):
+        if key not in spec:
+            raise _fail(f"{where}.{key}", "missing required key")
+    samples = _count(spec["samples"], f"{where}.samples")
+    seed = spec["seed"]
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise _fail(f"{where}.seed", f"expected a non-negative integer, got {seed!r}")
+    rng = np.random.default_rng(seed)
+    needed = ("mean", "std") if kind == "normal" else ("low", "high")
+    a, b = (_number(spec.get(k), f"{where}.{k}") for k in needed)
+    if kind == "normal":
+        if not b > 0:
+            raise _fail(f"{where}.std", f"expected a positive number, got {b!r}")
+        draws = rng.normal(a, b, samples)
+    else:
+        if not a < b:
+            raise _fail(where, f"expected low < high, got [{a!r}, {b!r}]")
+        if kind == "loguniform":
+            if not a > 0:
+                raise _fail(f"{where}.low", "loguniform: expected a positive low")
+            draws = np.exp(rng.uniform(math.log(a), math.log(b), samples))
+        else:
+            draws = rng.uniform(a, b, samples)
+    return tuple(float(v) for v in draws), kind == "loguniform"
+
+
+def _axis(key: str, spec: Any, where: str) -> Axis:
+    _check_key(key, where)
+    if isinstance(spec, list):
+        if not spec:
+            raise _fail(where, "expected at least one value")
+        return Axis(key, tuple(spec))
+    if not isinstance(spec, Mapping):
+        raise _fail(where, "expected a list of values, {linspace = [start, stop, count]}, "
+                           "{logspace = [...]} or {random = \"uniform\", ...}")
+    if set(spec) & _RANGE_KEYS:
+        if len(spec) != 1:
+            raise _fail(where, "a range is one of linspace = [...] or logspace = [...]")
+        values, log = _range(spec, where)
+    elif "random" in spec:
+        values, log = _random(spec, where)
+    else:
+        raise _fail(where, f"expected linspace, logspace or random, got keys "
+                           f"{', '.join(sorted(spec))}")
+    return Axis(key, values, log)
+
+
+def _flatten(table: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """``{"friction": {"d_c": v}}`` (TOML dotted keys) and ``{"friction.d_c": v}`` alike."""
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        spec_like = isinstance(value, Mapping) and bool(set(value) & (_RANGE_KEYS | {"random"}))
+        if isinstance(value, Mapping) and not spec_like and "." not in key:
+            for sub, inner in _flatten(value, f"{where}.{key}").items():
+                out[f"{key}.{sub}"] = inner
+        else:
+            out[key] = value
+    return out
+
+
+def _experiments(items: Any) -> tuple[ExperimentRun, ...]:
+    from experiments.registry import NAMES, get
+
+    if not isinstance(items, list):
+        raise _fail("run.experiments", "expected a list of tables {name = ..., quick = ...}")
+    out: list[ExperimentRun] = []
+    for k, item in enumerate(items):
+        where = f"run.experiments[{k}]"
+        if not isinstance(item, Mapping):
+            raise _fail(where, "expected a table {name = ..., quick = ..., set = {...}}")
+        unknown = set(item) - _EXPERIMENT_KEYS
+        if unknown:
+            raise _fail(f"{where}.{sorted(unknown)[0]}",
+                        f"unknown key; expected {', '.join(sorted(_EXPERIMENT_KEYS))}")
+        name = item.get("name")
+        if name not in NAMES:
+            raise _fail(f"{where}.name", f"expected one of {', '.join(NAMES)}, got {name!r}")
+        quick = item.get("quick", False)
+        if not isinstance(quick, bool):
+            raise _fail(f"{where}.quick", f"expected true or false, got {quick!r}")
+        options = item.get("set", {})
+        known = get(name).options(quick)
+        if not isinstance(options, Mapping) or set(options) - set(known):
+            bad = sorted(set(options) - set(known)) if isinstance(options, Mapping) else []
+            raise _fail(f"{where}.set", f"unknown option {bad[0] if bad else options!r}; "
+                                        f"expected options of {name}: {', '.join(sorted(known))}")
+        label = item.get("label", name)
+        if not isinstance(label, str) or not label or "." in label:
+            raise _fail(f"{where}.label", f"expected a name without dots, got {label!r}")
+        if any(e.label == label for e in out):
+            raise _fail(f"{where}.label", f"{label!r} used twice; give each run a label")
+        out.append(ExperimentRun(name, quick, dict(options), label))
+    return tuple(out)
+
+
+def _checks(value: Any) -> tuple[str, ...]:
+    if value == "all":
+        return CHECK_IDS
+    if not isinstance(value, list) or not value:
+        raise _fail("run.checks", "expected \"all\" or a non-empty list of check ids")
+    unknown = [c for c in value if c not in CHECK_IDS]
+    if unknown:
+        raise _fail("run.checks", f"unknown check id {unknown[0]!r}; expected of "
+                                  f"{', '.join(CHECK_IDS)}")
+    return tuple(c for c in CHECK_IDS if c in value)
+
+
+def _base(value: Any, spec_dir: Path) -> str | None:
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value:
+        raise _fail("base", f"expected a parameter file or an embedded set's name, got "
+                            f"{value!r}")
+    if Path(value).name == value and value in embedded_sets() \
+            and not (spec_dir / value).exists():
+        return value
+    return str((spec_dir / value).resolve())
+
+
+def embedded_specs() -> tuple[str, ...]:
+    """File names of the SPECs shipped with the package (``experiments/data``)."""
+    data = resources.files("experiments").joinpath("data")
+    return tuple(sorted(f.name for f in data.iterdir()
+                        if f.name.endswith(".toml") and "sweep" in f.name))
+
+
+def spec_text(path: str | Path) -> tuple[str, Path, str]:
+    """(text, directory for relative paths, source label) of a SPEC file or embedded SPEC."""
+    p = Path(path)
+    if p.name == str(path) and not p.exists() and str(path) in embedded_specs():
+        return (resources.files("experiments").joinpath("data").joinpath(str(path)).read_text(),
+                Path.cwd(), f"<embedded {path}>")
+    try:
+        return p.read_text(), p.resolve().parent, str(p)
+    except OSError as exc:
+        raise _fail("spec", f"cannot read {str(p)!r}: {exc.strerror}") from None
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and validate a SPEC (a file, or the name of an embedded SPEC).
+
+    Raises
+    ------
+    SweepSpecError
+        Naming the entry and what was expected; also when the base set does not load.
+    """
+    text, spec_dir, source = spec_text(path)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _fail("spec", f"not valid TOML ({exc})") from None
+    unknown = set(raw) - {"name", "base", "fixed", "axes", "run"}
+    if unknown:
+        raise _fail(sorted(unknown)[0], "unknown key; expected name, base, fixed, axes, run")
+    name = raw.get("name", Path(str(path)).stem)
+    if not isinstance(name, str):
+        raise _fail("name", f"expected a string, got {name!r}")
+    base = _base(raw.get("base"), spec_dir)
+    fixed = _flatten(raw.get("fixed", {}), "fixed")
+    for key in fixed:
+        _check_key(key, f"fixed.{key}")
+    axes_raw = _flatten(raw.get("axes", {}), "axes")
+    if not axes_raw:
+        raise _fail("axes", "expected at least one axis (SECTION.KEY = values)")
+    axes = tuple(_axis(k, v, f"axes.{k}") for k, v in axes_raw.items())
+    run = raw.get("run", {})
+    if not isinstance(run, Mapping) or set(run) - _RUN_KEYS:
+        bad = sorted(set(run) - _RUN_KEYS) if isinstance(run, Mapping) else ["run"]
+        raise _fail(f"run.{bad[0]}", f"unknown key; expected {', '.join(sorted(_RUN_KEYS))}")
+    timeout = run.get("timeout_s")
+    retries = run.get("retries", 1)
+    if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+        raise _fail("run.retries", f"expected a non-negative integer, got {retries!r}")
+    try:
+        base_text, _ = read_parameter_text(base)
+        load_parameters(base, fixed)
+    except ParameterError as exc:
+        raise _fail("base", f"the base parameter set does not load: {exc}") from None
+    return SweepSpec(
+        name=name, base=base, base_text=base_text, fixed=fixed, axes=axes,
+        checks=_checks(run.get("checks", "all")),
+        experiments=_experiments(run.get("experiments", [])),
+        timeout_s=None if timeout is None else _number(timeout, "run.timeout_s",
+                                                       positive=True),
+        retries=retries,
+        seismic_rate=_number(run.get("seismic_rate", SEISMIC_RATE), "run.seismic_rate",
+                             positive=True),
+        source=source)
