@@ -3,8 +3,9 @@
 Every point is the base parameter set with one value per axis (and the ``[fixed]`` entries)
 replacing its keys, exactly as ``load_parameters(base, overrides={...})`` does; the points are
 the Cartesian product of the axes, first axis slowest.  A point is identified by a content
-hash of everything that determines its row (the base file's text, its overrides and the
-``[run]`` section), so a resumed sweep recognises the points it has already finished.
+hash of everything that determines its row (the base file's parsed content, so not its
+comments, its overrides and the ``[run]`` section), so a resumed sweep recognises the points
+it has already finished.
 """
 
 from __future__ import annotations
@@ -119,7 +120,8 @@ class SweepSpec:
         keys = [a.key for a in self.axes]
         grids = np.meshgrid(*[np.arange(len(a.values)) for a in self.axes], indexing="ij")
         flat = [g.reshape(-1) for g in grids]
-        base = hashlib.sha256(self.base_text.encode()).hexdigest()
+        content = json.dumps(tomllib.loads(self.base_text), sort_keys=True)
+        base = hashlib.sha256(content.encode()).hexdigest()
         out = []
         for index in range(flat[0].size if flat else 0):
             values = {k: self.axes[j].values[int(flat[j][index])] for j, k in enumerate(keys)}
