@@ -40,8 +40,9 @@ CHECK_ID = "pressure_feasibility"
 PATH_POINTS = 201
 # Relative residual at which a Newton solve of the equilibrium counts as converged.
 NEWTON_TOL = 1e-12
-# Above this many unknowns (n + q) Newton keeps its LU factors while they contract (chords).
-CHORD_SIZE = 1000
+# Above this many unknowns (n + q) Newton keeps its LU factors while they contract (chords)
+# and the path's tangent dp/dr uses them.
+CHORD_SIZE = 300
 
 
 def reference_path(params: ParameterSet, s: NDArray[np.float64]
@@ -71,9 +72,9 @@ class QuasiStaticPath:
     message: str
 
 
-def _residual(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64], r: float
-              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Residual and Jacobian of the equilibrium in z = (x, p)."""
+def _residual(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64], r: float,
+              jacobian: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """Residual and (unless ``jacobian`` is False) Jacobian of the equilibrium in z = (x, p)."""
     n = params.n
     law, cp = params.friction, params.relation_matrix
     x, p = z[:n], z[n:]
@@ -82,6 +83,8 @@ def _residual(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float
     mu_a = law.mu(slip) * params.area
     res = np.concatenate([params.stiffness @ x + mu_a * stress - params.equilibrium_friction,
                           ct @ x - r])
+    if not jacobian:
+        return res, None
     top = np.hstack([params.stiffness + np.diag(law.slope(slip) * params.area * stress),
                      -mu_a[:, None] * cp])
     jac = np.vstack([top, np.hstack([ct, np.zeros((params.q, params.q))])])
@@ -100,32 +103,32 @@ def _solve(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64]
     Jacobian are reused while they contract the scaled residual by half, refreshed when they
     do not (an (n + q)^3 factorisation is the cost at n = 2500); backtracking keeps the
     iteration in the basin of the root nearest z.  Returns (solution or None, the factors)."""
-    res, jac = _residual(params, ct, z, r)
+    res, _ = _residual(params, ct, z, r, jacobian=False)
     size = float(np.max(np.abs(res) / scale))
     fresh = False
     for _ in range(80):
         if size <= NEWTON_TOL:
             return z, lu
         if lu is None:
-            lu, fresh = _factor(jac), True
+            lu, fresh = _factor(_residual(params, ct, z, r)[1]), True
             if lu is None:
                 return None, None
         dz = scipy.linalg.lu_solve(lu, res, check_finite=False)
         step, accepted = 1.0, None
         for _ in range(30):
             trial = z - step * dz
-            res_t, jac_t = _residual(params, ct, trial, r)
+            res_t, _ = _residual(params, ct, trial, r, jacobian=False)
             size_t = float(np.max(np.abs(res_t) / scale))
             if size_t < (1.0 - 1e-4 * step) * size:
-                accepted = (trial, res_t, jac_t, size_t)
+                accepted = (trial, res_t, size_t)
                 break
             step *= 0.5
-        if accepted is None or (not fresh and accepted[3] > 0.5 * size):
+        if accepted is None or (not fresh and accepted[2] > 0.5 * size):
             if fresh:
                 return None, lu
             lu = None                      # refresh the Jacobian here and retry
             continue
-        z, res, jac, size = accepted
+        z, res, size = accepted
         fresh = False
         if z.size <= CHORD_SIZE:           # small: a fresh Jacobian is cheaper than chords
             lu = None
@@ -141,7 +144,8 @@ def _uniform_guess(params: ParameterSet, ct: NDArray[np.float64], r: float
     return np.concatenate([np.full(params.n, r), ct @ (params.normal_stress - needed)])
 
 
-def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS) -> QuasiStaticPath:
+def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS, *,
+                      stop_at_violation: bool = False) -> QuasiStaticPath:
     """The quasi-static equilibrium at ``points`` values of s = t/t_op in [0, 1].
 
     Each point is solved by damped Newton from the uniform-slip guess (:func:`_uniform_guess`):
@@ -150,7 +154,9 @@ def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS) -> QuasiS
     from the previous point when that fails.  dp/dr comes from the Jacobian (implicit
     function theorem).  With slip weakening the equilibrium is not unique
     and some elements may slide backward in it at small r (they would stick instead); the
-    pressures are what the check needs.
+    pressures are what the check needs.  ``stop_at_violation`` ends the path at the first
+    point below the effective-stress margin or outside the well bounds (the check's witness:
+    the rest is not needed).
     """
     n, q = params.n, params.q
     cp = params.relation_matrix
@@ -175,14 +181,20 @@ def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS) -> QuasiS
             if sol is None:
                 message = f"no equilibrium found at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
                 break
-            fresh = _factor(_residual(params, ct, sol, float(r[k]))[1])
-            if fresh is None:
+            # the tangent dz/dr: exact factors when small, the chord's (a Jacobian near the
+            # solution) when large
+            tangent = (lu if lu is not None and sol.size > CHORD_SIZE
+                       else _factor(_residual(params, ct, sol, float(r[k]))[1]))
+            if tangent is None:
                 message = f"singular equilibrium at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
                 break
-            dz = -scipy.linalg.lu_solve(fresh, rhs_r, check_finite=False)
+            lu = tangent
+            dz = -scipy.linalg.lu_solve(tangent, rhs_r, check_finite=False)
             rows_z.append(sol)
             rows_dz.append(dz)
             previous = sol
+            if stop_at_violation and _violates(params, sol[n:], dz[n:] * r3[k]):
+                break
     m = len(rows_z)
     zs = np.array(rows_z).reshape(m, n + q)
     dzs = np.array(rows_dz).reshape(m, n + q)
@@ -193,6 +205,18 @@ def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS) -> QuasiS
     return QuasiStaticPath(time=t[:m], reference=r[:m], slip=zs[:, :n], pressure=pressure,
                            well_pressure=well, effective_stress=stress,
                            converged=not message, message=message)
+
+
+def _violates(params: ParameterSet, pressure: NDArray[np.float64],
+              dp_dt: NDArray[np.float64]) -> bool:
+    """Whether one path point breaks the effective-stress margin or a well bound."""
+    stress = params.normal_stress - params.relation_matrix @ pressure
+    well = pressure + np.linalg.solve(params.diffusion, dp_dt)
+    return bool(np.any(stress < params.effective_stress_margin)
+                or (params.well_pressure_min is not None
+                    and np.any(well < params.well_pressure_min))
+                or (params.well_pressure_max is not None
+                    and np.any(well > params.well_pressure_max)))
 
 
 def _first(mask: NDArray[np.bool_]) -> tuple[int, int] | None:
@@ -214,7 +238,7 @@ def check_pressure_feasibility(params: ParameterSet, points: int = PATH_POINTS) 
     method = (f"quasi-static equilibrium of the closed loop along r(t) (K^or x + mu A "
               f"(sigma' - C_p p) = F_s*, C_t x = r), damped Newton from uniform slip at "
               f"{points} points of t/t_op; a model prediction on a grid, not an enclosure")
-    path = quasi_static_path(params, points)
+    path = quasi_static_path(params, points, stop_at_violation=True)
     margin_req = params.effective_stress_margin
     stress = path.effective_stress
     worst = float(np.min(stress))
@@ -228,7 +252,8 @@ def check_pressure_feasibility(params: ParameterSet, points: int = PATH_POINTS) 
         "final_fault_pressure_Pa": path.pressure[-1],
         "well_pressure_range_Pa": [path.well_pressure.min(axis=0),
                                    path.well_pressure.max(axis=0)],
-        "points": int(path.time.size)}
+        "points": int(path.time.size),
+        "path_to_reference_slip_m": float(path.reference[-1])}
     failures: list[tuple[int, dict[str, Any], str]] = []
     hit = _first(stress < margin_req)
     if hit is not None:
