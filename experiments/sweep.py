@@ -190,7 +190,7 @@ def _compute(client: Any, spec: SweepSpec, pending: list[Point], out: Path, run_
         futures.append(future)
     for future, result in as_completed(futures, with_results=True, raise_errors=False):
         task = tasks[future.key]
-        row = result if isinstance(result, dict) else _error_row(task, result)
+        row = _error_row(task, future.exception()) if future.status == "error" else result
         store.write(row)
         progress.update(row)
 

@@ -39,7 +39,8 @@ from passivity_cert.enclosure import point, precision, upper
 from passivity_cert.parameters import LAW_KEYS, ParameterError, ParameterSet, load_parameters
 from passivity_cert.sector import ElementGroup, element_groups
 
-__all__ = ["KEY_KINDS", "BoxAxis", "BoxModel", "ParameterBox", "parse_box"]
+__all__ = ["KEY_KINDS", "MAX_AXES", "BoxAxis", "BoxModel", "ParameterBox", "VertexSets",
+           "parse_box"]
 
 _LAW_PARAMETERS = sorted({key for keys in LAW_KEYS.values() for key in keys})
 KEY_KINDS: dict[str, str] = {
@@ -116,10 +117,6 @@ class ParameterBox:
     def centre(self) -> dict[str, float]:
         """The midpoint of every interval."""
         return {a.key: 0.5 * (a.lo + a.hi) for a in self.axes}
-
-    def contains(self, values: Mapping[str, float]) -> bool:
-        """Whether a point (one value per key) lies in the box."""
-        return all(a.lo <= float(values[a.key]) <= a.hi for a in self.axes)
 
     def bisect(self, key: str) -> tuple[ParameterBox, ParameterBox]:
         """The two halves of the box cut at the midpoint of ``key``'s interval."""

@@ -26,6 +26,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -109,33 +110,36 @@ def _onset_slope(law: type[FrictionLaw], prm: dict[str, arb], delta0: arb) -> ar
     return None
 
 
+@dataclass(frozen=True)
 class WeakeningFamily:
-    """W0(p) = kappa(p) W0(v) over the box: the vertex v and the ball of kappa.
+    """W0(p) = kappa(p) W0(v) over the box: the vertex v, its parameter set and the ball of
+    kappa (None, with ``reason``, when W0 does not scale along one direction over this box:
+    then the sliding checks are not provable)."""
 
-    ``reason`` is empty when the family is proved, else why W0 does not scale along one
-    direction over this box (then the sliding checks are not provable).
-    """
-
-    def __init__(self, vertex: dict[str, float], params: ParameterSet, kappa: arb | None,
-                 reason: str) -> None:
-        self.vertex, self.params, self.kappa, self.reason = vertex, params, kappa, reason
-
-    @property
-    def constant(self) -> bool:
-        """W0 does not vary over the box (kappa = 1 exactly)."""
-        return self.kappa is not None and self.kappa.rad() == 0 and self.kappa == 1
+    vertex: dict[str, float]
+    params: ParameterSet
+    kappa: arb | None
+    reason: str
 
 
 def _strength(model: BoxModel, balls: dict[str, arb]) -> arb | None:
-    """phi(p) sigma-factor(p): W0 at the point(s) ``balls`` is proportional to it."""
+    """phi(p) sigma-factor(p): W0 at the point(s) ``balls`` is proportional to it.
+
+    phi is the onset slope mu'(delta_0), the same for every element when the box spans the
+    law or delta_0 (checked by the caller); otherwise it does not vary and only the stress
+    factor counts (phi = 1, whatever each element's own slope).
+    """
     ref = model.reference
-    g = element_groups(ref)[0][0]
-    prm = dict(g.prm)
-    names = dict(zip(LAW_KEYS[ref.friction.name], prm, strict=True))
-    for key, ball in balls.items():
-        if model.box.axis(key).kind == "law":
-            prm[names[key.partition(".")[2]]] = ball
-    slope = _onset_slope(type(ref.friction), prm, balls.get("friction.initial_slip", g.delta0))
+    slope: arb | None = arb(1)
+    if model.kinds & {"law", "delta0"}:
+        g = element_groups(ref)[0][0]
+        prm = dict(g.prm)
+        names = dict(zip(LAW_KEYS[ref.friction.name], prm, strict=True))
+        for key, ball in balls.items():
+            if model.box.axis(key).kind == "law":
+                prm[names[key.partition(".")[2]]] = ball
+        slope = _onset_slope(type(ref.friction), prm,
+                             balls.get("friction.initial_slip", g.delta0))
     factor = model.stress_factor(balls)
     if slope is None:
         return None

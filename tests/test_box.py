@@ -82,6 +82,19 @@ def test_two_key_box_stress_gradient_scales_sigma():
     assert lower(fam.kappa) == pytest.approx(0.05 / 0.3 * 0.5, rel=1e-6)
 
 
+def test_stress_only_box_scales_w0_whatever_each_element_s_slope():
+    """Element 0 does not weaken (dmu = 0), element 1 does: a box over sigma' still scales
+    W0 by sigma'/sigma'(v), read from the stress alone."""
+    sets = VertexSets(TWO_BLOCK, {"friction.dmu": [0.0, -0.1]})
+    fam = weakening_family(BoxModel(sets, parse_box(["friction.normal_stress=2e6:3e6"])))
+    assert fam.vertex == {"friction.normal_stress": 3e6}
+    assert lower(fam.kappa) == pytest.approx(2 / 3, rel=1e-6)
+    assert upper(fam.kappa) == pytest.approx(1.0, rel=1e-6)
+    # a box over the law with per-element slopes does not scale W0 along one direction
+    per_element = weakening_family(BoxModel(sets, parse_box(["friction.d_c=0.1:0.2"])))
+    assert per_element.kappa is None and "differ between elements" in per_element.reason
+
+
 def test_stress_box_refusals():
     with pytest.raises(ParameterError, match="stress cap"):
         BoxModel(VertexSets(None, {}), parse_box(["fault.normal_stress_gradient=20e3:60e3"]))

@@ -193,3 +193,18 @@ checks = ["A5_sector", "lemma1_passivity_map", "pressure_feasibility"]
     assert old["run_id"].nunique() == 1 and new["run_id"].nunique() == 1
     assert set(old["run_id"]).isdisjoint(new["run_id"])
     assert "8 points" in done.stdout and (out / "figures").is_dir()
+
+
+def test_a_task_that_raises_on_the_cluster_is_a_failed_row(tmp_path, scheduler, monkeypatch):
+    """An exception escaping the task itself (after Dask's retries) is recorded, not raised."""
+    spec = load_spec(write_spec(tmp_path, f'base = "{TWO_BLOCK}"\n[axes]\n'
+                                          '"friction.d_c" = [0.1, 0.2]\n[run]\nretries = 0\n'
+                                          'checks = ["A5_sector"]\n'))
+
+    def explode(task):
+        raise RuntimeError("worker-side failure")
+
+    monkeypatch.setattr(sweep_module, "evaluate", explode)
+    table = run_sweep(spec, tmp_path / "out", scheduler=scheduler).table
+    assert list(table["status"]) == ["failed", "failed"]
+    assert all("RuntimeError: worker-side failure" in m for m in table["message"])
