@@ -13,22 +13,29 @@ from passivity_cert.results import Certificate, Check
 __all__ = ["format_number", "render_certificate", "to_toml"]
 
 
-def format_number(value: float | None) -> str:
-    """Compact engineering notation: 4 significant digits, inf/nan spelled out."""
+def format_number(value: float | None, digits: int = 4) -> str:
+    """A number for people: ``digits`` significant digits (``1.5e-05``, ``0.237``, ``3.23``),
+    a signed zero written ``0``, inf/nan spelled out, None as ``-``."""
     if value is None:
         return "-"
-    if isinstance(value, float) and not math.isfinite(value):
+    if isinstance(value, float | np.floating) and not math.isfinite(value):
         return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
-    return f"{value:.4g}"
+    if value == 0:
+        return "0"
+    return f"{value:.{digits}g}"
 
 
 def _witness_text(check: Check) -> str:
     parts = []
     for key, value in (check.witness or {}).items():
-        if isinstance(value, np.ndarray | list | tuple) and np.size(value) > 6:
-            arr = np.asarray(value, dtype=float)
-            k = int(np.argmax(np.abs(arr)))
-            value = f"<{arr.size} entries, largest |.| at index {k}: {arr.flat[k]:.4g}>"
+        if isinstance(value, np.ndarray | list | tuple) and len(value) > 6:
+            try:
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):   # e.g. a list of modes (dicts)
+                value = f"<{len(value)} entries>"
+            else:
+                k = int(np.argmax(np.abs(arr)))
+                value = f"<{arr.size} entries, largest |.| at index {k}: {arr.flat[k]:.4g}>"
         elif isinstance(value, float):
             value = format_number(value)
         parts.append(f"{key}={value}")

@@ -244,7 +244,10 @@ def stabilizing_injection(A: NDArray[np.float64], C: NDArray[np.float64]
     Riccati equation has no stabilising solution (an unstable mode is not detectable).
     Numerical (a candidate, certified afterwards).
     """
-    T, U, k = scipy.linalg.schur(A, output="real", sort="rhp")
+    # "unstable" with a margin: an exactly singular weakened stiffness gives an eigenvalue at
+    # -1e-16 that must be moved too
+    margin = -1e-9 * max(1.0, float(np.linalg.norm(A, 1)))
+    T, U, k = scipy.linalg.schur(A, output="real", sort=lambda re, im: re >= margin)
     if k == 0:
         return np.zeros((A.shape[0], C.shape[0]))
     T11, C1 = T[:k, :k], C @ U[:, :k]

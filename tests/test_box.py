@@ -178,12 +178,10 @@ def test_sliding_family_covers_the_box_and_its_points():
     assert not hurwitz.passed and hurwitz.witness["vertex"] == {"friction.d_c": 0.02}
 
 
-@pytest.mark.xfail(strict=True, reason="the point check cannot prove detectability at an exactly "
-                   "critical d_c: its injection only moves modes with Re >= 0 in floating point "
-                   "and the zero mode of K0 + W0 comes out at -5.7e-16 (report of issue 13)")
 def test_point_detectability_at_the_exactly_critical_d_c():
-    """At d_c = 0.2 the two-block K0 + W0 is exactly singular (a zero mode of B): the box
-    [0.08, 0.2] proves detectability there with one injection, the point check does not."""
+    """At d_c = 0.2 the two-block K0 + W0 is exactly singular (a zero mode of B, computed at
+    -5.7e-16): the box [0.08, 0.2] proves detectability there with one injection, and so does
+    the point check, whose injection also moves modes within 1e-9 ||A|| of the axis."""
     box = certify_box(TWO_BLOCK, parse_box(["friction.d_c=0.08:0.2"]),
                       checks="observer_sliding_detectable")
     assert box.certified
