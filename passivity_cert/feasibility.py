@@ -135,6 +135,30 @@ def _solve(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64]
     return (z if size <= 1e3 * NEWTON_TOL else None), lu
 
 
+def _march(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64],
+           dz: NDArray[np.float64], r0: float, r1: float, scale: NDArray[np.float64],
+           max_halvings: int = 6) -> tuple[NDArray[np.float64] | None, Any]:
+    """Continuation from the root z at r0 to r1 in 2^k equal sub-steps (tangent predictor),
+    k = 0..max_halvings, when a solve from the uniform-slip guess fails (near a fold of the
+    weakening equilibrium)."""
+    rhs_r = np.concatenate([np.zeros(params.n), -np.ones(params.q)])
+    for k in range(max_halvings + 1):
+        zk, dzk, lu = z, dz, None
+        step = (r1 - r0) / 2**k
+        for r_sub in np.linspace(r0, r1, 2**k + 1)[1:]:
+            zk, lu = _solve(params, ct, zk + dzk * step, float(r_sub), scale)
+            if zk is None:
+                break
+            tangent = _factor(_residual(params, ct, zk, float(r_sub))[1])
+            if tangent is None:
+                zk = None
+                break
+            dzk = -scipy.linalg.lu_solve(tangent, rhs_r, check_finite=False)
+        if zk is not None:
+            return zk, lu
+    return None, None
+
+
 def _uniform_guess(params: ParameterSet, ct: NDArray[np.float64], r: float
                    ) -> NDArray[np.float64]:
     """x = r 1 and the well pressures that would let every element slide there on average:
@@ -154,7 +178,9 @@ def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS, *,
     from the previous point when that fails.  dp/dr comes from the Jacobian (implicit
     function theorem).  With slip weakening the equilibrium is not unique
     and some elements may slide backward in it at small r (they would stick instead); the
-    pressures are what the check needs.  ``stop_at_violation`` ends the path at the first
+    pressures are what the check needs; past a fold of that all-sliding equilibrium (some element would have to
+    stick, which the model does not represent) the path ends and the check fails as not
+    predictable.  ``stop_at_violation`` ends the path at the first
     point below the effective-stress margin or outside the well bounds (the check's witness:
     the rest is not needed).
     """
@@ -176,8 +202,9 @@ def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS, *,
         for k in range(points):
             sol, lu = _solve(params, ct, _uniform_guess(params, ct, float(r[k])), float(r[k]),
                              scale, lu)
-            if sol is None:
-                sol, lu = _solve(params, ct, previous, float(r[k]), scale)
+            if sol is None and k:
+                sol, lu = _march(params, ct, previous, rows_dz[-1], float(r[k - 1]),
+                                 float(r[k]), scale)
             if sol is None:
                 message = f"no equilibrium found at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
                 break
