@@ -176,10 +176,10 @@ def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS, *,
     the root nearest uniform slip, the branch the controlled runs follow (a continuation from
     r = 0 can cross to another branch: with slip weakening the equilibrium is not unique);
     from the previous point when that fails.  dp/dr comes from the Jacobian (implicit
-    function theorem).  With slip weakening the equilibrium is not unique
-    and some elements may slide backward in it at small r (they would stick instead); the
-    pressures are what the check needs; past a fold of that all-sliding equilibrium (some element would have to
-    stick, which the model does not represent) the path ends and the check fails as not
+    function theorem).  With slip weakening the equilibrium is not unique and some elements
+    may slide backward in it at small r (they would stick instead); the pressures are what
+    the check needs.  Past a fold of that all-sliding equilibrium (some element would have
+    to stick, which the model does not represent) the path ends and the check fails as not
     predictable.  ``stop_at_violation`` ends the path at the first
     point below the effective-stress margin or outside the well bounds (the check's witness:
     the rest is not needed).
