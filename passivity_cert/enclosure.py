@@ -38,10 +38,13 @@ __all__ = [
     "upper",
 ]
 
-PRECISION = 128
-"""Working precision in bits.  The ball of a closed form of a few dozen operations is then
-about 2^-120 of its terms wide, so an undecided comparison means the two sides agree to some
-36 digits (or a box is wide), and the check reports "not proved"."""
+PRECISION = 256
+"""Working precision in bits.  Sums and products of up to four binary64 numbers are then exact
+(so an exactly representable bound, e.g. (mu_s - mu_d)/d_c A sigma' = 1e6, is compared with a
+declared 1e6 exactly), and the ball of a closed form of a few dozen operations is about 2^-245
+of its terms wide: an undecided comparison means the two sides agree to some 70 digits, or an
+exact equality went through an inexact operation, or a box is wide; the check then reports
+"not proved"."""
 
 Scalar = float | int | arb | tuple[float, float]
 

@@ -10,7 +10,7 @@ floating-point methods.
 The certificate engine uses the interval class methods instead (python-flint ``arb``,
 :mod:`passivity_cert.enclosure`), which take one element's parameters as a mapping of balls
 (keyed by attribute name, e.g. ``{"mu_res": ..., "dmu": ..., "d_c": ...}``; a ball may be a
-whole parameter box): ``mu_enclosure``,
+whole parameter box; evaluate inside ``passivity_cert.enclosure.precision()``): ``mu_enclosure``,
 ``drop_enclosure`` and ``margin_infimum``, the enclosed infimum over x1 > 0 of
 gain mu(delta_0 + x1) - stress (mu_static(delta_0) - mu(delta_0 + x1)) / x1 from which A4
 (stress = 0), A5 (gain = 0) and the Lemma 1 reduction are all read.  ``check_physical``

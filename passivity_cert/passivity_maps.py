@@ -175,8 +175,9 @@ def psi_infimum(law: FrictionLaw | type[FrictionLaw], g: ElementGroup, c_ii: arb
     The law's ``margin_infimum`` with gain c_ii lambda_delta A and stress A sigma', minus w;
     not finite with a static drop.  Every argument may be a ball of a parameter box.
     """
-    inf = law.margin_infimum(g.prm, g.delta0, c_ii * lambda_delta * g.area, g.stress)
-    return Infimum(inf.value - storage_weight if inf.bounded else arb.neg_inf(), inf.at)
+    with precision():
+        inf = law.margin_infimum(g.prm, g.delta0, c_ii * lambda_delta * g.area, g.stress)
+        return Infimum(inf.value - storage_weight if inf.bounded else arb.neg_inf(), inf.at)
 
 
 def _reduction(params: ParameterSet) -> tuple[list[_Element], NDArray[np.intp]]:

@@ -97,12 +97,14 @@ def element_groups(params: ParameterSet, extra: NDArray[np.float64] | None = Non
     rows, first, inverse = np.unique(table, axis=0, return_index=True, return_inverse=True)
     k = len(names)
     groups = []
-    for row, i in zip(rows, first, strict=True):
-        area = point(row[k + 1])
-        groups.append(ElementGroup(
-            first=int(i), prm={name: point(v) for name, v in zip(names, row[:k], strict=True)},
-            delta0=point(row[k]), area=area, stress=area * point(row[k + 2]),
-            extra=tuple(float(v) for v in row[k + 3:])))
+    with precision():                       # A sigma' is a product: at the working precision
+        for row, i in zip(rows, first, strict=True):
+            area = point(row[k + 1])
+            groups.append(ElementGroup(
+                first=int(i),
+                prm={name: point(v) for name, v in zip(names, row[:k], strict=True)},
+                delta0=point(row[k]), area=area, stress=area * point(row[k + 2]),
+                extra=tuple(float(v) for v in row[k + 3:])))
     return groups, inverse.reshape(-1)
 
 
@@ -201,11 +203,12 @@ def element_bounds(law: FrictionLaw | type[FrictionLaw], g: ElementGroup,
     backward : arb
         The backward onset (mu(delta_0) + mu_static(delta_0)) A sigma'.
     """
-    mu_inf = law.margin_infimum(g.prm, g.delta0, g.area, arb(0)).value
-    slope = law.margin_infimum(g.prm, g.delta0, arb(0), g.stress)
-    backward = (law.mu_enclosure(g.prm, g.delta0)
-                + law.mu_static_enclosure(g.prm, g.delta0)) * g.stress
-    chord = -slope.value if slope.bounded and backward >= 0 else arb.pos_inf()
+    with precision():
+        mu_inf = law.margin_infimum(g.prm, g.delta0, g.area, arb(0)).value
+        slope = law.margin_infimum(g.prm, g.delta0, arb(0), g.stress)
+        backward = (law.mu_enclosure(g.prm, g.delta0)
+                    + law.mu_static_enclosure(g.prm, g.delta0)) * g.stress
+        chord = -slope.value if slope.bounded and backward >= 0 else arb.pos_inf()
     return mu_inf, chord, backward
 
 

@@ -157,7 +157,9 @@ def test_margin_infimum_is_sound_and_tight_for_every_law(law, delta0, gain, stre
     with precision():
         inf = kind.margin_infimum({k: point(v) for k, v in prm.items()}, point(delta0),
                                   point(gain), point(stress))
-    slips = d_c * SAMPLES
+    slips = list(d_c * SAMPLES)
+    if kind is LinearSlipWeakening and d_c > delta0:
+        slips.append(d_c - delta0)                        # the kink, where a minimum can sit
     values = [law_value(kind, prm, delta0, gain, stress, x) for x in slips]
     low = floor(inf.value, 1e-40 * (gain + stress / d_c + 1))
     assert all(v >= low for v in values)
