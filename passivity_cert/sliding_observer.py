@@ -389,8 +389,11 @@ def _detectable_by_stiffness(params: ParameterSet) -> Check:
     directions = _unseen_negative_directions(params, S.value)
     values: dict[str, Any] = {"negative_stiffness_directions": len(directions),
                               "outputs": params.m, "route": "passive injection (large system)"}
+    unseen = [d for d in directions if d["velocity_pbh_measure"] <= PBH_TOLERANCE]
     if not directions:
         gammas: tuple[float, ...] = (0.0,)
+    elif unseen:                        # C_m^T C_m cannot lift a direction it does not see
+        gammas = ()
     else:
         top = float(np.max(np.abs(S.value)))
         gammas = tuple(top * 4.0**k for k in range(-2, 12))
@@ -407,7 +410,6 @@ def _detectable_by_stiffness(params: ParameterSet) -> Check:
                          detail=(f"{len(directions)} negative-stiffness directions of the onset, "
                                  f"all removed by the passive injection gamma = {gamma:.4g} "
                                  f"Pa/m (lambda_min > {lower:.4g} Pa/m certified): detectable"))
-    unseen = [d for d in directions if d["velocity_pbh_measure"] <= PBH_TOLERANCE]
     return Check(id=DETECTABLE_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
                  "Pa/m"), method=method, values=values,
                  witness={"unobservable_unstable_modes": unseen or directions},
