@@ -53,11 +53,13 @@ __all__ = [
     "divided_by_mass",
     "estimate_mechanics",
     "injection_enclosure",
+    "low_rank_product",
     "nominal_model",
     "observer_error_enclosure",
     "observer_error_matrix",
     "observer_system_matrix",
     "output_matrix",
+    "scaled_gains",
     "unobservable_modes",
 ]
 
@@ -153,27 +155,48 @@ def _gains(params: ParameterSet, L1: NDArray[np.float64] | None,
     return out[0], out[1]
 
 
+def scaled_gains(params: ParameterSet, L1: NDArray[np.float64] | None,
+                 L2: NDArray[np.float64] | None, high_gain: bool
+                 ) -> tuple[EnclosedMatrix, EnclosedMatrix]:
+    """``G1 = lambda1 L1`` and ``G2 = lambda2 L2`` (``high_gain``) or ``(L1, L2)``, n x m, with
+    the rounding of the division by epsilon enclosed (L/eps: one rounding, L/eps/eps: two)."""
+    L1, L2 = _gains(params, L1, L2)
+    if not high_gain:
+        return EnclosedMatrix(L1, np.zeros_like(L1)), EnclosedMatrix(L2, np.zeros_like(L2))
+    u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+    eps = params.epsilon
+    with np.errstate(over="ignore"):          # an overflow is reported by the check
+        G1, G2 = L1 / eps, (L2 / eps) / eps
+    return (EnclosedMatrix(G1, u * np.abs(G1) + UNDERFLOW_FLOOR),
+            EnclosedMatrix(G2, 3 * u * np.abs(G2) + UNDERFLOW_FLOOR))
+
+
+def low_rank_product(left: NDArray[np.float64] | None, gain: EnclosedMatrix,
+                     output: NDArray[np.float64]) -> EnclosedMatrix:
+    """``left @ G @ C_m`` (``left`` None: ``G @ C_m``) as (n x m)(m x n), O(n^2 m), with the
+    rounding of both products and the radius of G enclosed."""
+    u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+    G, rG = gain.value, gain.radius
+    if left is not None:
+        P = left @ G
+        rG = (gamma_bound(left.shape[1]) * (np.abs(left) @ np.abs(G)) + np.abs(left) @ rG
+              + u * np.abs(P))
+        G = P
+    Q = G @ output
+    rQ = gamma_bound(output.shape[0] + 1) * (np.abs(G) @ np.abs(output)) + rG @ np.abs(output)
+    return EnclosedMatrix(Q, rQ + u * np.abs(Q))
+
+
 def injection_enclosure(params: ParameterSet, L1: NDArray[np.float64] | None,
                         L2: NDArray[np.float64] | None, high_gain: bool
                         ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                                    NDArray[np.float64]]:
-    """``G1 C_m``, its error bound, ``G2 C_m``, its error bound, with ``G = (lambda1 L1,
-    lambda2 L2)`` (``high_gain``) or ``(L1, L2)``: the rounding of the gains (L/eps: one,
-    L/eps/eps: two) and of the products enclosed."""
-    L1, L2 = _gains(params, L1, L2)
+    """``G1 C_m``, its error bound, ``G2 C_m``, its error bound (:func:`scaled_gains`,
+    :func:`low_rank_product`)."""
     Cm = np.asarray(params.output, dtype=float)
-    if high_gain:
-        u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
-        eps = params.epsilon
-        with np.errstate(over="ignore"):          # an overflow is reported by the check
-            G1, G2 = L1 / eps, (L2 / eps) / eps
-        r1 = u * np.abs(G1) + UNDERFLOW_FLOOR
-        r2 = 3 * u * np.abs(G2) + UNDERFLOW_FLOOR
-    else:
-        G1, G2, r1, r2 = L1, L2, np.zeros_like(L1), np.zeros_like(L2)
-    g = gamma_bound(params.m + 1)
-    return (G1 @ Cm, g * (np.abs(G1) @ np.abs(Cm)) + r1 @ np.abs(Cm),
-            G2 @ Cm, g * (np.abs(G2) @ np.abs(Cm)) + r2 @ np.abs(Cm))
+    G1, G2 = scaled_gains(params, L1, L2, high_gain)
+    A, B = low_rank_product(None, G1, Cm), low_rank_product(None, G2, Cm)
+    return A.value, A.radius, B.value, B.radius
 
 
 def observer_error_enclosure(params: ParameterSet, L1: NDArray[np.float64] | None = None,
@@ -515,16 +538,14 @@ def estimate_mechanics(params: ParameterSet, L1: NDArray[np.float64] | None = No
     M0 = np.asarray(params.nominal_mass, dtype=float)
     K0 = np.asarray(params.nominal_stiffness, dtype=float)
     H0 = np.asarray(params.nominal_viscosity, dtype=float)
+    Cm = np.asarray(params.output, dtype=float)
     u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
-    g = gamma_bound(params.n + 1)
-    A, rA, B, rB = injection_enclosure(params, L1, L2, high_gain)
+    G1, G2 = scaled_gains(params, L1, L2, high_gain)
     out = []
-    for base, left, G, rG, sign in ((K0, K0, A, rA, -1.0), (H0, M0, B, rB, 1.0)):
-        prod = left @ G
-        rprod = (g * (np.abs(left) @ np.abs(G)) + np.abs(left) @ (rG + u * np.abs(G))
-                 + u * np.abs(prod))
-        value = base + sign * prod
-        out.append(EnclosedMatrix(value, inflate(inflate(rprod + u * np.abs(value)))))
+    for base, left, G, sign in ((K0, K0, G1, -1.0), (H0, M0, G2, 1.0)):
+        prod = low_rank_product(left, G, Cm)
+        value = base + sign * prod.value
+        out.append(EnclosedMatrix(value, inflate(inflate(prod.radius + u * np.abs(value)))))
     return out[0], out[1]
 
 

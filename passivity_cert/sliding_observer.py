@@ -53,7 +53,8 @@ from passivity_cert.observer import (
     check_observer_hurwitz,
     divided_by_mass,
     estimate_mechanics,
-    injection_enclosure,
+    low_rank_product,
+    scaled_gains,
     unobservable_modes,
 )
 from passivity_cert.parameters import ParameterSet
@@ -172,14 +173,14 @@ def sliding_error_enclosure(params: ParameterSet, s: float, L1: NDArray[np.float
     B22 = -h0.value
     r22 = h0.radius.copy()
     if gains:
-        G1C, r1C, G2C, r2C = injection_enclosure(params, L1, L2, high_gain)
-        KG = K @ G1C
-        g = gamma_bound(n)
-        rKG = g * (np.abs(K) @ np.abs(G1C)) + np.abs(K) @ r1C
-        B12 = B12 - KG
-        r12 = r12 + rKG + u * np.abs(B12)
-        B22 = B22 - G2C
-        r22 = r22 + r2C + u * np.abs(B22)
+        Cm = np.asarray(params.output, dtype=float)
+        G1, G2 = scaled_gains(params, L1, L2, high_gain)
+        KG = low_rank_product(K, G1, Cm)
+        G2C = low_rank_product(None, G2, Cm)
+        B12 = B12 - KG.value
+        r12 = r12 + KG.radius + u * np.abs(B12)
+        B22 = B22 - G2C.value
+        r22 = r22 + G2C.radius + u * np.abs(B22)
     value = np.block([[np.zeros((n, n)), B12], [-minv.value, B22]])
     radius = np.block([[np.zeros((n, n)), r12], [minv.radius, r22]])
     return EnclosedMatrix(value, inflate(inflate(radius)))
