@@ -2,7 +2,10 @@
 
 ``CheckpointPolicy(path)`` passed as ``checkpoint=`` to ``sim.timestepping.integrate`` writes
 ``path`` (an ``.npz`` name) often enough that a hard kill loses at most
-max(1 % of the run's wall time so far, 5 s) of work (``lost_fraction``, ``lost_floor_s``), or
+max(1 % of the run's wall time so far, 5 s) of work (``lost_fraction``, ``lost_floor_s``; the
+writer decides between steps, so a step that takes more than twice the longest recent one can
+overrun the bound by its excess: 10 ms on the 360-day controlled run,
+``benchmarks/bench_checkpoint.py``), or
 every ``every_s`` seconds of wall time, and/or every ``every_steps`` accepted steps, plus once
 more if the run ends early (interrupt, failure).  ``integrate(..., resume=path)`` continues
 from it; the system, controller and options must be the same as in the first run (the
