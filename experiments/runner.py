@@ -39,9 +39,10 @@ class ExperimentError(ValueError):
 class RunContext:
     """How to run a simulation: progress bar, and the checkpoint file of its cache entry.
 
-    A time-stepping run writes ``checkpoint`` every minute of wall time and resumes from it
-    when it exists (an interrupted long run continues where it stopped); the runner deletes it
-    once the result is stored.
+    A time-stepping run writes ``checkpoint`` often enough to lose at most max(1 % of the wall
+    time so far, 5 s) of work (``sim.checkpoint.CheckpointPolicy``) and resumes from it when it
+    exists (an interrupted long run continues where it stopped); the runner deletes it once
+    the result is stored.
     """
 
     progress: bool = False
@@ -53,7 +54,7 @@ class RunContext:
         if self.checkpoint is not None:
             from sim.checkpoint import CheckpointPolicy
 
-            opts["checkpoint"] = CheckpointPolicy(self.checkpoint, every_s=60.0)
+            opts["checkpoint"] = CheckpointPolicy(self.checkpoint)
             if self.checkpoint.exists():
                 opts["resume"] = self.checkpoint
         return opts
