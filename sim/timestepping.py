@@ -27,9 +27,13 @@ generalized Jacobian of the piece the iterate lies on; a Broyden update or a Jac
 another step mixes pieces and diverges), and the Newton step is damped by halving until the
 max-norm of R decreases.  Freezing the controller at the start of a step is unstable.
 
-Adaptive step size: step doubling (one step of h against two of h/2, first-order error
-estimate on slip, displacement, velocity and controller states; the two half steps are kept),
-plus an optional limit on the slip per step; or fixed steps (``fixed_step=h``).
+Adaptive step size (error on slip, displacement, velocity and controller states): for
+implicit Euler (theta = 1) an embedded estimate, one step per attempt: the local error
+h^2/2 x'' with x'' from the rates (x1 - x0)/h of this step and of the previous accepted one,
+``err = h^2 / (h + h_prev) (rate1 - rate0)``; for the first step (no previous rate) and for
+theta < 1 step doubling (one step of h against two of h/2; the two half steps are kept).
+Both estimate the error of the solution that is accepted.  Plus an optional limit on the slip
+per step; or fixed steps (``fixed_step=h``).
 
 Energy terms (per step, exact for theta = 1/2, first-order otherwise):
 friction work -P . v_theta, viscous h v_theta^T H v_theta, external h f_theta . v_theta,
@@ -62,8 +66,11 @@ _TRANSITION = {(1, 0): "stick", (-1, 0): "stick", (0, 1): "slip+", (0, -1): "sli
                (-1, 1): "reverse+", (1, -1): "reverse-"}
 
 
-_LINE_SEARCH = 30
-"""Halvings of the Newton step on the pressure before the step is rejected."""
+_LINE_SEARCH = 8
+"""Halvings of the Newton step on the pressure before the step is rejected (a direction that
+does not reduce the residual at 1/256 of its length crosses a jump of R: the sign of an
+estimate's velocity held at the end of the step flips between pieces, and a shorter step h
+is the way out)."""
 
 _CONTRACTION = 0.25
 """A Newton step with a kept (not freshly computed) Jacobian is taken when it reduces the
@@ -410,6 +417,8 @@ class _State:
     h_last: float
     h_next: float = 0.0
     pressure_rate: NDArray[np.float64] | None = None
+    rate: NDArray[np.float64] | None = None
+    """(vector at t - vector at t - h_last) / h_last of the accepted step that ended here."""
 
     def plant(self) -> PlantState:
         return PlantState(self.t, self.slip, self.u, self.v, self.direction, self.acceleration)
@@ -696,7 +705,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
     x0 : (slip, displacement, velocity), each (n,) (original coordinates)
     controller : Controller or None
         Its states are stepped jointly and implicitly with the plant (``controller_step``).
-    rtol, atol : step-doubling error tolerances; ``atol`` a float or a mapping with keys slip,
+    rtol, atol : error tolerances of the step control; ``atol`` a float or a mapping with keys slip,
         displacement, velocity, controller (the last multiplied by ``controller.state_scale``
         when the controller has one; keys left out take the displacement value, or the
         default); None (default): ``default_atol`` = 1e-9 rtol times the problem's length and
@@ -718,7 +727,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
         must be a continuous function of the pressure, and with strong weakening at large h
         the exact step at fixed pressure is not unique (the controller makes the joint step
         well posed, not the plant alone), so switching between its solutions broke the Newton
-        on the pressure.  The step-doubling error estimate controls the lag.
+        on the pressure.  The step's error estimate controls the lag.
     progress : show a tqdm progress bar on stderr
     checkpoint : ``sim.checkpoint.CheckpointPolicy`` (write periodic checkpoints) or None
     resume : a checkpoint file to continue from (the other arguments must match the run)
@@ -827,8 +836,10 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
                     if t_end - t_target < 1e-12 * max(abs(t_end), 1.0):
                         h, t_target = t_end - st.t, t_end
                     try:
-                        accepted, err, slip_ok = _doubling_step(integ, st, h, weights, rtol,
-                                                                max_slip_step)
+                        attempt = (_embedded_step if theta == 1.0 and st.rate is not None
+                                   else _doubling_step)
+                        accepted, err, slip_ok = attempt(integ, st, h, weights, rtol,
+                                                         max_slip_step)
                     except StepFailure as exc:
                         counters["rejected"] += 1
                         if h <= h_min:
@@ -899,6 +910,34 @@ def _accepts_direction(controller: Controller) -> bool:
         return False
 
 
+def _error_norm(difference: NDArray, a: NDArray, b: NDArray, weights: NDArray,
+                rtol: float) -> float:
+    """max |difference| / (atol + rtol max(|a|, |b|)) (an infinite atol excludes a component)."""
+    scale = weights + rtol * np.maximum(np.abs(a), np.abs(b))
+    return float(np.max(np.abs(difference) / scale, initial=0.0))
+
+
+def _slip_ok(st: _State, new: _State, max_slip_step: float | None) -> bool:
+    return max_slip_step is None or bool(np.max(new.slip - st.slip, initial=0.0)
+                                         <= max_slip_step)
+
+
+def _embedded_step(integ: _Integrator, st: _State, h: float, weights: NDArray, rtol: float,
+                   max_slip_step: float | None) -> tuple[list, float, bool]:
+    """One implicit Euler step of h with the embedded error estimate (module docstring).
+
+    Implicit Euler's local error is -h^2/2 x''; the rates (x1 - x0)/h and ``st.rate`` of the
+    previous step are first-order values of x' at t0 + h/2 and t0 - h_prev/2, so
+    ``h^2 (rate1 - rate0) / (h + h_prev)`` estimates it.  Returns the step, the error norm
+    and the slip check.
+    """
+    new, inc = integ.joint_step(st, h)
+    y0, y1 = st.vector(), new.vector()
+    new.rate = (y1 - y0) / h
+    err = _error_norm((h * h / (h + st.h_last)) * (new.rate - st.rate), y0, y1, weights, rtol)
+    return [(new, inc)], err, _slip_ok(st, new, max_slip_step)
+
+
 def _doubling_step(integ: _Integrator, st: _State, h: float, weights: NDArray, rtol: float,
                    max_slip_step: float | None) -> tuple[list, float, bool]:
     """One step of h and two of h/2; returns the half steps, the error norm and the slip check."""
@@ -906,12 +945,9 @@ def _doubling_step(integ: _Integrator, st: _State, h: float, weights: NDArray, r
     half1, inc1 = integ.joint_step(st, 0.5 * h)
     half2, inc2 = integ.joint_step(half1, 0.5 * h)
     y_full, y_half = full.vector(), half2.vector()
-    scale = weights + rtol * np.maximum(np.abs(y_full), np.abs(y_half))
-    err = float(np.max(np.abs(y_full - y_half) / scale, initial=0.0))
-    slip_ok = True
-    if max_slip_step is not None:
-        slip_ok = bool(np.max(half2.slip - st.slip, initial=0.0) <= max_slip_step)
-    return [(half1, inc1), (half2, inc2)], err, slip_ok
+    half2.rate = (y_half - half1.vector()) / half2.h_last
+    err = _error_norm(y_full - y_half, y_full, y_half, weights, rtol)
+    return [(half1, inc1), (half2, inc2)], err, _slip_ok(st, half2, max_slip_step)
 
 
 def _record(rec: _Recorder, st: _State, system: FrictionSystem, cumulative: dict[str, float],
