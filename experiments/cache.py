@@ -1,6 +1,8 @@
 """Result cache shared by `experiments` and `paper_figs`.
 
-A computed result is stored under ``results/.cache/<key>/`` where ``key`` is a content hash of
+A computed result is stored under ``<cache root>/<key>/``.  The cache root is per user, not
+per working directory (:func:`default_cache_root`): ``$EXPERIMENTS_CACHE`` when set, else
+``$XDG_CACHE_HOME/passivity-cert``, else ``~/.cache/passivity-cert``.  ``key`` is a content hash of
 (i) the experiment's name and options, (ii) every field of the parameter set (matrices by their
 bytes, the friction law by its parameters) and (iii) the code version: the source text of the
 packages that produce the numbers (``passivity_cert``, ``sim``, ``experiments``).  Editing the
@@ -22,10 +24,10 @@ import numpy as np
 
 from passivity_cert.parameters import ParameterSet
 
-__all__ = ["DEFAULT_CACHE_DIR", "cache_dir_for", "code_version", "content_key",
+__all__ = ["CACHE_ENV", "cache_dir_for", "code_version", "content_key", "default_cache_root",
            "parameter_digest", "temp_cache_root"]
 
-DEFAULT_CACHE_DIR = Path("results") / ".cache"
+CACHE_ENV = "EXPERIMENTS_CACHE"
 CODE_PACKAGES = ("passivity_cert", "sim", "experiments")
 
 
@@ -100,11 +102,19 @@ def content_key(name: str, params: ParameterSet, options: Mapping[str, Any]) -> 
     return f"{name}-{h.hexdigest()[:16]}"
 
 
+def default_cache_root() -> Path:
+    """The per-user cache root: ``$EXPERIMENTS_CACHE``, else ``$XDG_CACHE_HOME/passivity-cert``,
+    else ``~/.cache/passivity-cert`` (the XDG base-directory default)."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV]).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg).expanduser() if xdg and Path(xdg).is_absolute() else Path.home() / ".cache"
+    return base / "passivity-cert"
+
+
 def cache_dir_for(key: str, root: str | Path | None = None) -> Path:
-    """Directory of a cache entry; ``root`` defaults to ``$EXPERIMENTS_CACHE`` or results/.cache."""
-    base = Path(root) if root is not None else Path(os.environ.get("EXPERIMENTS_CACHE",
-                                                                   DEFAULT_CACHE_DIR))
-    return base / key
+    """Directory of a cache entry; ``root`` defaults to :func:`default_cache_root`."""
+    return (Path(root) if root is not None else default_cache_root()) / key
 
 
 def temp_cache_root() -> Path:

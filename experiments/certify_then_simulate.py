@@ -27,6 +27,7 @@ import numpy as np
 from experiments import stabilization, verdicts
 from experiments.runner import Experiment, RunContext
 from passivity_cert.parameters import ParameterSet
+from passivity_cert.report import format_number
 
 DEFAULT_PARAMETERS = Path(__file__).parent / "data" / "paper_gains_as_si.toml"
 ASEISMIC_RATE = 1e-4
@@ -99,8 +100,8 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
             "failed checks": ", ".join(c["id"] for c in failing) or "none",
             "on the trajectory": ", ".join(f"{k}: {'held' if c['held'] else 'VIOLATED'}"
                                            for k, c in claims.items()),
-            "peak slip rate [m/s] / mean slip [m]": f"{speed:.3e} / "
-                                                    f"{np.mean(res.slip[-1] - res.slip[0]):.4f}",
+            "peak slip rate [m/s] / mean slip [m]": f"{speed:.3e} / " + format_number(
+                float(np.mean(res.slip[-1] - res.slip[0]))),
         },
     }
 

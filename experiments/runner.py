@@ -19,6 +19,7 @@ import numpy as np
 
 from experiments import cache
 from passivity_cert.parameters import ParameterSet, load_parameters
+from passivity_cert.report import format_number
 from passivity_cert.results import jsonable as _jsonable
 
 __all__ = ["Experiment", "ExperimentError", "RunContext", "RunOutput", "integrate", "jsonable",
@@ -307,6 +308,4 @@ def human_summary(summary: Mapping[str, Any]) -> str:
 
 
 def _fmt(x: Any) -> str:
-    if isinstance(x, float):
-        return f"{x:.4g}"
-    return str(x)
+    return format_number(x) if isinstance(x, float) else str(x)

@@ -18,6 +18,7 @@ from experiments import analysis
 from experiments.figures import plot_states, save
 from experiments.runner import Experiment, RunContext, integrate
 from passivity_cert.parameters import ParameterSet
+from passivity_cert.report import format_number
 from sim.system import FrictionSystem
 
 PERTURBATION = 1e-5
@@ -113,8 +114,9 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
             },
         },
         "highlights": {
-            "mean slip [m]": f"{np.mean(slip):.4f}",
-            "event window [s]": f"{window.onset_s} .. {window.end_s}",
+            "mean slip [m]": format_number(float(np.mean(slip))),
+            "event window [s]": (f"{format_number(window.onset_s)} .. "
+                                 f"{format_number(window.end_s)}" if seismic else "none"),
             "Mw": f"{mw:.2f}" if mw is not None else "n/a",
         },
     }

@@ -64,9 +64,10 @@ def build(out: Path, *, quick: bool = False, only: list[str] | None = None,
           progress: bool = True, cache_root: Path | None = None) -> dict[str, list[Path]]:
     """Draw the requested figures (all by default) into ``out``; returns name -> files.
 
-    ``cache_root`` is the result cache (default: ``experiments.cache.DEFAULT_CACHE_DIR`` or
-    ``$EXPERIMENTS_CACHE``).  An experiment whose simulation raises does not stop the others;
-    :class:`BuildError` is raised at the end with what was made and what failed.
+    ``cache_root`` is the result cache (default: the per-user
+    :func:`experiments.cache.default_cache_root`).  An experiment whose simulation raises does
+    not stop the others; :class:`BuildError` is raised at the end with what was made and what
+    failed.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

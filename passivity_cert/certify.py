@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Iterable
+from dataclasses import replace
 from functools import partial
 
 import numpy as np
@@ -18,7 +18,7 @@ from passivity_cert import (
     structural,
 )
 from passivity_cert.parameters import ParameterSet
-from passivity_cert.results import Certificate, Check, Margin, Status
+from passivity_cert.results import Certificate, Check
 
 __all__ = ["CHECK_IDS", "certify"]
 
@@ -31,11 +31,9 @@ def _guarded(check_id: str, needs: str, run: Callable[[], Check]) -> Callable[[]
         try:
             return run()
         except np.linalg.LinAlgError as exc:
-            return Check(
-                id=check_id, status=Status.FAIL, margin=Margin(-math.inf, -math.inf, ""),
-                method="not evaluated", witness={"singular_input": needs},
-                detail=f"cannot be evaluated: a matrix it inverts is singular ({exc}); it "
-                       f"needs {needs}")
+            return Check.not_evaluated(check_id, needs, f"a matrix it inverts is singular: "
+                                                        f"{exc}",
+                                       witness={"singular_input": needs})
 
     return guarded
 
@@ -83,6 +81,31 @@ def _registry(params: ParameterSet) -> dict[str, Callable[[], Check]]:
     }
 
 
+_OBSERVER_CHECKS = ("observer_hurwitz", "observer_sliding_detectable", "observer_sliding_hurwitz",
+                    "observer_friction_well_posed")
+
+
+def _prerequisites(params: ParameterSet, registry: dict[str, Callable[[], Check]]
+                   ) -> dict[str, tuple[str, str, str, Callable[[], Check]]]:
+    """The dependency rule: check id -> (what it needs, the id of the check deciding it, why
+    it does not hold when that check fails, that check).
+
+    A check whose prerequisite fails is not evaluated (its numbers would be meaningless or a
+    solver's error): K = M^-1 K^or and H = M^-1 H^or need M > 0 (A2); the observer's error
+    matrices are formed with M_0^-1, so the observer checks need M_0 > 0, which is A2 when the
+    nominal mass is the plant's and otherwise the same test on ``observer.nominal_mass``.
+    """
+    mass = ("M > 0", "A2_mass_spd", "A2_mass_spd failed", registry["A2_mass_spd"])
+    if params.nominal_mass is params.mass or np.array_equal(params.nominal_mass, params.mass):
+        nominal = ("M_0 = M > 0", *mass[1:])
+    else:
+        nominal = ("M_0 > 0", "nominal_mass_spd", "observer.nominal_mass is not proved "
+                   "positive definite (the test of A2_mass_spd)",
+                   partial(structural.check_mass_spd, replace(params, mass=params.nominal_mass)))
+    return {"A3_stiffness_pd": mass, "A3_viscosity_pd": mass,
+            **dict.fromkeys(_OBSERVER_CHECKS, nominal)}
+
+
 CHECK_IDS: tuple[str, ...] = (
     "A2_mass_spd", "A3_stiffness_symmetric", "A3_stiffness_pd", "A3_viscosity_symmetric",
     "A3_viscosity_pd", "A3_diffusion_symmetric", "A3_diffusion_pd", "A4_mu_min", "A5_sector",
@@ -122,14 +145,27 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None) 
         raise ValueError(f"unknown check id {unknown[0]!r}; expected one of {', '.join(CHECK_IDS)}")
     start = time.perf_counter()
     registry = _registry(params)
+    prerequisites = _prerequisites(params, registry)
+    decided: dict[str, Check] = {}
+
+    def evaluate(check_id: str, run: Callable[[], Check]) -> Check:
+        if check_id not in decided:
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                decided[check_id] = run()
+        return decided[check_id]
+
     results: list[Check] = []
     timing: dict[str, float] = {"setup": time.perf_counter() - start}
     for check_id in CHECK_IDS:
         if check_id not in wanted:
             continue
         t0 = time.perf_counter()
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            results.append(registry[check_id]())
+        needs, by, because, run = prerequisites.get(check_id, (None,) * 4)
+        if needs is not None and not evaluate(by, run).passed:
+            results.append(Check.not_evaluated(check_id, needs, because))
+        else:
+            results.append(evaluate(check_id, registry[check_id]))
         timing[check_id] = time.perf_counter() - t0
     timing["total"] = time.perf_counter() - start
-    return Certificate(name=params.name, checks=tuple(results), timing_s=timing)
+    return Certificate(name=params.name, checks=tuple(results), timing_s=timing,
+                       source=params.source)

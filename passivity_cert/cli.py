@@ -2,24 +2,26 @@
 
 Exit codes: 0 every check passes (``design``: the designed observer is certified; ``export``:
 written), 1 some check fails (``design``: gains written but not certified), 2 invalid input
-(bad parameter file, unwritable output or ``--out`` naming the input file, bad option).
-Expected errors print one line on stderr naming the key and what was expected, never a
-traceback.
+(bad parameter file, unwritable output or ``--out`` naming the input file, bad option; the
+rule for ``--out`` is :mod:`passivity_cert.outpaths`). Expected errors print one line on
+stderr naming the key and what was expected, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tomllib
 from collections.abc import Sequence
+from dataclasses import replace
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from passivity_cert.certify import certify
+from passivity_cert.outpaths import OutputPathError, output_file
 from passivity_cert.parameters import (
     DEFAULT_PARAMETERS,
     ParameterError,
@@ -31,33 +33,25 @@ from passivity_cert.parameters import (
 )
 from passivity_cert.report import render_certificate, to_toml
 
-__all__ = ["main"]
+__all__ = ["main", "package_version"]
 
 PROG = "passivity-cert"
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
 
 
-class _OutputError(Exception):
-    """The output file could not be written."""
+def package_version() -> str:
+    """The installed distribution's version (``--version`` of every command)."""
+    try:
+        return metadata.version("passivity-cert")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def _check_output(args: argparse.Namespace) -> None:
-    """Reject a bad ``--out`` before any work (``design`` can take minutes at n = 100).
-
-    A path naming the input parameter file (it would be destroyed), a directory, or a file in
-    a missing or unwritable directory is an input error.
-    """
-    if not args.out:
-        return
-    target = Path(args.out)
-    if args.file and target.resolve() == Path(args.file).resolve():
-        raise _OutputError(f"--out {args.out!r} is the input parameter file; choose another path")
-    parent = target.parent
-    if target.is_dir() or not parent.is_dir() or not os.access(parent, os.W_OK):
-        reason = ("is a directory" if target.is_dir() else
-                  "its directory does not exist" if not parent.is_dir() else
-                  "its directory is not writable")
-        raise _OutputError(f"cannot write {args.out!r}: {reason}")
+    """Reject a bad ``--out`` before any work (``design`` can take minutes at n = 100):
+    the input parameter file, a directory, or a file in a missing or unwritable directory."""
+    if args.out:
+        output_file(args.out, input_file=args.file)
 
 
 def _write(path: str, text: str) -> None:
@@ -65,7 +59,7 @@ def _write(path: str, text: str) -> None:
     try:
         Path(path).write_text(text)
     except OSError as exc:
-        raise _OutputError(f"cannot write {path!r}: {exc.strerror}") from None
+        raise OutputPathError(f"--out {path!r}: cannot write: {exc.strerror}") from None
 
 
 def _load(args: argparse.Namespace) -> ParameterSet:
@@ -84,7 +78,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
     if args.box or args.split:
         return _cmd_check_box(args)
     params = _load(args)
-    cert = certify(params)
+    cert = replace(certify(params), source=read_parameter_text(args.file)[1],
+                   overrides=parse_assignments(args.param, "--param"))
     if args.out:
         _write(args.out, cert.to_json() + "\n")
     sys.stdout.write(cert.to_json() + "\n" if args.json else
@@ -194,7 +189,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     try:
         export_npz(params, args.out)
     except OSError as exc:
-        raise _OutputError(f"cannot write {args.out!r}: {exc.strerror}") from None
+        raise OutputPathError(f"--out {args.out!r}: cannot write: {exc.strerror}") from None
     sys.stdout.write(f"wrote {args.out}: parameter set {params.name!r} (n = {params.n}, "
                      f"q = {params.q}) in SI\n")
     return EXIT_PASS
@@ -205,6 +200,7 @@ def _parser() -> argparse.ArgumentParser:
         prog=PROG,
         description="Check a frictional system's parameter set against the conditions of the "
                     "passivity-based control paper (A2-A6, cond1, Lemma 1, observer).")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     file_help = f"parameter set (TOML); default: the embedded {DEFAULT_PARAMETERS}"
     param_help = ("replace an entry of the parameter set (JSON value), e.g. --param "
@@ -254,6 +250,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as exc:
         where = args.file or f"<embedded {DEFAULT_PARAMETERS}>"
         print(f"{PROG}: error: invalid parameter set {where}: {exc}", file=sys.stderr)
-    except _OutputError as exc:
+    except OutputPathError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
     return EXIT_INPUT

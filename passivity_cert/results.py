@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import PurePath
@@ -73,6 +74,34 @@ class Check:
     def passed(self) -> bool:
         return self.status is Status.PASS
 
+    @classmethod
+    def not_evaluated(cls, check_id: str, needs: str, because: str, *, units: str = "",
+                      witness: Mapping[str, Any] | None = None) -> Check:
+        """A failure for a check that cannot be evaluated: an input it relies on is not valid.
+
+        Parameters
+        ----------
+        check_id : str
+            The check that was not evaluated.
+        needs : str
+            What it needs, e.g. ``"M > 0"``.
+        because : str
+            Why that does not hold, e.g. ``"A2_mass_spd failed"``.
+        units : str
+            Units of the check's margin.
+        witness : mapping or None
+            Further context (default: ``{"needs": needs}``).
+
+        Returns
+        -------
+        Check
+            Status ``FAIL``, margin -inf (never a pass), method ``"not evaluated"`` and the
+            detail ``"not evaluated: needs <needs> (<because>)"``.
+        """
+        return cls(id=check_id, status=Status.FAIL, margin=Margin(-math.inf, -math.inf, units),
+                   method="not evaluated", detail=f"not evaluated: needs {needs} ({because})",
+                   witness=dict(witness) if witness is not None else {"needs": needs})
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "id": self.id,
@@ -87,11 +116,17 @@ class Check:
 
 @dataclass(frozen=True)
 class Certificate:
-    """All checks of one parameter set; ``certified`` only when every check passes."""
+    """All checks of one parameter set; ``certified`` only when every check passes.
+
+    ``source`` is where the parameters came from (the file, or the embedded set's name) and
+    ``overrides`` the entries replaced on top of it (``--param SECTION.KEY=VALUE``).
+    """
 
     name: str
     checks: tuple[Check, ...]
     timing_s: dict[str, float]
+    source: str | None = None
+    overrides: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def certified(self) -> bool:
@@ -110,6 +145,8 @@ class Certificate:
     def to_dict(self) -> dict[str, Any]:
         return {
             "name": self.name,
+            "source": self.source,
+            "overrides": jsonable(dict(self.overrides)),
             "certified": self.certified,
             "checks": [check.to_dict() for check in self.checks],
             "timing_s": jsonable(self.timing_s),

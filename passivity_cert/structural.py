@@ -171,8 +171,11 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
     try:
         estimate = float(scipy.linalg.eigh(sym_a, mass, eigvals_only=True,
                                            subset_by_index=[0, 0])[0])
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        return _replace(base, Status.FAIL, f"{reduced}: generalised eigenproblem failed ({exc})")
+    except (np.linalg.LinAlgError, ValueError):
+        # scipy's eigh(a, M) factors M by Cholesky: M is not positive definite (A2 fails)
+        return Check.not_evaluated(check_id, "M > 0", f"{reduced} is undefined as a "
+                                   f"positive definite form: M is not positive definite, "
+                                   f"A2_mass_spd fails", units=units)
     c_scaled = 0.999 * estimate
     c = _ldexp_down(c_scaled, km - ka)
     with np.errstate(over="ignore"):

@@ -173,7 +173,8 @@ def test_singular_mass_fails_without_traceback(capsys, tmp_path):
     code, out, err = run(capsys, "check", path, "--json")
     bad = {c["id"]: c for c in json.loads(out)["checks"] if c["status"] == "fail"}
     assert code == 1 and err == "" and {"A2_mass_spd", "observer_hurwitz"} <= set(bad)
-    assert "nonsingular" in bad["observer_hurwitz"]["detail"]
+    assert bad["observer_hurwitz"]["detail"].startswith("not evaluated: needs M_0 = M > 0")
+    assert bad["observer_hurwitz"]["method"] == "not evaluated"
     code, out, err = run(capsys, "design", path, "--out", tmp_path / "d.toml")
     assert code == 2 and out == "" and "observer.nominal_mass: expected a nonsingular" in err
     assert not (tmp_path / "d.toml").exists()
@@ -228,7 +229,7 @@ def test_bad_out_is_rejected_before_the_observer_synthesis(capsys, tmp_path, mon
         raise AssertionError("design_observer ran although --out cannot be written")
 
     monkeypatch.setattr(passivity_cert.observer, "design_observer", never)
-    for out, reason in ((tmp_path / "no" / "d.toml", "its directory does not exist"),
+    for out, reason in ((tmp_path / "no" / "d.toml", "does not exist"),
                         (tmp_path, "is a directory")):
         code, out_text, err = run(capsys, "design", DATA / "valid_two_block.toml", "--out", out)
         assert code == 2 and out_text == "" and reason in err
