@@ -17,15 +17,15 @@ from passivity_cert.kernel import (
     rectangle_self_stiffness,
 )
 
-REFERENCE_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "reference_kernels"
+# tests/data/reference_kernels/README.md: provenance (ERC-INJECT/solve_nivp, MIT)
+REFERENCE_DIR = Path(__file__).resolve().parent / "data" / "reference_kernels"
 SHIPPED_10X10 = Path(str(resources.files("passivity_cert.data").joinpath(
     "kijs_10x10elem-3x3length.npy")))
 
 
 def _reference(name: str, n: int) -> np.ndarray:
     path = REFERENCE_DIR / name
-    if not path.is_file():
-        pytest.skip(f"reference kernel {name} not available at {REFERENCE_DIR}")
+    assert path.is_file(), f"reference kernel {name} missing from {REFERENCE_DIR}"
     return load_kernel(path, n)
 
 

@@ -16,7 +16,8 @@ from passivity_cert import Coulomb
 from sim.system import FrictionSystem
 from sim.timestepping import integrate
 
-DATA = (Path(__file__).resolve().parents[2] / "shared" / "data" / "siconos_friction_oscillator"
+# tests/data/siconos_friction_oscillator/README.md: provenance (siconos-tutorials, Apache-2.0)
+DATA = (Path(__file__).resolve().parent / "data" / "siconos_friction_oscillator"
         / "FrictionOscillator_ref_t_x_v_lambda.csv")
 REST_X = 0.6821789367
 REST_T = np.arctan(6.0 / 13.0) + 7.0 * np.pi   # 22.4235563507
@@ -30,7 +31,6 @@ def test_rest_time_closed_form():
     assert REST_T == pytest.approx(22.4235563507, abs=1e-9)
 
 
-@pytest.mark.skipif(not DATA.exists(), reason="Siconos reference file not available")
 def test_reproduces_siconos_reference_to_1e_10():
     ref = np.loadtxt(DATA, delimiter=",", comments="#")
     res = integrate(oscillator(), (0.0, ref[-1, 0]), (0.0, 12.0, 6.0), fixed_step=0.01,
