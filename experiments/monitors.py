@@ -127,7 +127,8 @@ def assumption_monitors(params: ParameterSet, res: Any, series: dict[str, Any], 
     backward = {name: x3 < -tol for name, x3 in rates}
     details: dict[str, Any] = {"tolerance_m_s": tol}
     for name, x3 in rates:
-        details[name] = _first_violation(t, backward[name], x3, name)
+        details.update({f"{name}_{key}": value for key, value in
+                        _first_violation(t, backward[name], x3, "index").items()})
     out["forward_motion"] = verdict(
         not any(b.any() for b in backward.values()),
         "no element" + (" or estimate" if observer else "") + " slides backward (sign(x3) of "

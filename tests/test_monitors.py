@@ -75,9 +75,12 @@ def test_backward_estimate_breaks_the_domain_even_when_the_fault_moves_forward()
     assert full_state["verdict"] == "confirmed"
     fed = assumption_monitors(p, res, s, observer=True)["forward_motion"]
     assert fed["verdict"] == "not confirmed"
-    assert fed["estimate"]["first_violation_day"] == 2.0
-    assert fed["estimate"]["first_violation_estimate"] == 1
-    assert fed["element"]["violations"] == 0
+    assert fed["estimate_first_violation_day"] == 2.0
+    assert fed["estimate_first_violation_index"] == 1
+    assert fed["estimate_first_violation_value"] == -1e-11
+    assert fed["element_violations"] == 0
+    # flat details: the run's report prints "key = value", never a nested dict
+    assert not any(isinstance(value, dict) for value in fed.values())
 
 
 def test_pressure_error_names_the_reversal_that_moved_p_away_from_p_bar():
