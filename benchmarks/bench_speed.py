@@ -1,6 +1,6 @@
 """Before/after speed of the simulator on the paper's fault, measured side by side in one run.
 
-    python benchmarks/bench_speed.py [--baseline DIR] [--cases quake,quake_default,fs,obs]
+    python benchmarks/bench_speed.py [--baseline DIR] [--cases quake,quake_default,fs,obs,...]
                                      [--timeout S]
 
 ``--baseline DIR`` is another checkout of this repository (e.g. ``git worktree add
@@ -12,7 +12,8 @@ Cases (``benchmarks/fault_cases.py``):
   (rtol 1e-8); ``quake_default``: the same at the default rtol 1e-6;
 * ``fs``: the 360-day actuated loop of ``python -m experiments controlled --set
   observer=false`` (full state); ``obs``: the same with the high-gain observer (the paper's
-  loop).
+  loop); ``quake400``, ``obs400``: the earthquake (rtol 1e-6) and the observer loop on the
+  paper's fault generated on a 20 x 20 grid (n = 400, ``benchmarks/fault_cases.py``).
 
 Printed: wall time of the integration (compilation excluded, and reported apart: a first
 tiny run loads the kernels), the ratio baseline / new, and the results that must agree
@@ -35,6 +36,8 @@ CASES = {
     "quake_default": ["quake", "paper", "60", "1e-6"],
     "fs": ["loop", "paper", "360", "full"],
     "obs": ["loop", "paper", "360", "observer"],
+    "quake400": ["quake", "20", "20", "60", "1e-6"],
+    "obs400": ["loop", "20", "20", "360", "observer"],
 }
 
 

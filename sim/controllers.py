@@ -223,10 +223,10 @@ class HighGainObserver:
         self.load = np.asarray(params.equilibrium_friction, dtype=float)
         m0 = self.nominal.mass
         self.injection_v = self.lambda2 * (m0 @ self.L2)
-        damping = self.nominal.viscosity + self.injection_v @ self.output
         coupling = np.eye(self.n) - self.lambda1 * (self.L1 @ self.output)
-        self.op = StepOperator(m0, self.nominal.stiffness, damping,
-                               None if not np.any(self.L1) else coupling)
+        self.op = StepOperator(m0, self.nominal.stiffness, self.nominal.viscosity,
+                               None if not np.any(self.L1) else coupling,
+                               damping_update=(self.injection_v, self.output))
         self._impulse: NDArray[np.float64] | None = None
         self._active: NDArray[np.int8] | None = None
         self._prep_key: tuple | None = None

@@ -293,7 +293,9 @@ def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal):  # pragm
     """Solve the free set with ``inv`` (see ``FactorCache``), then one active-set update.
 
     ``primal`` False: ``inv`` = (W_FF)^{-1}, F the free set; True: ``inv`` = (src_AA)^{-1},
-    A the set at a bound, ``src`` = W^{-1} and ``r`` = W^{-1} b.  Returns (changed, w).
+    A the set at a bound, ``src`` = W^{-1} and ``r`` = W^{-1} b.  w = W lam + b is formed
+    row by row (W is C-contiguous; a column-wise loop strides through memory).  Returns
+    (changed, w).
     """
     n = b.size
     nf = 0
@@ -344,12 +346,12 @@ def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal):  # pragm
                 for c in range(nf):
                     s += inv[f, c] * rhs[c]
                 lam[free_idx[f]] = s
-    w = b.copy()
-    for j in range(n):
-        lj = lam[j]
-        if lj != 0.0:
-            for i in range(n):
-                w[i] += W[i, j] * lj
+    w = np.empty(n)
+    for i in range(n):
+        s = b[i]
+        for j in range(n):
+            s += W[i, j] * lam[j]
+        w[i] = s
     return _set_update(diag, w, lo, hi, lam, state), w
 
 

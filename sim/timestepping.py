@@ -86,27 +86,106 @@ class _SetCycle(StepFailure):
     """The active-set iteration revisited a set (degenerate, non-unique step)."""
 
 
+_MODAL_TOL = 1e-12
+"""Largest off-diagonal entry of the damping in the stiffness's eigenbasis, relative to its
+largest entry, for which ``StepOperator`` uses the modal form of W (measured on the generated
+faults, whose modal damping 2 zeta sqrt(m) K^(1/2) commutes with K: about 1e-15)."""
+
+
+_MODAL_MIN_N = 200
+"""Smallest n for which ``StepOperator`` looks for the modal form: below it the inverse per step
+size costs well under a millisecond (n = 100: 0.3 ms), and the closed loops' step sequences
+change with the rounding of W (docs/simulator.md, Performance), so small systems keep the
+plain inverse."""
+
+
+def _modal_basis(mass: NDArray, stiffness: NDArray, damping: NDArray
+                 ) -> tuple[NDArray, NDArray, NDArray] | None:
+    """(Q, lambda, gamma) with ``M + a D + b K = Q^-T diag(1 + a gamma + b lambda) Q^-1``.
+
+    For a diagonal M > 0 and symmetric K, D that commute after the scaling M^(-1/2) (D a
+    function of K, as the modal damping of the fault generator): K~ = M^(-1/2) K M^(-1/2)
+    = V diag(lambda) V^T, gamma = diag(V^T D~ V), Q = M^(-1/2) V, so that
+    ``(M + a D + b K)^{-1} = Q diag(1 / (1 + a gamma + b lambda)) Q^T`` for every step.
+    None when the structure is absent or n < ``_MODAL_MIN_N`` (then every step size costs an
+    inverse).
+    """
+    m = np.diag(mass)
+    if (m.size < _MODAL_MIN_N or not np.all(m > 0) or np.count_nonzero(mass - np.diag(m))
+            or not np.array_equal(stiffness, stiffness.T)
+            or not np.array_equal(damping, damping.T)):
+        return None
+    scale = 1.0 / np.sqrt(m)
+    lam, V = np.linalg.eigh(scale[:, None] * stiffness * scale[None, :])
+    gamma = V.T @ (scale[:, None] * damping * scale[None, :]) @ V
+    diag = np.diag(gamma).copy()
+    np.fill_diagonal(gamma, 0.0)
+    if np.max(np.abs(gamma), initial=0.0) > _MODAL_TOL * max(np.max(np.abs(diag)), 1e-300):
+        return None
+    return scale[:, None] * V, lam, diag
+
+
 class StepOperator:
     """The linear part of the theta step, cached per (h, theta).
 
     ``M (v1 - v0) = h(-K u_theta - D v_theta + f) + P`` with ``u1 = u0 + h (B v_theta + a)``:
     ``W = (M + theta h D + theta^2 h^2 K B)^{-1}`` and ``G = D + theta h K B``.
     ``coupling`` B defaults to the identity (the plant); the observer has B = I - lambda1 L1 C_m.
-    Each cached (h, theta) also keeps a ``sim.lcp.FactorCache`` of its W (with What = W^{-1}),
-    so that the friction LCPs of every step with that h reuse their free-set factorisations.
+    ``damping_update`` = (U, V) adds the low-rank term U V to D (the observer's output
+    injection M0 lambda2 L2 C_m).  Each cached (h, theta) also keeps a ``sim.lcp.FactorCache``
+    of its W (with What = W^{-1}), so that the friction LCPs of every step with that h reuse
+    their free-set factorisations.
+
+    When M is diagonal and D commutes with K (``_modal_basis``; B the identity) one
+    eigendecomposition at construction gives W of every step size as ``Q diag(g) Q^T`` (a
+    matrix product instead of an inverse per step size), plus a Woodbury correction for the
+    low-rank damping.
     """
 
     def __init__(self, mass: NDArray, stiffness: NDArray, damping: NDArray,
-                 coupling: NDArray | None = None, cache_size: int = 8) -> None:
+                 coupling: NDArray | None = None, cache_size: int = 8, *,
+                 damping_update: tuple[NDArray, NDArray] | None = None) -> None:
         self.mass = np.asarray(mass, dtype=float)
         self.stiffness = np.asarray(stiffness, dtype=float)
-        self.damping = np.asarray(damping, dtype=float)
+        base = np.asarray(damping, dtype=float)
+        self.update = None
+        if damping_update is not None:
+            self.update = tuple(np.asarray(x, dtype=float) for x in damping_update)
+            self.damping = base + self.update[0] @ self.update[1]
+        else:
+            self.damping = base
         self.kb = self.stiffness if coupling is None else self.stiffness @ coupling
         self.coupling = coupling
         self.symmetric = bool(np.array_equal(self.damping, self.damping.T)
                               and np.array_equal(self.kb, self.kb.T))
+        self.modal = (_modal_basis(self.mass, self.stiffness, base) if coupling is None
+                      else None)
         self._cache: dict[tuple[float, float], tuple[NDArray, NDArray, NDArray, FactorCache]] = {}
         self._cache_size = cache_size
+
+    def _inverse(self, what: NDArray, h: float, theta: float) -> NDArray:
+        """W = What^{-1}: modal (with the Woodbury term of ``update``) or by an inverse."""
+        if self.modal is None:
+            W = np.linalg.inv(what)
+            return 0.5 * (W + W.T) if self.symmetric else W
+        Q, lam, gamma = self.modal
+        g = 1.0 + theta * h * gamma + theta**2 * h**2 * lam
+        if np.all(g > 0):
+            R = Q * (1.0 / np.sqrt(g))
+            W = R @ R.T  # a symmetric rank-k product: exactly symmetric
+        else:
+            W = (Q / g) @ Q.T
+            W = 0.5 * (W + W.T)
+        if self.update is not None:
+            U, V = self.update
+            a = theta * h
+            WU = W @ U
+            VW = V @ W
+            cap = np.eye(V.shape[0]) + a * (V @ WU)
+            W = W - a * (WU @ np.linalg.solve(cap, VW))
+            if self.symmetric:
+                W = 0.5 * (W + W.T)
+        return W
 
     def entry(self, h: float, theta: float) -> tuple[NDArray, NDArray, NDArray, FactorCache]:
         """(W, G, W^{-1}, factor cache of W) for step h."""
@@ -115,9 +194,7 @@ class StepOperator:
         if hit is not None:
             return hit
         what = self.mass + theta * h * self.damping + theta**2 * h**2 * self.kb
-        W = np.linalg.inv(what)
-        if self.symmetric:
-            W = 0.5 * (W + W.T)
+        W = self._inverse(what, h, theta)
         G = self.damping + theta * h * self.kb
         if len(self._cache) >= self._cache_size:
             self._cache.pop(next(iter(self._cache)))
