@@ -1,10 +1,15 @@
 """Figures drawn from simulated trajectories (used by the experiments and by ``paper_figs``).
 
-Every curve is a column of a simulation result; nothing here computes dynamics.
+Every curve is a column of a simulation result; nothing here computes dynamics.  Helpers for
+the panels: curves coloured by depth with their colorbar (:func:`depth_colours`,
+:func:`depth_colorbar`), per-well curves that say when wells coincide (:func:`plot_wells`),
+spiky curves on an axis fitted to their usual range with what lies beyond it marked
+(:func:`plot_clipped`) and a symmetric-log axis with readable ticks (:func:`symlog_axis`).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -13,14 +18,22 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.cm import ScalarMappable
+from matplotlib.colorbar import Colorbar
+from matplotlib.colors import LinearSegmentedColormap, Normalize
+from matplotlib.ticker import FixedLocator, NullLocator
 from numpy.typing import NDArray
 
 from passivity_cert.parameters import ParameterSet
 
-__all__ = ["DAY", "depth_colours", "fault_depth", "plot_series", "plot_states", "save"]
+__all__ = ["DAY", "DEPTH_CMAP", "depth_colorbar", "depth_colours", "fault_depth",
+           "plot_clipped", "plot_series", "plot_states", "plot_wells", "save", "symlog_axis"]
 
 DAY = 86400.0
 FORMATS = ("png", "pdf")
+WELL_STYLES = ("-", "--", "-.", ":")
+DEPTH_CMAP = LinearSegmentedColormap.from_list("depth", [(1.0, 0.0, 0.0), (0.0, 0.0, 0.0)])
+"""Red (surface) to black (bottom of the fault), the map of :func:`depth_colours`."""
 
 
 def fault_depth(params: ParameterSet) -> float:
@@ -41,6 +54,211 @@ def depth_colours(params: ParameterSet) -> NDArray[np.float64]:
          else np.arange(params.n) + 0.5)
     frac = np.clip(z / fault_depth(params), 0.0, 1.0)
     return np.column_stack([1.0 - frac, np.zeros_like(frac), np.zeros_like(frac)])
+
+
+def depth_colorbar(fig: plt.Figure, ax: plt.Axes | Sequence[plt.Axes], params: ParameterSet
+                   ) -> Colorbar:
+    """The legend of :func:`depth_colours`: a colorbar beside ``ax``, surface at the top.
+
+    Parameters
+    ----------
+    fig : Figure
+    ax : Axes or sequence of Axes
+        The panels whose curves are coloured by depth (the bar takes space from them).
+    params : ParameterSet
+        Depth in km from 0 to :func:`fault_depth`; without geometry, the element index.
+    """
+    if params.element_z is None:
+        top, label = fault_depth(params), "element index (stands in for depth)"
+    else:
+        top, label = fault_depth(params) / 1e3, "element depth $z$ [km]"
+    bar = fig.colorbar(ScalarMappable(Normalize(0.0, top), DEPTH_CMAP), ax=ax, label=label,
+                       fraction=0.04, pad=0.01)
+    bar.ax.invert_yaxis()
+    return bar
+
+
+def _well_names(wells: Sequence[int]) -> str:
+    """"well 2", "wells 1-4" (consecutive) or "wells 1, 3"; ``wells`` are 0-based."""
+    numbers = [w + 1 for w in wells]
+    if len(numbers) == 1:
+        return f"well {numbers[0]}"
+    if numbers == list(range(numbers[0], numbers[-1] + 1)):
+        return f"wells {numbers[0]}-{numbers[-1]}"
+    return "wells " + ", ".join(map(str, numbers))
+
+
+def plot_wells(ax: plt.Axes, t: NDArray[np.float64], values: NDArray[np.float64], *,
+               unit: str, rel_tol: float = 1e-3, lw: float = 1.2) -> list[list[int]]:
+    """One curve per well (column of ``values``), coincident wells drawn once and said so.
+
+    Wells whose curves differ by at most ``rel_tol`` of the largest ``|values|`` everywhere
+    (less than a pixel: plotting precision) form a group drawn as one line labelled, e.g.,
+    "wells 1-4 (coincide within 1.5e-06 m)"; groups get distinct colours and line styles, the
+    first drawn widest so that a later one on top of it stays visible.
+
+    Parameters
+    ----------
+    ax : Axes
+    t : (T,) array
+    values : (T, wells) array
+    unit : str
+        Unit of ``values`` in the labels ("" for none).
+    rel_tol : float
+        Largest difference, relative to max ``|values|``, at which two wells coincide.
+    lw : float
+        Line width of the last group drawn (earlier ones are wider).
+
+    Returns
+    -------
+    list of list of int
+        The groups of (0-based) wells, in the order drawn.
+    """
+    finite = np.where(np.isfinite(values), values, 0.0)
+    tol = rel_tol * max(float(np.max(np.abs(finite))), np.finfo(float).tiny)
+    groups: list[list[int]] = []
+    for j in range(values.shape[1]):
+        for group in groups:
+            if np.max(np.abs(finite[:, j] - finite[:, group[0]])) <= tol:
+                group.append(j)
+                break
+        else:
+            groups.append([j])
+    for k, group in enumerate(groups):
+        label = _well_names(group)
+        if len(group) > 1:
+            spread = float(np.max(np.ptp(finite[:, group], axis=1)))
+            label += (" (identical)" if spread == 0 else
+                      f" (coincide within {spread:.1e} {unit}".rstrip() + ")")
+        ax.plot(t, values[:, group[0]], WELL_STYLES[k % len(WELL_STYLES)],
+                color=f"C{k}", lw=lw * (1.0 + 0.6 * (len(groups) - 1 - k)), label=label)
+    return groups
+
+
+def _duration(seconds: float) -> str:
+    """"3.2 s", "1.5 h" or "2 days"."""
+    for unit, size in (("days", DAY), ("h", 3600.0)):
+        if seconds >= size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.3g} s"
+
+
+def plot_clipped(ax: plt.Axes, t: NDArray[np.float64], values: NDArray[np.float64],
+                 hold: NDArray[np.float64], keep: NDArray[np.float64], *, unit: str,
+                 t_unit: str = "", color: str = "k", lw: float = 0.9, label: str | None = None,
+                 quantile: float = 0.005) -> str:
+    """Draw spiky curves on an axis that fits their usual range; mark what lies beyond it.
+
+    The axis covers ``keep`` entirely and ``values`` except the ``quantile`` of the time (each
+    sample weighted by ``hold``, the time it is held) at either end.  Samples beyond it are
+    not drawn as lines running off the axis (a burst of them reads as a solid bar) but as
+    triangles on the edge they cross (up at the top, down at the bottom), and the line is
+    interrupted there.
+
+    Parameters
+    ----------
+    ax : Axes
+    t : (T,) array
+        Abscissa of the samples.
+    values : (T, k) array
+        One curve per column (NaN: no value).
+    hold : (T,) array
+        Time in s over which each sample applies (its weight; the note sums it).
+    keep : array
+        Values the axis must show whole (e.g. the other curves of the panel).
+    unit, t_unit : str
+        Units of ``values`` and of ``t`` for the returned note (``t_unit`` with its space).
+    color, lw, label :
+        Line style (``label`` on the first curve only).
+    quantile : float
+        Time fraction admitted beyond the axis at each end.
+
+    Returns
+    -------
+    str
+        "" when nothing is beyond the axis, else a two-line note for the title: how many
+        samples, for how long in all, and the extremes with when they occur.
+    """
+    finite = np.isfinite(values)
+    weights = np.broadcast_to(np.asarray(hold, dtype=float)[:, None], values.shape)[finite]
+    flat = values[finite]
+    if flat.size == 0:
+        return ""
+    order = np.argsort(flat)
+    cum = np.cumsum(weights[order]) / max(float(weights.sum()), np.finfo(float).tiny)
+    lo_q = flat[order][min(np.searchsorted(cum, quantile), flat.size - 1)]
+    hi_q = flat[order][min(np.searchsorted(cum, 1.0 - quantile), flat.size - 1)]
+    lo, hi = min(float(np.nanmin(keep)), lo_q), max(float(np.nanmax(keep)), hi_q)
+    pad = 0.05 * (hi - lo) if hi > lo else 1.0
+    lo, hi = lo - pad, hi + pad
+    ax.set_ylim(lo, hi)
+    below, above = finite & (values < lo), finite & (values > hi)
+    for j in range(values.shape[1]):
+        ax.plot(t, np.where(below[:, j] | above[:, j], np.nan, values[:, j]), color=color,
+                lw=lw, label=label if j == 0 else None)
+    for mask, edge, marker in ((above, hi, "^"), (below, lo, "v")):
+        rows = np.any(mask, axis=1)
+        if rows.any():   # an empty unclipped line would collapse the constrained layout
+            ax.plot(t[rows], np.full(int(rows.sum()), edge), ls="none", marker=marker, ms=5,
+                    color=color, clip_on=False, zorder=5)
+    rows = np.any(below | above, axis=1)
+    if not rows.any():
+        return ""
+    extremes = []
+    for mask, sign, name in ((below, 1.0, "min"), (above, -1.0, "max")):
+        if mask.any():
+            k = np.unravel_index(np.argmin(np.where(mask, sign * values, np.inf)), values.shape)
+            extremes.append(f"{name} {values[k]:.3g} {unit} at t = {t[k[0]]:.4g}{t_unit}")
+    count = int(rows.sum())
+    return (f"{count} sample{'' if count == 1 else 's'} "
+            f"({_duration(float(np.sum(hold[rows])))} in all) beyond the axis (triangles)\n"
+            + ", ".join(extremes))
+
+
+def symlog_axis(ax: plt.Axes, values: NDArray[np.float64], *, decades: int = 6,
+                max_labels: int = 6) -> float:
+    """Symmetric-log y axis over ``decades`` decades below the peak, with readable ticks.
+
+    ``linthresh`` is the power of ten ``decades`` decades below the peak of ``|values|``; the
+    negative side is shown only as far as the values go (down to ``-linthresh`` when none is
+    below it), and the major ticks are 0 and every n-th decade so that at most ``max_labels``
+    are labelled on each side (no crowding around 0).
+
+    Parameters
+    ----------
+    ax : Axes
+    values : array
+        The data drawn on ``ax`` (sets the peak and which sides are shown).
+    decades : int
+        Decades between ``linthresh`` and the peak.
+    max_labels : int
+        Most decade labels on each side of 0.
+
+    Returns
+    -------
+    float
+        ``linthresh``.
+    """
+    finite = np.asarray(values, dtype=float)[np.isfinite(values)]
+    peak = float(np.max(np.abs(finite))) if finite.size and np.any(finite) else 1.0
+    top = math.ceil(math.log10(peak))
+    linthresh = 10.0 ** (top - decades)
+    ax.set_yscale("symlog", linthresh=linthresh, linscale=1.0)
+    negative = finite.size > 0 and float(finite.min()) < -linthresh
+    positive = finite.size > 0 and float(finite.max()) > linthresh
+    step = math.ceil((decades + 1) / max_labels)
+    exponents = range(top, top - decades - 1, -step)
+    ticks = [0.0]
+    if positive or not negative:
+        ticks += [10.0 ** e for e in exponents]
+    if negative:
+        ticks += [-(10.0 ** e) for e in exponents]
+    low = -(10.0 ** top) if negative else -linthresh
+    high = 10.0 ** top if positive or not negative else linthresh
+    ax.set_ylim(low, high)
+    ax.yaxis.set_major_locator(FixedLocator(sorted(ticks)))
+    ax.yaxis.set_minor_locator(NullLocator())
+    return linthresh
 
 
 def save(fig: plt.Figure, out_dir: Path, stem: str) -> list[Path]:
@@ -74,6 +292,9 @@ def plot_states(params: ParameterSet, res, out_dir: Path, stem: str, *, unit: st
                 title: str | None = None) -> list[Path]:
     """Slip, displacement and slip rate per element against time (Figs. x_no and x).
 
+    The curves are coloured by depth (:func:`depth_colours`), with the depth colorbar beside
+    the row.
+
     Parameters
     ----------
     params : ParameterSet
@@ -98,6 +319,7 @@ def plot_states(params: ParameterSet, res, out_dir: Path, stem: str, *, unit: st
         ax.set_xlabel(label)
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
+    depth_colorbar(fig, axes, params)
     if reference is not None:
         tr, r, rdot = reference
         tr, _ = _time_axis(tr, unit)
