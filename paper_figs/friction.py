@@ -125,7 +125,7 @@ def friction_figure(params: ParameterSet, out_dir: Path, element: int | None = N
         ax.set_xlim(-1, 1)
         ax.axhline(0, color="k", lw=0.5)
         ax.axvline(0, color="k", lw=0.5)
-    fig.suptitle(f"Fig. Fr: friction of element {i} ({params.friction.name}, A = "
-                 f"{params.area[i]:g}, sigma' = {params.normal_stress[i] / MPA:.3g} MPa)",
+    fig.suptitle(f"Fig. Fr: friction of element {i} ({params.friction.name}, $A$ = "
+                 f"{params.area[i]:g}, $\\sigma'$ = {params.normal_stress[i] / MPA:.3g} MPa)",
                  fontsize=10)
     return save(fig, out_dir, stem)
