@@ -15,10 +15,10 @@ Cases (``benchmarks/fault_cases.py``):
   loop); ``quake400``, ``obs400``: the earthquake (rtol 1e-6) and the observer loop on the
   paper's fault generated on a 20 x 20 grid (n = 400, ``benchmarks/fault_cases.py``).
 
-Printed: wall time of the integration (compilation excluded, and reported apart: a first
-tiny run loads the kernels), the ratio baseline / new, and the results that must agree
-(final mean slip, worst |mean slip - r(t)|, peak slip rate).  A case that exceeds
-``--timeout`` is reported as such.
+Printed: wall and CPU time of the integration (compilation excluded, and reported apart: a
+first tiny run loads the kernels), the ratios baseline / new (the CPU ratio moves less with
+the load of other jobs), and the results that must agree (final mean slip, worst |mean
+slip - r(t)|, peak slip rate).  A case that exceeds ``--timeout`` is reported as such.
 """
 
 from __future__ import annotations
@@ -53,18 +53,22 @@ def main() -> None:
     args = ap.parse_args()
     trees = [("new", ROOT)] + ([("baseline", args.baseline.resolve())] if args.baseline
                                else [])
-    print(f"{'case':<14} {'tree':<9} {'wall s':>8} {'compile s':>9} {'ratio':>6} "
+    print(f"{'case':<14} {'tree':<9} {'wall s':>8} {'cpu s':>8} {'compile s':>9} {'ratio':>6} "
+          f"{'cpu ratio':>9} "
           f"{'steps':>6} {'final mean slip m':>18} {'worst track m':>14} {'peak m/s':>10}  "
           f"status")
     for name in args.cases.split(","):
         rows = {label: run_case(CASES[name], tree, args.timeout) for label, tree in trees}
         base = rows.get("baseline", {})
         for label, row in rows.items():
-            ratio = ""
+            ratio = cpu_ratio = ""
             if label == "new" and "wall_s" in base and "wall_s" in row:
                 ratio = f"{base['wall_s'] / row['wall_s']:.1f}x"
+            if label == "new" and "cpu_s" in base and "cpu_s" in row:
+                cpu_ratio = f"{base['cpu_s'] / row['cpu_s']:.1f}x"
             print(f"{name:<14} {label:<9} {_cell(row, 'wall_s', '8.2f'):>8} "
-                  f"{_cell(row, 'compile_s', '9.2f'):>9} {ratio:>6} "
+                  f"{_cell(row, 'cpu_s', '8.2f'):>8} "
+                  f"{_cell(row, 'compile_s', '9.2f'):>9} {ratio:>6} {cpu_ratio:>9} "
                   f"{_cell(row, 'steps', '6d'):>6} {_cell(row, 'final_mean_slip', '18.10f'):>18} "
                   f"{_cell(row, 'worst_tracking', '14.6e'):>14} "
                   f"{_cell(row, 'peak_rate', '10.4e'):>10}  "

@@ -2,10 +2,11 @@
 ``bench_speed`` and ``bench_scaling`` scripts).
 
 Each case runs in its own process (``python benchmarks/fault_cases.py CASE [options]``) and
-prints one JSON line: wall and compile seconds, peak resident memory, and the numbers that
-must not change (final mean slip, worst tracking error, peak slip rate, verdict inputs).  A
-case can be run against another checkout of the code (``bench_speed --baseline DIR``): the
-process then imports ``sim`` and ``passivity_cert`` from there.
+prints one JSON line: wall and compile seconds, CPU seconds of the integration (less
+sensitive than the wall time to other jobs on the machine), peak resident memory, and the
+numbers that must not change (final mean slip, worst tracking error, peak slip rate, verdict
+inputs).  A case can be run against another checkout of the code (``bench_speed --baseline
+DIR``): the process then imports ``sim`` and ``passivity_cert`` from there.
 
 Cases:
 
@@ -129,13 +130,13 @@ def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0,
     delta0, u_star, v0 = shifted_origin(params)
     x0 = (delta0, (1.0 + 1e-5) * u_star, v0)
     compile_s = _first_run(lambda: sim.simulate(system, (0.0, 1e-3), x0, method="events"))
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     rtol = float(rtol)
     res = sim.simulate(system, (0.0, t_end), x0, method="events", rtol=rtol, atol=1e-3 * rtol)
-    wall = time.perf_counter() - t
+    wall, cpu = time.perf_counter() - t, time.process_time() - cpu
     value, when = _peak(res)
-    return {"wall_s": wall, "compile_s": compile_s, "n": params.n, "status": res.status,
-            "events": len(res.events), "steps": res.counters["steps"],
+    return {"wall_s": wall, "cpu_s": cpu, "compile_s": compile_s, "n": params.n,
+            "status": res.status, "events": len(res.events), "steps": res.counters["steps"],
             "final_mean_slip": float(np.mean(res.slip[-1] - delta0)),
             "peak_rate": value, "peak_time": when}
 
@@ -155,14 +156,14 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
     compile_s = _first_run(lambda: integrate(system, (0.0, 1.0), x0, controller=controller(),
                                              rtol=1e-3, atol=dict(ATOL), h0=1.0))
     ctrl = controller()
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     res = integrate(system, (0.0, days * DAY), x0, controller=ctrl, rtol=1e-3, atol=dict(ATOL),
                     h0=1.0, h_max=2e4)
-    wall = time.perf_counter() - t
+    wall, cpu = time.perf_counter() - t, time.process_time() - cpu
     mean_slip = np.mean(res.slip - x0[0], axis=1)
     ref = np.array([reference(tk, params.d_max, params.t_op)[0] for tk in res.t])
     value, when = _peak(res)
-    return {"wall_s": wall, "compile_s": compile_s,
+    return {"wall_s": wall, "cpu_s": cpu, "compile_s": compile_s,
             "n": params.n, "status": res.status, "t_end_days": float(res.t[-1] / DAY),
             "steps": res.counters["steps"], "rejected": res.counters["rejected"],
             "evaluations": res.counters["rhs_evals"], "lcp_solves": res.counters["lcp_solves"],

@@ -87,8 +87,8 @@ class _SetCycle(StepFailure):
 
 
 _MODAL_TOL = 1e-12
-"""Largest off-diagonal entry of the damping in the stiffness's eigenbasis, relative to its
-largest entry, for which ``StepOperator`` uses the modal form of W (measured on the generated
+"""Largest entry of D~ V - V diag(gamma) (the damping off the stiffness's eigenbasis), relative
+to max |gamma|, for which ``StepOperator`` uses the modal form of W (measured on the generated
 faults, whose modal damping 2 zeta sqrt(m) K^(1/2) commutes with K: about 1e-15)."""
 
 
@@ -99,13 +99,31 @@ change with the rounding of W (docs/simulator.md, Performance), so small systems
 plain inverse."""
 
 
+_EIGH: dict[bytes, tuple[NDArray, NDArray]] = {}
+"""eigh of the last stiffness matrices seen (keyed by a digest of their bytes): the plant and
+the observer's nominal model share K on the generated faults."""
+
+
+def _eigh(matrix: NDArray) -> tuple[NDArray, NDArray]:
+    import hashlib
+
+    key = hashlib.sha1(matrix.tobytes()).digest() + str(matrix.shape).encode()
+    hit = _EIGH.get(key)
+    if hit is None:
+        hit = np.linalg.eigh(matrix)
+        if len(_EIGH) >= 2:
+            _EIGH.pop(next(iter(_EIGH)))
+        _EIGH[key] = hit
+    return hit
+
+
 def _modal_basis(mass: NDArray, stiffness: NDArray, damping: NDArray
                  ) -> tuple[NDArray, NDArray, NDArray] | None:
     """(Q, lambda, gamma) with ``M + a D + b K = Q^-T diag(1 + a gamma + b lambda) Q^-1``.
 
     For a diagonal M > 0 and symmetric K, D that commute after the scaling M^(-1/2) (D a
     function of K, as the modal damping of the fault generator): K~ = M^(-1/2) K M^(-1/2)
-    = V diag(lambda) V^T, gamma = diag(V^T D~ V), Q = M^(-1/2) V, so that
+    = V diag(lambda) V^T, D~ V = V diag(gamma) (checked), Q = M^(-1/2) V, so that
     ``(M + a D + b K)^{-1} = Q diag(1 / (1 + a gamma + b lambda)) Q^T`` for every step.
     None when the structure is absent or n < ``_MODAL_MIN_N`` (then every step size costs an
     inverse).
@@ -116,13 +134,18 @@ def _modal_basis(mass: NDArray, stiffness: NDArray, damping: NDArray
             or not np.array_equal(damping, damping.T)):
         return None
     scale = 1.0 / np.sqrt(m)
-    lam, V = np.linalg.eigh(scale[:, None] * stiffness * scale[None, :])
-    gamma = V.T @ (scale[:, None] * damping * scale[None, :]) @ V
-    diag = np.diag(gamma).copy()
-    np.fill_diagonal(gamma, 0.0)
-    if np.max(np.abs(gamma), initial=0.0) > _MODAL_TOL * max(np.max(np.abs(diag)), 1e-300):
+    if np.all(m == m[0]):
+        # M = m I: the eigenvectors of K itself (shared with another operator on the same K)
+        lam, V = _eigh(stiffness)
+        lam = lam / m[0]
+    else:
+        lam, V = np.linalg.eigh(scale[:, None] * stiffness * scale[None, :])
+    DV = (scale[:, None] * damping * scale[None, :]) @ V
+    gamma = np.einsum("ij,ij->j", V, DV)
+    DV -= V * gamma
+    if np.max(np.abs(DV), initial=0.0) > _MODAL_TOL * max(np.max(np.abs(gamma)), 1e-300):
         return None
-    return scale[:, None] * V, lam, diag
+    return scale[:, None] * V, lam, gamma
 
 
 class StepOperator:
@@ -161,7 +184,8 @@ class StepOperator:
         self.modal = (_modal_basis(self.mass, self.stiffness, base) if coupling is None
                       else None)
         self._cache: dict[tuple[float, float], tuple[NDArray, NDArray, NDArray, FactorCache]] = {}
-        self._cache_size = cache_size
+        # each entry holds three n x n matrices: at most about 0.6 GB of them (n = 2500: 4)
+        self._cache_size = max(2, min(cache_size, int(6e8 // (24 * self.mass.size + 1))))
 
     def _inverse(self, what: NDArray, h: float, theta: float) -> NDArray:
         """W = What^{-1}: modal (with the Woodbury term of ``update``) or by an inverse."""
