@@ -24,7 +24,16 @@ from typing import Any
 import numpy as np
 
 from experiments import analysis, monitors, verdicts
-from experiments.figures import DAY, depth_colours, plot_series, plot_states, save
+from experiments.figures import (
+    DAY,
+    depth_colorbar,
+    depth_colours,
+    plot_clipped,
+    plot_series,
+    plot_states,
+    plot_wells,
+    save,
+)
 from experiments.runner import Experiment, RunContext, integrate
 from passivity_cert.parameters import ParameterSet
 from sim.system import FrictionSystem, shifted_origin
@@ -224,28 +233,6 @@ def _pressure_error(t: np.ndarray, ptilde: np.ndarray, p_scale: float, s: dict[s
                                           f"{P_TILDE_REL_TOL:.0%} of max |p|", **numbers)
 
 
-def _robust_limits(ax, p: np.ndarray, p_inf: np.ndarray) -> str:
-    """Limit the pressure axis to p and the 0.5-99.5 % range of p_inf; name what is cut.
-
-    Eq. (pinfnom) differentiates |x3 - r3|, and C_h^-1 (40 days) amplifies every micro slip
-    into a one-step well-pressure spike that would flatten the curves; the spikes' extremes
-    are reported in the title instead of drawn to scale.
-    """
-    finite = p_inf[np.isfinite(p_inf)]
-    if finite.size == 0:
-        return ""
-    lo_q, hi_q = np.percentile(finite, [0.5, 99.5])
-    lo, hi = min(float(p.min()), lo_q), max(float(p.max()), hi_q)
-    pad = 0.05 * (hi - lo) if hi > lo else 1.0
-    ax.set_ylim(lo - pad, hi + pad)
-    out = []
-    if finite.min() < lo - pad:
-        out.append(f"min {finite.min():.3g} MPa")
-    if finite.max() > hi + pad:
-        out.append(f"max {finite.max():.3g} MPa")
-    return ", ".join(out)
-
-
 def pressure_figure(params: ParameterSet, res, s: dict[str, Any], out_dir: Path
                     ) -> list[Path]:
     """Fig. p: integral error (left), observation error (middle), p and p_inf (right)."""
@@ -253,21 +240,20 @@ def pressure_figure(params: ParameterSet, res, s: dict[str, Any], out_dir: Path
 
     t = res.t / DAY
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.8), constrained_layout=True)
-    for j in range(s["xi"].shape[1]):
-        axes[0].plot(t, s["xi"][:, j], lw=0.9, label=f"well {j + 1}")
+    plot_wells(axes[0], t, s["xi"], unit="m")
     axes[0].set_ylabel(r"integral error $\xi = \int C_t(r_3 - x_3)\,dt$ [m]")
     axes[0].legend(fontsize=8)
     plot_series(axes[1], t, s["x3"] - s["xhat3"], depth_colours(params))
+    depth_colorbar(fig, axes[1], params)
     axes[1].set_ylabel(r"observation error $x_3 - \hat{x}_3$ [m/s]")
+    note = plot_clipped(axes[2], t, s["p_inf"] / 1e6, np.diff(res.t, prepend=res.t[0]),
+                        s["p"] / 1e6, unit="MPa", t_unit=" days", label=r"$p_\infty$ (wells)")
     for j in range(s["p"].shape[1]):
-        axes[2].plot(t, s["p_inf"][:, j] / 1e6, color="k", lw=0.9,
-                     label=r"$p_\infty$ (wells)" if j == 0 else None)
         axes[2].plot(t, s["p"][:, j] / 1e6, color="tab:blue", lw=1.2,
                      label="$p$ (fault)" if j == 0 else None)
     axes[2].set_ylabel("pressure [MPa]")
-    clipped = _robust_limits(axes[2], s["p"] / 1e6, s["p_inf"] / 1e6)
-    if clipped:
-        axes[2].set_title(f"$p_\\infty$ spikes clipped: {clipped}", fontsize=8)
+    if note:
+        axes[2].set_title(rf"$p_\infty$: {note}", fontsize=8)
     axes[2].legend(fontsize=8)
     for ax in axes:
         ax.set_xlabel("t [days]")
@@ -288,11 +274,13 @@ def theorem3_figure(params: ParameterSet, res, s: dict[str, Any], summary, out_d
     floor = max(float(positive.min()), 1e-12 * float(positive.max())) if positive.size else 1.0
     axes[0].semilogy(t, np.maximum(v_p, floor), "k")      # V_p(0) = 0: drawn at the floor
     axes[0].set_ylabel(r"$V_p = \frac{1}{2}\tilde p^T C_h^{-1} \tilde p$")
-    axes[1].plot(t, ptilde / 1e6, lw=0.9)
+    plot_wells(axes[1], t, ptilde / 1e6, unit="MPa")
     axes[1].set_ylabel(r"$p - \bar p$ per well [MPa]")
     err = (s["rdot"][:, None] - np.gradient(s["x2"], res.t, axis=0)) @ s["c_t"].T
-    axes[2].plot(t, err, lw=0.8)
+    plot_wells(axes[2], t, err, unit="m/s")
     axes[2].set_ylabel(r"$C_t(r_3 - x_3)$ per well [m/s]")
+    for ax in axes[1:]:
+        ax.legend(fontsize=8)
     for ax in axes:
         ax.set_xlabel("t [days]")
         ax.grid(alpha=0.3)

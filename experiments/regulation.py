@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from experiments import analysis, verdicts
-from experiments.figures import DAY, depth_colours, plot_series, save
+from experiments.figures import DAY, depth_colorbar, depth_colours, plot_series, plot_wells, save
 from experiments.runner import Experiment, RunContext, integrate
 from passivity_cert.parameters import ParameterSet
 from sim.system import FrictionSystem, shifted_origin
@@ -152,19 +152,19 @@ def figures(params: ParameterSet, results, summary, out_dir: Path) -> list[Path]
     x1, _, _ = analysis.shifted_state(params, res.slip, res.displacement, res.velocity)
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.6), constrained_layout=True)
     grid, rates = binned_rates(res.t, res.displacement @ s["c_t"].T, bins=200)
-    for j in range(s["c_t"].shape[0]):
-        axes[0].plot((grid - res.t[0]) / DAY, (r3 - rates[:, j]) / r3, lw=0.8,
-                     label=f"well {j + 1}")
+    plot_wells(axes[0], (grid - res.t[0]) / DAY, (r3 - rates) / r3, unit="", lw=0.8)
     axes[0].axhline(0, color="k", lw=0.5)
     axes[0].set_yscale("symlog", linthresh=1e-3)
     axes[0].set_ylabel(r"$C_t(r_3 - x_3) / r_3$ per well (bin-averaged)")
     axes[0].legend(fontsize=8)
     plot_series(axes[1], t, x1, depth_colours(params))
+    depth_colorbar(fig, axes[1], params)
     axes[1].plot(t, r3 * (res.t - res.t[0]), "--", color="tab:blue", lw=1.5, label="$r_3 t$")
     axes[1].set_ylabel("slip $x_1$ [m]")
     axes[1].legend()
     if s["xi"] is not None:
-        axes[2].plot(t, s["xi"], lw=0.8)
+        plot_wells(axes[2], t, s["xi"], unit="m", lw=0.8)
+        axes[2].legend(fontsize=8)
     axes[2].set_ylabel(r"integral state $\xi$ [m]")
     for ax in axes:
         ax.set_xlabel("t [days]")

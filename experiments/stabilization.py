@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from experiments import analysis, verdicts
-from experiments.figures import depth_colours, plot_series, save
+from experiments.figures import depth_colorbar, depth_colours, plot_series, save, symlog_axis
 from experiments.runner import Experiment, RunContext, integrate
 from passivity_cert.parameters import ParameterSet
 from passivity_cert.passivity_maps import friction_term, lemma1_pressure
@@ -119,8 +119,8 @@ def storage_figure(params: ParameterSet, res, out_dir: Path, stem: str, title: s
     axes[0].set_ylabel("storage V [J/m$^2$]")
     axes[1].plot(res.t, s["e2y2"], "k")
     axes[1].axhline(0, color="tab:red", lw=0.8)
-    axes[1].set_yscale("symlog", linthresh=max(1e-12, float(np.max(np.abs(s["e2y2"]))) * 1e-6))
-    axes[1].set_ylabel(r"$e_2^T y_2$ [W/m$^2$]")
+    symlog_axis(axes[1], s["e2y2"])
+    axes[1].set_ylabel(r"$e_2^\top y_2$ [W/m$^2$]")
     speed = np.max(np.abs(res.velocity), axis=1)
     axes[2].semilogy(res.t, np.maximum(speed, 1e-16), "k", label=r"max$_i |x_{3,i}|$")
     axes[2].axhline(E_RATE_TOL, color="tab:blue", ls="--", label="domain E tolerance")
@@ -128,6 +128,7 @@ def storage_figure(params: ParameterSet, res, out_dir: Path, stem: str, title: s
     axes[2].set_ylabel("slip rate [m/s]")
     axes[2].legend(fontsize=8)
     plot_series(axes[3], res.t, s["x1"], depth_colours(params))
+    depth_colorbar(fig, axes[3], params)
     axes[3].set_ylabel("slip $x_1$ [m]")
     for ax in axes:
         ax.set_xlabel("t [s]")
@@ -141,7 +142,7 @@ def figures(params: ParameterSet, results, summary, out_dir: Path) -> list[Path]
     v = summary["verdicts"]
     return storage_figure(params, results["closed_loop"], out_dir, "fig_theorem1",
                           "Theorem 1 (eq. p, full state): V "
-                          f"{v['storage_non_increasing']['verdict']}, e2^T y2 >= 0 "
+                          f"{v['storage_non_increasing']['verdict']}, $e_2^\\top y_2 \\geq 0$ "
                           f"{v['passivity_map_nonnegative']['verdict']}, E "
                           f"{v['domain_E_reached']['verdict']}")
 

@@ -182,11 +182,6 @@ def test_fig_x_no_from_a_run_has_depth_colorbar(tmp_path, drawn):
     assert [fig for fig in drawn if _depth_bars(fig)]
 
 
-PENDING = ("needs the call-site change in experiments/controlled.py / stabilization.py "
-           "(issue #14, figures: plot_wells, plot_clipped, depth_colorbar, symlog_axis)")
-
-
-@pytest.mark.xfail(strict=True, reason=PENDING)
 def test_fig_p_wells_distinguishable_and_depth_colorbar(tmp_path, drawn):
     build(tmp_path, quick=True, only=["p"], progress=False, cache_root=temp_cache_root())
     (fig,) = [fig for fig in drawn if len(fig.axes) >= 3 and "integral" in fig.axes[0]
@@ -197,7 +192,6 @@ def test_fig_p_wells_distinguishable_and_depth_colorbar(tmp_path, drawn):
     assert _depth_bars(fig)
 
 
-@pytest.mark.xfail(strict=True, reason=PENDING)
 def test_fig_theorem1_title_in_mathtext(tmp_path, drawn):
     build(tmp_path, quick=True, only=["theorem1"], progress=False, cache_root=temp_cache_root())
     (fig,) = drawn
