@@ -1,11 +1,17 @@
 """Command line: ``python -m experiments NAME [--out DIR] [--quick] [--params FILE]
-[--param SECTION.KEY=VALUE] [--set KEY=VALUE]``, and ``python -m experiments sweep SPEC.toml
---out DIR [--scheduler ADDRESS] [--workers N]`` (parameter studies on Dask, docs/sweeps.md).
+[--param SECTION.KEY=VALUE] [--set KEY=VALUE] [--progress | --no-progress]``, and ``python -m
+experiments sweep SPEC.toml --out DIR [--scheduler ADDRESS] [--workers N]`` (parameter studies
+on Dask, docs/sweeps.md).
+
+Progress (what is simulated or reused, the simulator's progress bar) goes to stderr when it is
+a terminal; ``--progress`` / ``--no-progress`` force it on or off.  ``--out DIR`` follows
+:mod:`passivity_cert.outpaths` (an explicit DIR needs an existing parent).
 
 Exit status: 0 when the simulations succeeded and every verdict is ``confirmed``, 1 when a
 simulation failed (including an exception inside the simulator, reported in one line with
 where it was raised; ``--traceback`` shows it whole) or a verdict is not confirmed, 2 on
-invalid input (unknown experiment, unreadable or invalid parameter file, bad option).
+invalid input (unknown experiment, unreadable or invalid parameter file, unusable ``--out``,
+bad option).
 """
 
 from __future__ import annotations
@@ -16,7 +22,15 @@ import traceback
 from pathlib import Path
 
 from experiments.registry import NAMES, get
-from experiments.runner import ExperimentError, human_summary, run
+from experiments.runner import (
+    ExperimentError,
+    add_progress_option,
+    human_summary,
+    run,
+    show_progress,
+)
+from passivity_cert.cli import add_version_option
+from passivity_cert.outpaths import OutputPathError
 from passivity_cert.parameters import ParameterError, load_parameters, parse_assignments
 
 
@@ -25,9 +39,11 @@ def _parser() -> argparse.ArgumentParser:
         prog="python -m experiments",
         description="Run one of the paper's experiments and write results, summary.json and "
                     "figures.")
+    add_version_option(ap)
     ap.add_argument("name", help=f"experiment: {', '.join(NAMES)}")
     ap.add_argument("--out", type=Path, default=None,
-                    help="output directory (default results/NAME, results/NAME-quick)")
+                    help="output directory; its parent must exist (default results/NAME, "
+                         "results/NAME-quick, created with its parents)")
     ap.add_argument("--quick", action="store_true", help="coarser, shorter variant")
     ap.add_argument("--params", type=Path, default=None,
                     help="parameter file (TOML); default: the experiment's own default")
@@ -36,7 +52,7 @@ def _parser() -> argparse.ArgumentParser:
                          "--param observer.epsilon=0.1 (the paper's observer gain)")
     ap.add_argument("--no-cache", action="store_true", help="recompute even if cached")
     ap.add_argument("--no-figures", action="store_true", help="skip the figures")
-    ap.add_argument("--progress", action="store_true", help="show the simulator's progress bar")
+    add_progress_option(ap)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override an option of the experiment (JSON value), e.g. "
                          "--set observer=false --set t_end_days=30")
@@ -61,10 +77,10 @@ def main(argv: list[str] | None = None) -> int:
             params = load_parameters(args.params or experiment.default_parameters,
                                      parse_assignments(args.param, "--param"))
         output = run(experiment, params, out=args.out, quick=args.quick,
-                     use_cache=not args.no_cache, progress=args.progress,
+                     use_cache=not args.no_cache, progress=show_progress(args.progress),
                      write_figures=not args.no_figures,
                      overrides=parse_assignments(args.set, "--set"))
-    except (ExperimentError, ParameterError) as exc:
+    except (ExperimentError, ParameterError, OutputPathError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:

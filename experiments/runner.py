@@ -6,24 +6,27 @@ the command line (``python -m experiments NAME``), for ``paper_figs`` and for th
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
+import sys
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
 from experiments import cache
+from passivity_cert.outpaths import output_directory
 from passivity_cert.parameters import ParameterSet, load_parameters
 from passivity_cert.report import format_number
 from passivity_cert.results import jsonable as _jsonable
 
-__all__ = ["Experiment", "ExperimentError", "RunContext", "RunOutput", "integrate", "jsonable",
-           "run"]
+__all__ = ["Experiment", "ExperimentError", "RunContext", "RunOutput", "add_progress_option",
+           "integrate", "jsonable", "run", "show_progress"]
 
 Results = dict[str, Any]
 
@@ -34,6 +37,42 @@ jsonable = partial(_jsonable, nonfinite="null")
 
 class ExperimentError(ValueError):
     """Invalid experiment input (unknown name, bad option, bad parameter file)."""
+
+
+def add_progress_option(parser: argparse.ArgumentParser) -> None:
+    """Give ``parser`` the ``--progress`` / ``--no-progress`` pair of the long-running commands
+    (``python -m experiments NAME``, ``python -m paper_figs``); unset, it is ``None`` and
+    :func:`show_progress` decides.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser.
+    """
+    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                        help="show progress on stderr (the simulator's progress bar, what is "
+                             "simulated or reused from the cache); default: on when stderr is "
+                             "a terminal")
+
+
+def show_progress(flag: bool | None, stream: TextIO | None = None) -> bool:
+    """Whether to show progress: ``flag`` when given (``--progress`` / ``--no-progress``), else
+    whether ``stream`` (default stderr, where progress goes) is a terminal.
+
+    Parameters
+    ----------
+    flag : bool or None
+        The command line's choice, None when neither option was given.
+    stream : text stream or None
+        Where progress is written; default ``sys.stderr``.
+
+    Returns
+    -------
+    bool
+    """
+    if flag is not None:
+        return flag
+    return bool((sys.stderr if stream is None else stream).isatty())
 
 
 @dataclass(frozen=True)
@@ -215,13 +254,17 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
     params : ParameterSet, path or None
         Parameter set; None uses the experiment's default.
     out : path or None
-        Output directory (default ``results/NAME``; ``results/NAME-quick`` with ``quick``).
+        Output directory (default ``results/NAME``; ``results/NAME-quick`` with ``quick``),
+        checked and created by :func:`passivity_cert.outpaths.output_directory` before any
+        simulation: an explicit one needs an existing parent, the default may create its
+        parents.
     quick : bool
         Coarser, shorter variant used by the tests.
     use_cache : bool
         Reuse (and store) results under the content-hash cache.
     progress : bool
-        Show the simulator's progress bar.
+        Show progress on stderr: one line saying whether the result is simulated or reused
+        from the cache, and the simulator's progress bar.
     write_figures : bool
         Also draw the experiment's figures into ``out``.
     overrides : mapping or None
@@ -231,16 +274,25 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
     Returns
     -------
     RunOutput
+
+    Raises
+    ------
+    passivity_cert.outpaths.OutputPathError
+        When ``out`` cannot be used as the output directory.
     """
     p = _load_params(experiment, params)
-    out_dir = Path(out) if out is not None else Path("results") / (
-        experiment.name + ("-quick" if quick else ""))
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = output_directory(Path("results") / (experiment.name + ("-quick" if quick else ""))
+                               if out is None else out, default=out is None)
     options = _override(experiment.options(quick), overrides or {})
     key = cache.content_key(experiment.name, p, options)
     entry = cache.cache_dir_for(key, cache_root)
     hit = _cached_results(entry, None) if use_cache else None
     started = time.perf_counter()
+    if progress:
+        what = (f"reusing the cached result {entry}" if hit is not None else
+                f"simulating (result cached in {entry})" if use_cache else
+                "simulating (not cached)")
+        print(f"{experiment.name}: {what}", file=sys.stderr, flush=True)
     if hit is None:
         checkpoint = entry.with_name(entry.name + ".checkpoint.npz") if use_cache else None
         if checkpoint is not None:
@@ -308,4 +360,7 @@ def human_summary(summary: Mapping[str, Any]) -> str:
 
 
 def _fmt(x: Any) -> str:
+    """A verdict's number (or list of numbers) through :func:`format_number`."""
+    if isinstance(x, list | tuple):
+        return "[" + ", ".join(_fmt(v) for v in x) + "]"
     return format_number(x) if isinstance(x, float) else str(x)

@@ -33,6 +33,7 @@ from experiments.sweep_figures import pair_figures
 from experiments.sweep_point import evaluate
 from experiments.sweep_spec import CONTROLLED, Point, SweepSpec, SweepSpecError, load_spec
 from experiments.sweep_store import RowStore
+from passivity_cert.outpaths import OutputPathError, output_directory
 
 __all__ = ["SweepOutcome", "main", "run_sweep"]
 
@@ -259,8 +260,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("spec", help="the SPEC (TOML, docs/sweeps.md), or the name of an embedded "
                                  "one (e.g. dc_gradient_sweep.toml)")
     ap.add_argument("--out", type=Path, required=True,
-                    help="the sweep's directory (rows, table, figures); rerun with the same "
-                         "SPEC and DIR to resume")
+                    help="the sweep's directory (rows, table, figures; its parent must "
+                         "exist); rerun with the same SPEC and DIR to resume")
     ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="address of a running Dask scheduler (default: a LocalCluster here)")
     ap.add_argument("--workers", type=int, default=None, metavar="N",
@@ -280,8 +281,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: invalid sweep SPEC {args.spec}: {exc}", file=sys.stderr)
         return EXIT_INPUT
     try:
-        outcome = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers)
-    except OSError as exc:
+        outcome = run_sweep(spec, output_directory(args.out), scheduler=args.scheduler,
+                            workers=args.workers)
+    except (OSError, OutputPathError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     sys.stdout.write(render_summary(outcome.summary))

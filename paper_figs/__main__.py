@@ -1,10 +1,14 @@
-"""Command line: ``python -m paper_figs [--out DIR] [--quick] [--only NAME ...]``.
+"""Command line: ``python -m paper_figs [--out DIR] [--quick] [--only NAME ...]
+[--progress | --no-progress]``.
 
 Regenerates every figure of the paper (PNG and PDF) into ``DIR`` (default ``results/figures``),
-reusing cached experiment results (see :mod:`experiments.cache`) and running what is missing,
-with a progress bar.  Also writes ``DIR/figures.md`` (Markdown image links with captions, for
-the README) and ``DIR/figures.json``.  Exit status 0 on success, 1 when an experiment's
-simulation failed (the other figures are still drawn), 2 on invalid input.
+reusing cached experiment results (see :mod:`experiments.cache`) and running what is missing.
+Progress (a bar over the figures' experiments, and each experiment's own) goes to stderr when
+it is a terminal; ``--progress`` / ``--no-progress`` force it on or off.  ``--out DIR`` follows
+:mod:`passivity_cert.outpaths` (an explicit DIR needs an existing parent).  Also writes
+``DIR/figures.md`` (Markdown image links with captions, for the README) and
+``DIR/figures.json``.  Exit status 0 on success, 1 when an experiment's simulation failed (the
+other figures are still drawn), 2 on invalid input (unknown figure, unusable ``--out``).
 """
 
 from __future__ import annotations
@@ -13,19 +17,24 @@ import argparse
 import sys
 from pathlib import Path
 
-from paper_figs.build import FIGURES, VARIANTS, BuildError, build
+from experiments.runner import add_progress_option, show_progress
+from paper_figs.build import DEFAULT_OUT, FIGURES, VARIANTS, BuildError, build
+from passivity_cert.cli import add_version_option
+from passivity_cert.outpaths import OutputPathError
 
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m paper_figs",
                                  description="Regenerate every figure of the paper.")
-    ap.add_argument("--out", type=Path, default=Path("results") / "figures",
-                    help="output directory (default results/figures)")
+    add_version_option(ap)
+    ap.add_argument("--out", type=Path, default=None,
+                    help=f"output directory; its parent must exist (default {DEFAULT_OUT}, "
+                         f"created with its parents)")
     ap.add_argument("--quick", action="store_true",
                     help="use the experiments' quick variants (coarser, shorter)")
     ap.add_argument("--only", nargs="+", metavar="NAME", default=None,
                     help=f"only these figures or variants: {', '.join([*FIGURES, *VARIANTS])}")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_option(ap)
     return ap
 
 
@@ -39,7 +48,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     status = 0
     try:
-        made = build(args.out, quick=args.quick, only=args.only, progress=not args.no_progress)
+        made = build(args.out, quick=args.quick, only=args.only,
+                     progress=show_progress(args.progress))
+    except OutputPathError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     except BuildError as exc:
         made = exc.made
         for name, reason in exc.failed.items():

@@ -14,9 +14,13 @@ from tqdm import tqdm
 from experiments import registry
 from experiments.runner import run
 from paper_figs.friction import friction_figure
+from passivity_cert.outpaths import output_directory
 from passivity_cert.parameters import load_parameters
 
-__all__ = ["FIGURES", "VARIANTS", "BuildError", "build"]
+__all__ = ["DEFAULT_OUT", "FIGURES", "VARIANTS", "BuildError", "build"]
+
+DEFAULT_OUT = Path("results") / "figures"
+"""Where ``python -m paper_figs`` draws without ``--out`` (under the working directory)."""
 
 FIGURES: dict[str, tuple[str | None, str]] = {
     "Fr": (None, "Fig. Fr: a friction component F_r^or against slip and slip rate (passive, "
@@ -60,20 +64,46 @@ class BuildError(RuntimeError):
         self.failed = failed
 
 
-def build(out: Path, *, quick: bool = False, only: list[str] | None = None,
+def build(out: Path | None = None, *, quick: bool = False, only: list[str] | None = None,
           progress: bool = True, cache_root: Path | None = None) -> dict[str, list[Path]]:
     """Draw the requested figures (all by default) into ``out``; returns name -> files.
 
-    ``cache_root`` is the result cache (default: the per-user
-    :func:`experiments.cache.default_cache_root`).  An experiment whose simulation raises does
-    not stop the others; :class:`BuildError` is raised at the end with what was made and what
-    failed.
+    Parameters
+    ----------
+    out : Path or None
+        The output directory, checked and created by
+        :func:`passivity_cert.outpaths.output_directory` before any experiment runs (an
+        explicit one needs an existing parent); None: :data:`DEFAULT_OUT`, created with its
+        parents.
+    quick : bool
+        Use the experiments' quick variants.
+    only : list of str or None
+        Figure or variant names to draw (None: all).
+    progress : bool
+        Show a progress bar over the tasks and each experiment's progress (stderr).
+    cache_root : Path or None
+        The result cache (default: the per-user
+        :func:`experiments.cache.default_cache_root`).
+
+    Returns
+    -------
+    dict
+        Figure name -> files drawn.
+
+    Raises
+    ------
+    passivity_cert.outpaths.OutputPathError
+        When ``out`` cannot be used as the output directory.
+    BuildError
+        At the end, when an experiment's simulation raised (it does not stop the others),
+        with what was made and what failed.
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_directory(DEFAULT_OUT if out is None else out, default=out is None)
     names = list(FIGURES) if only is None else [n for n in FIGURES if n in only]
     variants = list(VARIANTS) if only is None else [v for v in VARIANTS if v in only]
     experiments = list(dict.fromkeys(FIGURES[n][0] for n in names if FIGURES[n][0]))
+    if experiments or variants:
+        output_directory(out / "data")      # the parent of each experiment's directory
     made: dict[str, list[Path]] = {}
     failed: dict[str, str] = {}
     tasks = (["Fr"] if "Fr" in names else []) + experiments + variants

@@ -10,6 +10,7 @@ stderr naming the key and what was expected, never a traceback.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import tomllib
 from collections.abc import Sequence
@@ -33,7 +34,7 @@ from passivity_cert.parameters import (
 )
 from passivity_cert.report import render_certificate, to_toml
 
-__all__ = ["main", "package_version"]
+__all__ = ["add_version_option", "main", "package_version"]
 
 PROG = "passivity-cert"
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
@@ -45,6 +46,19 @@ def package_version() -> str:
         return metadata.version("passivity-cert")
     except metadata.PackageNotFoundError:
         return "unknown (not installed)"
+
+
+def add_version_option(parser: argparse.ArgumentParser) -> None:
+    """Give ``parser`` the ``--version`` option of every command: its ``prog`` and
+    :func:`package_version`.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser (``passivity-cert``, ``python -m experiments``,
+        ``python -m paper_figs``).
+    """
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
 
 
 def _check_output(args: argparse.Namespace) -> None:
@@ -126,7 +140,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
         raise ParameterError("observer.nominal_mass",
                              f"expected a nonsingular matrix (default plant.mass); M_0^-1 "
                              f"failed: {exc}") from None
-    L1c, L2c = _significant(L1), _significant(L2)
+    L1c, L2c = _significant(params, L1, L2)
     if not (np.array_equal(L1c, L1) and np.array_equal(L2c, L2)):
         checks = _observer_checks(params, L1c, L2c, sliding=checks[0].passed)
     document = _source_document(args)
@@ -176,10 +190,30 @@ def _observer_checks(params: ParameterSet, L1: np.ndarray, L2: np.ndarray, *,
     return tuple(out)
 
 
-def _significant(gain: np.ndarray) -> np.ndarray:
-    """Entries below 1e-12 of the gain's largest (numerical noise of the synthesis) set to 0."""
-    top = float(np.max(np.abs(gain), initial=0.0))
-    return np.where(np.abs(gain) <= 1e-12 * top, 0.0, gain)
+def _significant(params: ParameterSet, L1: np.ndarray, L2: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The gains as written, without the numerical noise of the synthesis (set to 0).
+
+    Noise is an entry below 1e-12 of its gain's largest, and a whole gain whose injection is
+    below 1e-12 of the estimate's own mechanics: the stiffness ``K0 lambda1 L1 C_m`` against
+    ``|K0|``, the damping ``M0 lambda2 L2 C_m`` against ``sqrt(|K0| |M0|)`` (largest entries;
+    lambda1 = 1/epsilon, lambda2 = 1/epsilon^2).  A synthesis that needs no injection
+    computes one at rounding level (about 1e-16 where needed gains are O(0.1)).
+    """
+    K0 = np.asarray(params.nominal_stiffness, dtype=float)
+    M0 = np.asarray(params.nominal_mass, dtype=float)
+    C = np.asarray(params.output, dtype=float)
+    k0, m0 = float(np.max(np.abs(K0))), float(np.max(np.abs(M0)))
+
+    def cleaned(gain: np.ndarray, injection: np.ndarray, scale: float) -> np.ndarray:
+        if float(np.max(np.abs(injection), initial=0.0)) <= 1e-12 * scale:
+            return np.zeros_like(gain)
+        top = float(np.max(np.abs(gain), initial=0.0))
+        return np.where(np.abs(gain) <= 1e-12 * top, 0.0, gain)
+
+    eps = params.epsilon
+    return (cleaned(L1, K0 @ (L1 / eps) @ C, k0),
+            cleaned(L2, M0 @ (L2 / eps**2) @ C, math.sqrt(k0 * m0)))
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
@@ -200,7 +234,7 @@ def _parser() -> argparse.ArgumentParser:
         prog=PROG,
         description="Check a frictional system's parameter set against the conditions of the "
                     "passivity-based control paper (A2-A6, cond1, Lemma 1, observer).")
-    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
+    add_version_option(parser)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     file_help = f"parameter set (TOML); default: the embedded {DEFAULT_PARAMETERS}"
     param_help = ("replace an entry of the parameter set (JSON value), e.g. --param "

@@ -446,9 +446,9 @@ def _numeric_array(value: Any, key: str) -> NDArray[np.float64]:
         raise ParameterError(key, "expected numbers (a number, an array, or an array of "
                                   "equal-length rows)") from None
     if not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0].tolist() if arr.ndim else []
-        raise ParameterError(key, f"expected finite numbers, found NaN or inf at index {bad}")
-    return arr
+        where = f" at index {np.argwhere(~np.isfinite(arr))[0].tolist()}" if arr.ndim else ""
+        raise ParameterError(key, f"expected finite numbers, found NaN or inf{where}")
+    return arr + 0.0        # a signed zero (-0.0) is 0: reports never print "-0"
 
 
 def _has(value: Any, kind: type) -> bool:
