@@ -43,6 +43,15 @@ def test_json_output_and_out_file(capsys, tmp_path):
         assert check["status"] == "pass" and check["witness"] is None
     assert set(doc["timing_s"]) >= set(CHECK_IDS)
     assert json.loads(target.read_text()) == doc
+    assert doc["source"] == str(DATA / "valid_two_block.toml") and doc["overrides"] == {}
+
+
+def test_json_certificate_names_its_source_and_overrides(capsys):
+    code, out, _ = run(capsys, "check", "--json", "--param", "observer.epsilon=0.2",
+                       "--param", "name=5")
+    doc = json.loads(out)
+    assert code == 1 and doc["source"] == "<embedded paper_fault.toml>" and doc["name"] == "5"
+    assert doc["overrides"] == {"observer.epsilon": 0.2, "name": 5}
 
 
 @pytest.mark.parametrize(("name", "failed"), [
@@ -180,6 +189,67 @@ def test_singular_mass_fails_without_traceback(capsys, tmp_path):
     assert not (tmp_path / "d.toml").exists()
 
 
+def test_negative_mass_leaves_the_dependent_checks_not_evaluated(capsys, tmp_path):
+    """A2 fails; A3's congruent tests and the observer need M > 0: 'not evaluated' with margin
+    -inf, not a positive margin with a LAPACK message or an overflow."""
+    path = tmp_path / "negative.toml"
+    path.write_text((DATA / "valid_two_block.toml").read_text().replace(
+        "mass = [[2000.0, 500.0], [500.0, 1000.0]]", "mass = [[-2000.0, 500.0], [500.0, -1000.0]]"))
+    code, out, err = run(capsys, "check", path, "--json")
+    checks = {c["id"]: c for c in json.loads(out)["checks"]}
+    assert code == 1 and err == "" and checks["A2_mass_spd"]["status"] == "fail"
+    for check_id in ("A3_stiffness_pd", "observer_hurwitz"):
+        check = checks[check_id]
+        assert check["status"] == "fail" and check["method"] == "not evaluated"
+        assert check["margin"]["absolute"] == "-inf"
+        assert check["detail"].startswith("not evaluated: needs M")
+    code, out, _ = run(capsys, "check", path)
+    assert code == 1 and "LAPACK" not in out and "overflow" not in out
+    assert "A3_stiffness_pd: not evaluated: needs M > 0 (A2_mass_spd failed)" in out
+
+
+def test_design_writes_no_rounding_noise(capsys, tmp_path):
+    """A Coulomb chain whose sliding error needs no injection (three blocks, one sensor on the
+    first): the synthesis computes gains at rounding level; they are written as 0."""
+    source = tmp_path / "chain.toml"
+    source.write_text("""name = "coulomb_chain"
+[plant]
+mass = [[1000.0, 0.0, 0.0], [0.0, 1000.0, 0.0], [0.0, 0.0, 1000.0]]
+stiffness = [[3.0e6, -1.0e6, 0.0], [-1.0e6, 2.0e6, -1.0e6], [0.0, -1.0e6, 1.0e6]]
+viscosity = [[4.0e5, 0.0, 0.0], [0.0, 3.0e5, 0.0], [0.0, 0.0, 3.0e5]]
+[friction]
+law = "coulomb"
+mu = 0.5
+normal_stress = [2.0e6, 3.0e6, 2.5e6]
+[actuation]
+relation_matrix = [[1.0], [1.0], [1.0]]
+diffusion = [[2.88e-7]]
+[control]
+lambda_delta = 1.0e7
+lambda_v = 1.0e3
+lambda_xi = 1.0e4
+[reference]
+d_max = 0.5
+t_op = 1.0e6
+[observer]
+output = [[1.0, 0.0, 0.0]]
+L1 = 0.0
+L2 = 1.0
+epsilon = 0.1
+""")
+    for output in ("[[1.0, 0.0, 0.0]]", "[[0.3, 0.3, 0.4]]"):
+        source.write_text(source.read_text().replace("output = [[1.0, 0.0, 0.0]]",
+                                                     f"output = {output}"))
+        target = tmp_path / "designed.toml"
+        code, out, _ = run(capsys, "design", source, "--out", target)
+        assert code == 0 and "observer_hurwitz: certified" in out
+        designed = load_parameters(target)
+        for gain in (designed.L1, designed.L2):
+            assert not np.any((gain != 0) & (np.abs(gain) < 1e-12)), gain
+        assert run(capsys, "check", target)[0] == 0
+    assert np.all(np.abs(designed.L1) > 0.1)        # a needed injection is kept
+
+
 def test_export_writes_the_path_as_given(capsys, tmp_path):
     """No .npz suffix is appended: the archive is the file named, and the message says so."""
     target = tmp_path / "params.bin"
@@ -257,7 +327,28 @@ def test_param_overrides_an_entry_of_the_set(capsys):
     ("wells.count=2", "unknown section 'wells'"),
     ("observer.epsilon=-1", "observer.epsilon: expected a positive number"),
     ("control.lambda_delta=\"big\"", "control.lambda_delta"),
+    ('observer.epsilon="0.1"', "observer.epsilon: expected numbers, got a string"),
+    ("observer.L1=null", "observer.L1: expected numbers, got null"),
+    ("observer.epsilon=NaN", "observer.epsilon: expected finite numbers, found NaN or inf\n"),
 ])
 def test_bad_param_exits_2_naming_it(capsys, item, message):
     assert main(["check", "--param", item]) == 2
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert message in err and "index []" not in err
+
+
+def test_param_name_sets_the_name(capsys):
+    code, out, err = run(capsys, "check", DATA / "valid_two_block.toml", "--param", "name=5")
+    assert code == 0 and err == "" and out.startswith("passivity certificate: 5  (")
+
+
+@pytest.mark.parametrize(("entry", "string"), [("epsilon = 0.1", 'epsilon = "0.1"'),
+                                               ("d_max = 0.5", 'd_max = "0.5"')])
+def test_numeric_strings_in_a_file_exit_2(capsys, tmp_path, entry, string):
+    path = tmp_path / "strings.toml"
+    text = (DATA / "valid_two_block.toml").read_text()
+    assert entry in text
+    path.write_text(text.replace(entry, string))
+    code, out, err = run(capsys, "check", path)
+    key = "observer.epsilon" if "epsilon" in entry else "reference.d_max"
+    assert code == 2 and out == "" and f"{key}: expected numbers, got a string" in err

@@ -113,6 +113,23 @@ def test_cache_key_changes_with_parameters_and_options(paper):
     assert cache.parameter_digest(other) != cache.parameter_digest(paper)
 
 
+def test_default_cache_root_is_per_user_and_overridable(monkeypatch, tmp_path):
+    """Not ./results/.cache of the working directory: $EXPERIMENTS_CACHE, else
+    $XDG_CACHE_HOME/passivity-cert (an absolute one), else ~/.cache/passivity-cert."""
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.delenv(cache.CACHE_ENV, raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.chdir(tmp_path)
+    assert cache.default_cache_root() == tmp_path / "home" / ".cache" / "passivity-cert"
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/ignored")
+    assert cache.default_cache_root() == tmp_path / "home" / ".cache" / "passivity-cert"
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache.default_cache_root() == tmp_path / "xdg" / "passivity-cert"
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path / "mine"))
+    assert cache.default_cache_root() == tmp_path / "mine"
+    assert cache.cache_dir_for("k") == tmp_path / "mine" / "k"
+
+
 def test_jsonable_handles_numpy_and_nonfinite():
     out = jsonable({"a": np.float64(1.5), "b": np.arange(2), "c": float("nan"),
                     "d": np.bool_(True)})
