@@ -215,16 +215,17 @@ class _Recorder:
         ts = t_a + half * (_GAUSS_X + 1.0)
         Y = dense(ts)  # (3, size) full states
         v = Y[:, 2 * n:3 * n]
-        friction, _, P = dyn.forces(ts, Y)
+        S = dyn.slipping
+        # stuck elements have v = 0: the friction power is that of the slipping ones
+        friction, P = dyn.slipping_friction(ts, Y)
         power = np.zeros((ts.size, 4))
-        power[:, 0] = np.einsum("ij,ij->i", friction, v)
-        power[:, 1] = np.einsum("ij,jk,ik->i", v, system.viscosity, v)
+        power[:, 0] = np.einsum("ij,ij->i", friction, v[:, S])
+        power[:, 1] = np.einsum("ij,ij->i", v @ system.viscosity, v)  # one BLAS product
         if system.external_force is not None:
             power[:, 2] = np.einsum("ij,ij->i", np.array([system.external(t) for t in ts]), v)
         if P is not None:
-            S = dyn.slipping
             unloaded = (system.kinetic_friction(Y[:, :n]) * dyn.sign)[:, S]
-            power[:, 3] = np.einsum("ij,ij->i", friction[:, S] - unloaded, v[:, S])
+            power[:, 3] = np.einsum("ij,ij->i", friction - unloaded, v[:, S])
         return half * (_GAUSS_W @ power)
 
     def result(self, *, events: list[EventRecord], counters: dict[str, int], wall_s: float,
@@ -335,7 +336,7 @@ def _locate(dyn: ModeDynamics, dense: object, t_a: float, t_b: float, g_start: N
             q1, q2, q3 = raw.Q[row]
             s, off = dyn.sign[i], offset[i]
             return lambda x: s * (c0 + x * (q1 + x * (q2 + x * q3))) + off
-        return lambda x: dyn.event_values(t_a + x * h, dense(t_a + x * h))[0, i] + offset[i]
+        return lambda x: dyn.event_value(t_a + x * h, dense(t_a + x * h), i) + offset[i]
 
     brackets = []
     for i in np.flatnonzero(flagged):

@@ -351,19 +351,32 @@ class ModeDynamics:
         f = -u @ system.stiffness.T - v @ system.viscosity.T
         if system.external_force is not None:
             f += np.array([system.external(t) for t in ts])
-        if self.controller is None:
-            P = None
-            stress = system.effective_stress(None)
-        else:
-            P = np.array([self.pressure(t, yk) for t, yk in zip(ts, Y, strict=True)])
-            stress = np.array([system.effective_stress(p) for p in P])
-        strength = system.area * stress
+        strength, P = self._strength(ts, Y)
         friction = np.empty_like(f)
         friction[:, S] = self.sign[S] * (system.friction.mu(delta) * strength)[:, S]
         friction[:, T] = f[:, T]
         if self.coupling is not None:
             friction[:, T] -= (f[:, S] - friction[:, S]) @ self.coupling.T
         return friction, system.friction.mu_static(delta) * strength, P
+
+    def _strength(self, ts: NDArray, Y: NDArray) -> tuple[NDArray, NDArray | None]:
+        """(A sigma'(p) (m, n), pressures (m, q) or None) at full states ``Y`` (m, size)."""
+        system = self.system
+        if self.controller is None:
+            return system.area * system.effective_stress(None), None
+        P = np.array([self.pressure(t, yk) for t, yk in zip(ts, Y, strict=True)])
+        return system.area * np.array([system.effective_stress(p) for p in P]), P
+
+    def slipping_friction(self, ts: ArrayLike, Y: NDArray) -> tuple[NDArray, NDArray | None]:
+        """The friction forces of the slipping elements (m, ns) and the pressures (m, q) or
+        None at full states ``Y`` (m, size): ``forces`` without the stuck forces (no n x n
+        products; the stuck elements do no work)."""
+        S = self.slipping
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        Y = np.atleast_2d(Y)
+        strength, P = self._strength(ts, Y)
+        delta = Y[:, :self.system.n]
+        return self.sign[S] * (self.system.friction.mu(delta) * strength)[:, S], P
 
     def event_values(self, ts: ArrayLike, Y: NDArray) -> NDArray:
         """Vectorised event function (m, 2n + k) at full states ``Y`` (m, size), > 0 if valid.
@@ -393,6 +406,29 @@ class ModeDynamics:
                 g[:, 2 * n + j] = [self.sliding_margin(tk, yk, j)
                                    for tk, yk in zip(ts, Y, strict=True)]
         return g
+
+    def event_value(self, t: float, y: NDArray, i: int) -> float:
+        """Column i of ``event_values`` at one full state ``y``.
+
+        A stuck element's threshold margin (or direction surface) in a mode without stuck-force
+        coupling (diagonal M) needs only its own applied force, one row of K and of H: O(n)
+        per evaluation instead of the n x n products of ``event_values`` (``brentq`` calls
+        this tens of times per located event).
+        """
+        n, system = self.system.n, self.system
+        j = i - n if i >= n else i
+        if (self.coupling is not None or i >= 2 * n or self.modes[j] != STUCK
+                or (i >= n and not self.uses_direction)):
+            return float(self.event_values(t, y)[0, i])
+        y = np.asarray(y, dtype=float).reshape(-1)
+        force = -(system.stiffness[j] @ y[n:2 * n]) - system.viscosity[j] @ y[2 * n:3 * n]
+        if system.external_force is not None:
+            force += system.external(t)[j]
+        if i >= n:
+            return float(self.direction[j] * force)
+        strength = self._strength(np.array([t]), y[None, :])[0][0, j]
+        threshold = system.friction.mu_static(y[:n])[j] * strength
+        return float(threshold * (1.0 + THRESHOLD_SLACK) - abs(force))
 
     # ------------------------------------------------- switching surfaces
     def switching_values(self, ts: ArrayLike, Y: NDArray) -> NDArray:
