@@ -33,6 +33,7 @@ from experiments.sweep_figures import pair_figures
 from experiments.sweep_point import evaluate
 from experiments.sweep_spec import CONTROLLED, Point, SweepSpec, SweepSpecError, load_spec
 from experiments.sweep_store import RowStore
+from passivity_cert.cli import add_version_option
 from passivity_cert.outpaths import OutputPathError, output_directory
 
 __all__ = ["SweepOutcome", "main", "run_sweep"]
@@ -257,6 +258,7 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python -m experiments sweep",
         description="Certify and simulate every point of a parameter sweep on Dask.")
+    add_version_option(ap)
     ap.add_argument("spec", help="the SPEC (TOML, docs/sweeps.md), or the name of an embedded "
                                  "one (e.g. dc_gradient_sweep.toml)")
     ap.add_argument("--out", type=Path, required=True,

@@ -101,7 +101,7 @@ def test_default_outputs_are_created_with_their_parents(capsys, tmp_path, monkey
 # ------------------------------------------------------------------------------ --version
 @pytest.mark.parametrize(("main", "prog"), [
     (cert_main, "passivity-cert"), (experiments_cli.main, "python -m experiments"),
-    (paper_figs_cli.main, "python -m paper_figs")])
+    (paper_figs_cli.main, "python -m paper_figs"), (sweep_main, "python -m experiments sweep")])
 def test_version_on_every_command(capsys, main, prog):
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
