@@ -5,8 +5,11 @@ per working directory (:func:`default_cache_root`): ``$EXPERIMENTS_CACHE`` when 
 ``$XDG_CACHE_HOME/passivity-cert``, else ``~/.cache/passivity-cert``.  ``key`` is a content hash of
 (i) the experiment's name and options, (ii) every field of the parameter set (matrices by their
 bytes, the friction law by its parameters) and (iii) the code version: the source text of the
-packages that produce the numbers (``passivity_cert``, ``sim``, ``experiments``).  Editing the
-model, the simulator or an experiment therefore invalidates the cache; editing a figure does not.
+packages that produce the numbers (``passivity_cert``, ``sim``, ``experiments``, without the
+drawing-only modules of :data:`DRAWING_ONLY`).  Editing the model, the simulator or an
+experiment's module therefore invalidates the cache (an experiment's figure function lives in
+its module and counts too); editing the shared drawing helpers (``experiments/figures.py``) or
+``paper_figs`` does not.
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ __all__ = ["CACHE_ENV", "cache_dir_for", "code_version", "content_key", "default
 
 CACHE_ENV = "EXPERIMENTS_CACHE"
 CODE_PACKAGES = ("passivity_cert", "sim", "experiments")
+DRAWING_ONLY = frozenset({"experiments/figures.py"})
+"""Source files that only draw (no number of a result depends on them): not in the key."""
 
 
 def _update(h: hashlib._Hash, value: Any) -> None:
@@ -87,6 +92,8 @@ def code_version(packages: Iterable[str] = CODE_PACKAGES) -> str:
             h.update(f"missing:{package}".encode())
             continue
         for rel, path in files:
+            if f"{package}/{rel}" in DRAWING_ONLY:
+                continue
             h.update(f"{package}/{rel}".encode())
             h.update(path.read_bytes())
     return h.hexdigest()

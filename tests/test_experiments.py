@@ -113,6 +113,22 @@ def test_cache_key_changes_with_parameters_and_options(paper):
     assert cache.parameter_digest(other) != cache.parameter_digest(paper)
 
 
+def test_code_version_covers_the_numbers_not_the_drawing(monkeypatch, tmp_path):
+    """Editing a computing module changes the key; the drawing-only helpers do not."""
+    assert "experiments/figures.py" in cache.DRAWING_ONLY
+    package = tmp_path / "fake_results_pkg"
+    package.mkdir()
+    for name in ("__init__.py", "model.py", "figures.py"):
+        (package / name).write_text("x = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(cache, "DRAWING_ONLY", frozenset({"fake_results_pkg/figures.py"}))
+    before = cache.code_version(("fake_results_pkg",))
+    (package / "figures.py").write_text("x = 2\n")
+    assert cache.code_version(("fake_results_pkg",)) == before
+    (package / "model.py").write_text("x = 2\n")
+    assert cache.code_version(("fake_results_pkg",)) != before
+
+
 def test_default_cache_root_is_per_user_and_overridable(monkeypatch, tmp_path):
     """Not ./results/.cache of the working directory: $EXPERIMENTS_CACHE, else
     $XDG_CACHE_HOME/passivity-cert (an absolute one), else ~/.cache/passivity-cert."""
