@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import tomllib
 from collections.abc import Sequence
@@ -38,6 +39,7 @@ __all__ = ["add_version_option", "main", "package_version"]
 
 PROG = "passivity-cert"
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
+EXIT_BROKEN_PIPE = 141
 
 
 def package_version() -> str:
@@ -286,4 +288,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: error: invalid parameter set {where}: {exc}", file=sys.stderr)
     except OutputPathError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
+    except BrokenPipeError:
+        # the reader closed the pipe (`| head`): no traceback, the shell's SIGPIPE status
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     return EXIT_INPUT

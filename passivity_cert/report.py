@@ -25,21 +25,37 @@ def format_number(value: float | None, digits: int = 4) -> str:
     return f"{value:.{digits}g}"
 
 
-def _witness_text(check: Check) -> str:
-    parts = []
-    for key, value in (check.witness or {}).items():
-        if isinstance(value, np.ndarray | list | tuple) and len(value) > 6:
-            try:
-                arr = np.asarray(value, dtype=float)
-            except (TypeError, ValueError):   # e.g. a list of modes (dicts)
-                value = f"<{len(value)} entries>"
-            else:
+WITNESS_ENTRIES = 6
+"""Longer arrays in a witness are summarised in the text report (the JSON keeps them whole)."""
+
+
+def _witness_value(value: Any) -> str:
+    """One witness entry for the text report: numbers through :func:`format_number`, nested
+    modes and eigenvectors (dicts, lists) entry by entry, arrays longer than
+    :data:`WITNESS_ENTRIES` by their size and largest entry."""
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{k}={_witness_value(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        return _witness_value(value.item())
+    if isinstance(value, np.ndarray | list | tuple):
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):   # modes (dicts) or mixed entries
+            if len(value) > WITNESS_ENTRIES:
+                return f"<{len(value)} entries>"
+        else:
+            if arr.size > WITNESS_ENTRIES:
                 k = int(np.argmax(np.abs(arr)))
-                value = f"<{arr.size} entries, largest |.| at index {k}: {arr.flat[k]:.4g}>"
-        elif isinstance(value, float):
-            value = format_number(value)
-        parts.append(f"{key}={value}")
-    return ", ".join(parts)
+                return f"<{arr.size} entries, largest |.| at index {k}: {arr.flat[k]:.4g}>"
+        return "[" + ", ".join(_witness_value(v) for v in value) + "]"
+    if isinstance(value, float | np.floating):
+        return format_number(float(value))
+    return str(value)
+
+
+def _witness_text(check: Check) -> str:
+    return ", ".join(f"{key}={_witness_value(value)}" for key, value in
+                     (check.witness or {}).items())
 
 
 def render_certificate(cert: Certificate, source: str | None = None) -> str:

@@ -352,3 +352,34 @@ def test_numeric_strings_in_a_file_exit_2(capsys, tmp_path, entry, string):
     code, out, err = run(capsys, "check", path)
     key = "observer.epsilon" if "epsilon" in entry else "reference.d_max"
     assert code == 2 and out == "" and f"{key}: expected numbers, got a string" in err
+
+
+def test_text_report_summarises_nested_witness_arrays():
+    """A witness of modes (dicts of 200-entry eigenvectors) prints their sizes, not the arrays
+    (the paper default's observer_sliding_detectable printed 400 numbers)."""
+    from passivity_cert.report import render_certificate
+    from passivity_cert.results import Certificate, Check, Margin, Status
+
+    vector = np.linspace(-1.0, 2.0, 200)
+    modes = [{"eigenvalue": 0.395, "eigenvector": {"re": vector, "im": np.zeros(200)}},
+             {"eigenvalue": 0.96, "eigenvector": {"re": -vector, "im": np.zeros(200)}}]
+    check = Check(id="observer_sliding_detectable", status=Status.FAIL,
+                  margin=Margin(-0.96, -0.5, "1/s"), method="PBH", detail="unseen modes",
+                  witness={"unobservable_unstable_modes": modes, "pair": [1.0, -0.0],
+                           "scalar": np.float64(-0.0)})
+    text = render_certificate(Certificate(name="w", checks=(check,), timing_s={}))
+    line = next(row for row in text.splitlines() if "witness:" in row)
+    assert len(line) < 400, line
+    assert line.count("<200 entries, largest |.| at index 199: 2>") == 1
+    assert "eigenvalue=0.395" in line and "pair=[1, 0]" in line and "scalar=0" in line
+
+
+def test_closed_stdout_pipe_is_no_traceback():
+    """`passivity-cert check | head`: the reader leaves; exit 141 (SIGPIPE), nothing on stderr."""
+    read, write = os.pipe()
+    os.close(read)
+    proc = subprocess.run([sys.executable, "-c", "import sys; from passivity_cert.cli import "
+                           "main; sys.exit(main(['check', '--param', 'observer.epsilon=0.1']))"],
+                          stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+    os.close(write)
+    assert proc.returncode == 141 and "Traceback" not in proc.stderr, proc.stderr
