@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from passivity_cert.enclosure import PRECISION, lower, nearest, point, precision, upper
 from passivity_cert.friction import FrictionLaw, LinearSlipWeakening, SlipWeakening
 from passivity_cert.parameters import ParameterSet
+from passivity_cert.report import format_number
 from passivity_cert.results import Check, Margin, Status
 
 __all__ = [
@@ -315,8 +316,9 @@ def check_mu_min(params: ParameterSet, bounds: FrictionBounds | None = None) -> 
         ok = positive and (not declared or b.mu_min_ball <= b.tight_mu_min_ball)
         absolute = nearest(b.tight_mu_min_ball - b.mu_min_ball) if declared else b.tight_mu_min
     source = "declared" if declared else "omitted; using the tightest value"
-    detail = (f"mu_min = {value:.6g} ({source}); inf of mu A over slips = {b.tight_mu_min:.17g} "
-              f"at element {i} (enclosure {_ends(b.tight_mu_min_ball)})")
+    detail = (f"mu_min = {format_number(value, 6)} ({source}); inf of mu A over slips = "
+              f"{format_number(b.tight_mu_min, 17)} at element {i} "
+              f"(enclosure {_ends(b.tight_mu_min_ball)})")
     witness = None
     if not ok:
         witness = {"element": i, "inf_mu_area": float(b.mu_inf[i]), "declared_mu_min": value}
@@ -348,9 +350,10 @@ def check_sector(params: ParameterSet, bounds: FrictionBounds | None = None) -> 
               "tightest_l_delta_enclosure": _ends(b.tight_l_delta_ball)}
     source = "declared" if declared else "omitted; using the tightest values"
     if finite:
-        detail = (f"l_delta = {l_delta:.6g} Pa/m, l_v = {l_v:.6g} Pa s/m ({source}); tightest "
-                  f"l_delta = {b.tight_l_delta:.17g} Pa/m at element {i} (enclosure "
-                  f"{_ends(b.tight_l_delta_ball)}), tightest l_v = 0")
+        detail = (f"l_delta = {format_number(l_delta, 6)} Pa/m, l_v = {format_number(l_v, 6)} "
+                  f"Pa s/m ({source}); tightest l_delta = {format_number(b.tight_l_delta, 17)} "
+                  f"Pa/m at element {i} (enclosure {_ends(b.tight_l_delta_ball)}), "
+                  f"tightest l_v = 0")
     elif b.onset_backward[i] < 0:
         detail = (f"negative effective normal stress at element {i}: x3 g < 0 at x1 = 0 for "
                   f"every small x3 < 0, so no finite l_delta, l_v satisfy (gsector)")
@@ -429,8 +432,9 @@ def _gain_check(check_id: str, gain: float, bound: arb | None, mu_min: arb, unit
     if not mu_min > 0:
         return Check(id=check_id, status=Status.FAIL, margin=Margin(-np.inf, -np.inf, units),
                      method=method,
-                     detail=f"bound {formula} undefined: mu_min = {nearest(mu_min):.6g} is not "
-                            f"proved positive", witness={"mu_min": nearest(mu_min)},
+                     detail=f"bound {formula} undefined: mu_min = "
+                            f"{format_number(nearest(mu_min), 6)} is not proved positive",
+                     witness={"mu_min": nearest(mu_min)},
                      values=values)
     if bound is None:
         return Check(id=check_id, status=Status.FAIL, margin=Margin(-np.inf, -np.inf, units),
@@ -446,7 +450,8 @@ def _gain_check(check_id: str, gain: float, bound: arb | None, mu_min: arb, unit
         id=check_id, status=Status.PASS if ok else Status.FAIL,
         margin=Margin(absolute, _relative(absolute, near, gain), units),
         method=method,
-        detail=f"gain {gain:.17g} {relation} {formula} = {near:.17g} {units}",
+        detail=(f"gain {format_number(gain, 17)} {relation} {formula} = "
+                f"{format_number(near, 17)} {units}"),
         witness=None if ok else {"gain": gain, "bound": near},
         values={**values, "bound": near, "bound_enclosure": _ends(bound)},
     )
