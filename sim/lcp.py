@@ -289,13 +289,15 @@ def _set_update(diag, w, lo, hi, lam, state):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal):  # pragma: no cover
+def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal,
+                  symmetric):  # pragma: no cover
     """Solve the free set with ``inv`` (see ``FactorCache``), then one active-set update.
 
     ``primal`` False: ``inv`` = (W_FF)^{-1}, F the free set; True: ``inv`` = (src_AA)^{-1},
-    A the set at a bound, ``src`` = W^{-1} and ``r`` = W^{-1} b.  w = W lam + b is formed
-    row by row (W is C-contiguous; a column-wise loop strides through memory).  Returns
-    (changed, w).
+    A the set at a bound, ``src`` = W^{-1} and ``r`` = W^{-1} b.  w = W lam + b is summed
+    column by column (a loop the compiler vectorises); for a symmetric W column j is read as
+    row j (the same numbers, contiguous in memory: a strided column costs a cache miss per
+    entry once W outgrows the cache).  Returns (changed, w).
     """
     n = b.size
     nf = 0
@@ -346,12 +348,16 @@ def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal):  # pragm
                 for c in range(nf):
                     s += inv[f, c] * rhs[c]
                 lam[free_idx[f]] = s
-    w = np.empty(n)
-    for i in range(n):
-        s = b[i]
-        for j in range(n):
-            s += W[i, j] * lam[j]
-        w[i] = s
+    w = b.copy()
+    for j in range(n):
+        lj = lam[j]
+        if lj != 0.0:
+            if symmetric:
+                for i in range(n):
+                    w[i] += W[j, i] * lj
+            else:
+                for i in range(n):
+                    w[i] += W[i, j] * lj
     return _set_update(diag, w, lo, hi, lam, state), w
 
 
@@ -434,7 +440,7 @@ def _finish(cache: FactorCache, b: NDArray, lo: NDArray, hi: NDArray, lam: NDArr
         if primal and r is None:
             r = src @ b
         changed, w = _cached_round(W, src if primal else _EMPTY, b, r if primal else b, lo,
-                                   hi, lam, state, cache.diag, inv, primal)
+                                   hi, lam, state, cache.diag, inv, primal, cache.symmetric)
         if not changed:
             return it, w
     return -len(seen), W @ lam + b
@@ -565,9 +571,9 @@ def warm_up() -> float:
     _set_update(np.diag(W).copy(), b, lo, hi, lam.copy(), state.copy())
     _kkt_violation(b, b, lo, hi, lam, b)
     _cached_round(W, _EMPTY, b, b, lo, hi, lam.copy(), state.copy(), np.diag(W).copy(),
-                  np.linalg.inv(W), False)
+                  np.linalg.inv(W), False, True)
     _cached_round(W, np.linalg.inv(W), b, b, lo, hi, lam.copy(), state.copy(),
-                  np.diag(W).copy(), np.zeros((0, 0)), True)
+                  np.diag(W).copy(), np.zeros((0, 0)), True, False)
     _WARM = True
     return time.perf_counter() - start
 
