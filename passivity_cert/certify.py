@@ -19,6 +19,7 @@ from passivity_cert import (
 )
 from passivity_cert.parameters import ParameterSet
 from passivity_cert.results import Certificate, Check
+from passivity_cert.rigorous import shared_verifications
 
 __all__ = ["CHECK_IDS", "certify"]
 
@@ -156,16 +157,17 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None) 
 
     results: list[Check] = []
     timing: dict[str, float] = {"setup": time.perf_counter() - start}
-    for check_id in CHECK_IDS:
-        if check_id not in wanted:
-            continue
-        t0 = time.perf_counter()
-        needs, by, because, run = prerequisites.get(check_id, (None,) * 4)
-        if needs is not None and not evaluate(by, run).passed:
-            results.append(Check.not_evaluated(check_id, needs, because))
-        else:
-            results.append(evaluate(check_id, registry[check_id]))
-        timing[check_id] = time.perf_counter() - t0
+    with shared_verifications():     # a positive-definiteness question asked twice: once
+        for check_id in CHECK_IDS:
+            if check_id not in wanted:
+                continue
+            t0 = time.perf_counter()
+            needs, by, because, run = prerequisites.get(check_id, (None,) * 4)
+            if needs is not None and not evaluate(by, run).passed:
+                results.append(Check.not_evaluated(check_id, needs, because))
+            else:
+                results.append(evaluate(check_id, registry[check_id]))
+            timing[check_id] = time.perf_counter() - t0
     timing["total"] = time.perf_counter() - start
     return Certificate(name=params.name, checks=tuple(results), timing_s=timing,
                        source=params.source)

@@ -51,6 +51,7 @@ __all__ = [
     "check_observer_hurwitz",
     "design_observer",
     "divided_by_mass",
+    "eigenpair_witness",
     "estimate_mechanics",
     "injection_enclosure",
     "low_rank_product",
@@ -295,7 +296,9 @@ def _real_modal_basis(w: NDArray[np.complex128],
 
 
 def unobservable_modes(A: NDArray[np.float64], C: NDArray[np.float64], *,
-                       tol: float = PBH_TOLERANCE) -> UnobservableModes:
+                       tol: float = PBH_TOLERANCE,
+                       eigen: tuple[NDArray[np.complex128], NDArray[np.complex128]] | None = None
+                       ) -> UnobservableModes:
     """Unobservable modes of ``(C, A)`` by the PBH eigenvector test.
 
     Eigenvalues closer than ``REPEATED_EIGENVALUE_TOLERANCE max(||A||_F, 1)`` (numerically
@@ -313,8 +316,10 @@ def unobservable_modes(A: NDArray[np.float64], C: NDArray[np.float64], *,
         m x N (e.g. :func:`output_matrix`).
     tol : float
         Relative PBH threshold.
+    eigen : (ndarray, ndarray) or None
+        ``np.linalg.eig(A)`` when the caller has it already (not recomputed).
     """
-    w, V = np.linalg.eig(A)
+    w, V = np.linalg.eig(A) if eigen is None else eigen
     V = V / np.linalg.norm(V, axis=0)
     normC = np.linalg.norm(C, 2)
     if normC == 0:
@@ -433,6 +438,38 @@ def balanced_enclosure(A: NDArray[np.float64], A_radius: NDArray[np.float64] | N
     return Ab, Rb, exps
 
 
+def eigenpair_witness(A: NDArray[np.float64], lam: complex) -> dict[str, Any]:
+    """The eigenvalue ``lam`` of ``A`` (read off a Schur form or ``eigvals``), a unit
+    eigenvector and the residual ``||A v - lam v||``: the witness of a matrix not certified
+    Hurwitz.
+
+    The eigenvector comes from two steps of inverse iteration with one LU factorisation of
+    ``A - (lam + d) I``, ``d`` a relative 2^-30 off so that it is not exactly singular: a
+    fraction of a full eigendecomposition's cost (O(N^3) with a small constant).  A full
+    eigendecomposition only when that does not give a finite vector.
+    """
+    n = A.shape[0]
+    lam = complex(lam)
+    dtype = float if lam.imag == 0 else complex
+    offset = 2.0**-30 * max(abs(lam), float(np.linalg.norm(A, 1)) / n, np.finfo(float).tiny)
+    shifted = A.astype(dtype) - np.eye(n, dtype=dtype) * (lam.real + offset if dtype is float
+                                                           else lam + offset)
+    v = np.random.default_rng(0).standard_normal(n).astype(dtype)   # not orthogonal to it
+    with np.errstate(all="ignore"):
+        lu = scipy.linalg.lu_factor(shifted, check_finite=False)
+        for _ in range(2):
+            v = scipy.linalg.lu_solve(lu, v, check_finite=False)
+            v = v / np.linalg.norm(v)
+    if not np.all(np.isfinite(v)):
+        w, V = np.linalg.eig(A)
+        k = int(np.argmin(np.abs(w - lam)))
+        lam, v = complex(w[k]), V[:, k]
+    v = np.asarray(v, dtype=complex)
+    return {"eigenvalue": {"re": lam.real, "im": lam.imag},
+            "eigenvector": {"re": v.real, "im": v.imag},
+            "residual": float(np.linalg.norm(A @ v - lam * v))}
+
+
 def certify_decay(A: NDArray[np.float64], A_radius: NDArray[np.float64] | None = None, *,
                   alpha_max: float | None = None) -> DecayCertificate:
     """Certify the largest decay rate of ``A`` we can: Lyapunov candidates + Rump's test.
@@ -457,12 +494,8 @@ def certify_decay(A: NDArray[np.float64], A_radius: NDArray[np.float64] | None =
     abscissa = float(np.max(lyap.eigenvalues().real))
 
     def eigen_witness() -> dict[str, Any]:
-        w, V = np.linalg.eig(original)
-        k = int(np.argmax(w.real))
-        v = V[:, k]
-        return {"eigenvalue": {"re": float(w[k].real), "im": float(w[k].imag)},
-                "eigenvector": {"re": v.real, "im": v.imag},
-                "residual": float(np.linalg.norm(original @ v - w[k] * v))}
+        w = lyap.eigenvalues()                   # the spectrum of A (a similarity of it)
+        return eigenpair_witness(original, complex(w[int(np.argmax(w.real))]))
 
     if not abscissa < 0:
         return DecayCertificate(Status.FAIL, math.nan, abscissa,
@@ -625,17 +658,17 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
         spectral abscissa, unobservable count and decay bound, both matrices' results.
     """
     start = time.perf_counter()
-    A0 = observer_system_matrix(params)
-    if not np.all(np.isfinite(A0)):
-        return _fail_check(_OVERFLOW, "input check", {"state_dimension": A0.shape[0]})
-    large = A0.shape[0] > DENSE_SPECTRUM_LIMIT
-    values: dict[str, Any] = {"state_dimension": A0.shape[0], "high_gain": high_gain,
+    dim = 2 * params.n
+    if not all(np.all(np.isfinite(m.value)) for m in nominal_model(params)):   # A0 overflows
+        return _fail_check(_OVERFLOW, "input check", {"state_dimension": dim})
+    large = dim > DENSE_SPECTRUM_LIMIT
+    values: dict[str, Any] = {"state_dimension": dim, "high_gain": high_gain,
                               "epsilon": params.epsilon}
     if large:
         values["unobservable_count"] = None   # a dense eigendecomposition: skipped, see below
         modes = None
     else:
-        modes = unobservable_modes(A0, output_matrix(params))
+        modes = unobservable_modes(observer_system_matrix(params), output_matrix(params))
         values.update({
             "unobservable_count": modes.count,
             "unobservable_decay_bound": modes.decay_bound,
@@ -648,11 +681,11 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
         return _fail_check(f"{exc}; nothing to certify", "input check", values)
     results = {}
     for hg in (high_gain, not high_gain):
-        enc = observer_error_enclosure(params, L1, L2, high_gain=hg)
         energy = certify_dissipation(params, L1, L2, high_gain=hg) if large else None
         if energy is not None and energy.passed:
-            results[hg] = (enc, energy)      # no dense Schur form at this size
+            results[hg] = (None, energy)     # no dense Schur form (nor A~) at this size
             continue
+        enc = observer_error_enclosure(params, L1, L2, high_gain=hg)
         cert = certify_decay(enc.value, enc.radius)
         if not cert.passed and math.isfinite(cert.spectral_abscissa):
             energy = energy or certify_dissipation(params, L1, L2, high_gain=hg)
@@ -678,7 +711,7 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
         unobs = (f"observability not analysed (dense eigendecomposition skipped above "
                  f"{DENSE_SPECTRUM_LIMIT} states)")
     elif modes.count:
-        unobs = (f"{modes.count} of {A0.shape[0]} modes unobservable from y_m (any gain: "
+        unobs = (f"{modes.count} of {dim} modes unobservable from y_m (any gain: "
                  f"alpha < {modes.decay_bound:.6g} 1/s)")
     else:
         unobs = "all modes observable"
@@ -691,7 +724,8 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
         norm = float(np.linalg.norm(enc.value))
         return _fail_check(detail, cert.method, values, cert.witness,
                            Margin(decay, decay / norm if norm > 0 else -math.inf, "1/s"))
-    norm = float(np.linalg.norm(enc.value))
+    # ||A~||_F (A~ is not formed when the error energy decided first, above the limit)
+    norm = math.nan if enc is None else float(np.linalg.norm(enc.value))
     other_text = f"{other_name}: " + (f"alpha = {other.alpha:.6g}" if other.passed
                                       else "not certified Hurwitz")
     if cert.dissipation is not None:

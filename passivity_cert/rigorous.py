@@ -28,20 +28,32 @@ Everything else is reduced to that test by exact operations or by bounds that ar
   with an entrywise bound of its rounding error (``|fl(x^T y) - x^T y| <= gamma_N |x|^T |y| + 2 N
   eta`` for any summation order, with or without FMA), see :func:`lyapunov_matrix`.
 
-The Cholesky factorisation is the textbook row-oriented algorithm written out here (each entry a
-dot product in some order, a subtraction and a true division / square root), so that the
+The Cholesky factorisation is the row-oriented algorithm written out here (each entry a sum of
+products in some order, a subtraction and a true division / square root), so that the
 hypotheses of Rump's theorem hold literally, not a LAPACK routine whose inner kernels may
-multiply by a reciprocal of the pivot.  The dot products run through BLAS (any summation order,
-possibly FMA), which Rump's statement covers; Roux's formal proof fixes the textbook order.
+multiply by a reciprocal of the pivot.  It is blocked: the part of each sum that involves the
+rows of earlier panels is one matrix product per panel (BLAS level 3, as fast as LAPACK's
+``potrf``: 0.5 s at N = 2500 against 2.4 s row by row), the rest a dot product.  The sums run
+through BLAS (any summation order and parenthesisation, possibly FMA), which Rump's statement
+covers; Roux's formal proof fixes the textbook order.
+
+Eigenvalue estimates (which shift to try, never a proof) come from Lanczos iterations on a
+shift-invert operator above ``DENSE_EIGENVALUE_LIMIT`` (:func:`lambda_min_estimate`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.linalg
+import scipy.sparse.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from passivity_cert.results import Status
@@ -54,8 +66,10 @@ __all__ = [
     "floating_cholesky_succeeds",
     "gamma_bound",
     "inflate",
+    "lambda_min_estimate",
     "lyapunov_matrix",
     "rump_constant",
+    "shared_verifications",
     "spectral_radius_bound",
     "verify_lyapunov_decay",
     "verify_positive_definite",
@@ -71,6 +85,11 @@ UNDERFLOW_FLOOR = 2.0 ** -1000
 # formula of at most a few dozen roundings, whose relative error is < 2^-47, so multiplying by
 # 1 + 2^-40 (and adding a few eta for underflow) makes the computed value an upper bound.
 _INFLATE = 1.0 + 2.0 ** -40
+# Above this dimension the smallest eigenvalue is estimated by Lanczos (shift-invert through a
+# Cholesky factorisation) instead of a dense eigensolver (O(N^3) with a large constant).
+DENSE_EIGENVALUE_LIMIT = 400
+LANCZOS_TOLERANCE = 1e-12
+LANCZOS_ITERATIONS = 300
 
 
 def gamma_bound(k: int) -> float:
@@ -164,25 +183,76 @@ def rump_constant(diagonal: NDArray[np.float64]) -> float:
     return float(inflate(gamma_bound(2 * (n + 2)) / 2 * trace + underflow))
 
 
+# Rows of R per panel of the blocked Cholesky (the earlier rows' part of the panel's sums is
+# one matrix product; within a panel the rows follow the textbook algorithm).
+CHOLESKY_BLOCK = 64
+
+
 def floating_cholesky_succeeds(B: NDArray[np.float64]) -> bool:
-    """Run the textbook floating-point Cholesky factorisation ``B = R^T R`` and report success.
+    """Run the floating-point Cholesky factorisation ``B = R^T R`` and report success.
 
     Row ``j`` of ``R``: ``r_jj = sqrt(b_jj - sum_k r_kj^2)`` and
-    ``r_ji = (b_ji - sum_k r_kj r_ki) / r_jj``, each sum a dot product in some order.  Success
-    means every radicand was positive (the hypothesis "runs to completion" of Rump's theorem).
+    ``r_ji = (b_ji - sum_k r_kj r_ki) / r_jj``, each sum evaluated in some order, then a true
+    division / square root.  Blocked (left-looking) for speed: for a panel of
+    ``CHOLESKY_BLOCK`` rows, the part ``sum_{k < panel} r_kj r_ki`` of every sum is subtracted
+    at once by one matrix product, the rest within the panel row by row.  That is one
+    particular order of evaluating ``b_ji - sum_k r_kj r_ki`` (a partial sum subtracted, then
+    the remaining terms), which Rump's theorem allows: it rests on Higham's Lemma 8.4, valid
+    for any order of evaluation, with or without FMA.  Success means every radicand was
+    positive (the hypothesis "runs to completion" of Rump's theorem) and every entry finite.
     """
     n = B.shape[0]
-    R = np.zeros_like(B)
-    for j in range(n):
-        col = R[:j, j]
-        radicand = B[j, j] - col @ col
-        if not radicand > 0.0:
-            return False
-        r = math.sqrt(radicand)
-        R[j, j] = r
-        if j + 1 < n:
-            R[j, j + 1:] = (B[j, j + 1:] - col @ R[:j, j + 1:]) / r
-    return bool(np.all(np.isfinite(R)))
+    W = np.array(B, dtype=float)             # row j becomes row j of R (columns >= j)
+    for k0 in range(0, n, CHOLESKY_BLOCK):
+        k1 = min(k0 + CHOLESKY_BLOCK, n)
+        if k0:
+            above = W[:k0, k0:]              # rows of R computed so far, columns >= k0
+            W[k0:k1, k0:] -= above[:, :k1 - k0].T @ above
+        for j in range(k0, k1):
+            col = W[k0:j, j]
+            radicand = W[j, j] - col @ col
+            if not radicand > 0.0:
+                return False
+            r = math.sqrt(radicand)
+            W[j, j] = r
+            if j + 1 < n:
+                W[j, j + 1:] = (W[j, j + 1:] - col @ W[k0:j, j + 1:]) / r
+    return bool(np.all(np.isfinite(np.triu(W))))
+
+
+def lambda_min_estimate(A: NDArray[np.float64], mass: NDArray[np.float64] | None = None,
+                        below: float = 0.0) -> float:
+    """Floating-point estimate of the smallest eigenvalue of ``A`` (symmetric), or of the
+    pencil ``(A, mass)`` with ``mass`` symmetric positive definite (never a proof).
+
+    Above ``DENSE_EIGENVALUE_LIMIT`` rows, by Lanczos on ``(A - below mass)^-1`` (shift-invert
+    through one LAPACK Cholesky factorisation; ``below`` must lie below the smallest
+    eigenvalue, which a Rump test has shown when this is called), else by a dense symmetric
+    eigensolver; the dense solver also when the factorisation or Lanczos fails.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When ``mass`` is not positive definite (its Cholesky factorisation fails).
+    """
+    n = A.shape[0]
+    if n > DENSE_EIGENVALUE_LIMIT:
+        eye = np.eye(n) if mass is None else mass
+        if mass is not None:             # LinAlgError when M is not positive definite, as below
+            scipy.linalg.cho_factor(mass, check_finite=False)
+        try:
+            factor = scipy.linalg.cho_factor(A - below * eye, check_finite=False)
+            inverse = scipy.sparse.linalg.LinearOperator(
+                A.shape, matvec=lambda x: scipy.linalg.cho_solve(factor, x, check_finite=False),
+                dtype=float)
+            theta = scipy.sparse.linalg.eigsh(A, k=1, M=mass, sigma=below, which="LM",
+                                              OPinv=inverse, return_eigenvectors=False,
+                                              v0=np.random.default_rng(0).standard_normal(n),
+                                              tol=LANCZOS_TOLERANCE, maxiter=LANCZOS_ITERATIONS)
+            return float(theta[0])
+        except (np.linalg.LinAlgError, scipy.sparse.linalg.ArpackError):
+            pass
+    return float(scipy.linalg.eigh(A, mass, eigvals_only=True, subset_by_index=[0, 0])[0])
 
 
 def spectral_radius_bound(E: NDArray[np.float64]) -> float:
@@ -247,7 +317,7 @@ def _rump_test(B: NDArray[np.float64]) -> tuple[bool, float, bool]:
 def _witness(A: NDArray[np.float64], radius: NDArray[np.float64] | None,
              shift: float) -> tuple[float, dict[str, Any]]:
     """Smallest eigenpair of ``A`` and whether it rigorously disproves ``X > shift``."""
-    w, V = np.linalg.eigh(A)
+    w, V = scipy.linalg.eigh(A, subset_by_index=[0, 0])
     v = V[:, 0]
     v = v / np.max(np.abs(v))
     av = np.abs(v)
@@ -275,6 +345,27 @@ def _validate(A: ArrayLike, name: str) -> NDArray[np.float64]:
     return arr
 
 
+_SHARED: ContextVar[dict[bytes, PDVerification] | None] = ContextVar("shared_verifications",
+                                                                       default=None)
+
+
+@contextmanager
+def shared_verifications() -> Iterator[None]:
+    """Within the block, :func:`verify_positive_definite` answers a question it was asked
+    before (the same matrix, radius and options, compared by a hash of their bytes) from
+    memory instead of factorising again: :func:`passivity_cert.certify.certify` asks some
+    several times (the observer's damping in three checks, M0 and K0^or for both observer
+    matrices).  The memory lives only as long as the block (nested blocks share it)."""
+    if _SHARED.get() is not None:
+        yield
+        return
+    token = _SHARED.set({})
+    try:
+        yield
+    finally:
+        _SHARED.reset(token)
+
+
 def verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
                              radius: ArrayLike | None = None, symmetrize: bool = False,
                              refine: bool = True) -> PDVerification:
@@ -298,7 +389,29 @@ def verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
     Returns
     -------
     PDVerification
+        Inside :func:`shared_verifications` a repeated question gets the same object.
     """
+    memory = _SHARED.get()
+    if memory is None:
+        return _verify_positive_definite(A, shift=shift, radius=radius, symmetrize=symmetrize,
+                                         refine=refine)
+    arr = np.ascontiguousarray(A, dtype=float) if not np.iscomplexobj(A) else np.asarray(A)
+    digest = hashlib.blake2b(repr((arr.shape, arr.dtype.str, float(shift), symmetrize, refine,
+                                   None if radius is None else np.shape(radius))).encode())
+    digest.update(arr.tobytes())
+    if radius is not None:
+        digest.update(np.ascontiguousarray(radius, dtype=float).tobytes())
+    key = digest.digest()
+    if key not in memory:
+        memory[key] = _verify_positive_definite(arr, shift=shift, radius=radius,
+                                                symmetrize=symmetrize, refine=refine)
+    return memory[key]
+
+
+def _verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
+                             radius: ArrayLike | None = None, symmetrize: bool = False,
+                             refine: bool = True) -> PDVerification:
+    """The test of :func:`verify_positive_definite` (no memory)."""
     A = _validate(A, "matrix")
     n = A.shape[0]
     if not np.all(np.isfinite(A)):
@@ -355,7 +468,7 @@ def verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
     lower = shift
     lam = math.nan
     if refine:
-        lam = float(np.linalg.eigvalsh(A)[0])
+        lam = lambda_min_estimate(A, below=shift - rho)
         gap = lam - rho - shift
         for frac in (1 - 1e-6, 1 - 1e-3, 0.9, 0.5):
             t = shift + frac * gap

@@ -52,6 +52,7 @@ from passivity_cert.observer import (
     certify_decay,
     check_observer_hurwitz,
     divided_by_mass,
+    eigenpair_witness,
     estimate_mechanics,
     low_rank_product,
     scaled_gains,
@@ -220,8 +221,8 @@ def sliding_modes(params: ParameterSet) -> SlidingModes:
     A = sliding_error_enclosure(params, 1.0, gains=False).value
     Ab, exps = balance_matrix(A)
     Cb = np.ldexp(_output(params), exps[None, :])
-    modes = unobservable_modes(Ab, Cb)
     w, V = np.linalg.eig(Ab)
+    modes = unobservable_modes(Ab, Cb, eigen=(w, V))
     unstable = np.flatnonzero(w.real >= 0)
     e3 = V[n:, unstable] * np.ldexp(1.0, exps[n:, None])
     e3 = e3 / np.linalg.norm(e3, axis=0)
@@ -361,7 +362,7 @@ def _unseen_negative_directions(params: ParameterSet, S: NDArray[np.float64]
     """Directions of negative onset stiffness (``S phi = nu M0 phi``, nu < 0) with the share of
     their slip-rate shape the sensors see: the unstable sliding modes of a large system."""
     M = np.asarray(params.nominal_mass, dtype=float)
-    nu, phi = scipy.linalg.eigh(0.5 * (S + S.T), M)
+    nu, phi = scipy.linalg.eigh(0.5 * (S + S.T), M, subset_by_value=(-np.inf, 0.0))
     Cm = np.asarray(params.output, dtype=float)
     out = []
     for j in np.flatnonzero(nu < 0):
@@ -451,13 +452,18 @@ def _hurwitz_by_energy(params: ParameterSet, L1: NDArray[np.float64] | None,
                     f"> {float(d_test.lower_bound):.4g} Pa s/m); no decay rate certified"))
     if not d_test.passed:
         return None
-    nu, phi = scipy.linalg.eigh(0.5 * (S.value + S.value.T))
-    witness = {"s": weakening_scale, "stiffness_eigenvalue": float(nu[0]),
-               "direction": phi[:, 0]}
-    return Check(id=HURWITZ_ID, status=Status.FAIL, margin=Margin(float(nu[0]), -math.inf,
+    # the smallest eigenpair of sym(S), from the failed test's witness (none: S not finite)
+    nu = float(s_test.eigenvalue_estimate) if s_test.witness else -math.inf
+    witness: dict[str, Any] = {"s": weakening_scale, "stiffness_eigenvalue": nu}
+    if s_test.witness:
+        phi = np.asarray(s_test.witness["eigenvector"])
+        witness["direction"] = phi / np.linalg.norm(phi)
+    else:
+        witness["reason"] = s_test.reason
+    return Check(id=HURWITZ_ID, status=Status.FAIL, margin=Margin(nu, -math.inf,
                  "Pa/m"), method=method, witness=witness,
                  detail=(f"the error's stiffness K0^or + W0 has a negative direction "
-                         f"({nu[0]:.4g} Pa/m): with dissipative damping and L1 = 0 the "
+                         f"({nu:.4g} Pa/m): with dissipative damping and L1 = 0 the "
                          f"estimate cannot converge to a sliding fault"))
 
 
@@ -527,22 +533,22 @@ def certify_segment(matrix: Any, *, max_anchors: int = MAX_ANCHORS,
         return certify_segment(matrix, max_anchors=max_anchors, exponents=np.zeros_like(exps))
 
 
-def _not_hurwitz(at: Any, s: float, proved: list[tuple[float, float, float]]
-                 ) -> SegmentCertificate:
-    w, V = np.linalg.eig(at(s).value)
-    j = int(np.argmax(w.real))
+def _not_hurwitz(at: Any, s: float, w: NDArray[np.complex128],
+                 proved: list[tuple[float, float, float]]) -> SegmentCertificate:
+    """The failure at s, ``w`` the spectrum of B(s) (of its balanced similarity)."""
+    pair = eigenpair_witness(at(s).value, complex(w[int(np.argmax(w.real))]))
     return SegmentCertificate(
         Status.FAIL, math.nan, tuple(proved), f"eigenvalues of B(s) at s = {s:g}: not Hurwitz",
-        witness={"s": s, "eigenvalue": {"re": float(w[j].real), "im": float(w[j].imag)},
-                 "eigenvector": {"re": V[:, j].real, "im": V[:, j].imag}})
+        witness={"s": s, "eigenvalue": pair["eigenvalue"], "eigenvector": pair["eigenvector"]})
 
 
 def _cover(at: Any, balanced: Any, max_anchors: int) -> SegmentCertificate:
     """The anchored covering of :func:`certify_segment` (``balanced(s)``: value, radius)."""
     proved: list[tuple[float, float, float]] = []
     for s in SCREEN_POINTS:                      # a matrix that is not Hurwitz fails at once
-        if not np.max(np.linalg.eigvals(balanced(s)[0]).real) < 0:
-            return _not_hurwitz(at, s, proved)
+        w = np.linalg.eigvals(balanced(s)[0])
+        if not np.max(w.real) < 0:
+            return _not_hurwitz(at, s, w, proved)
     slope = balanced(1.0)[0] - balanced(0.0)[0]
     lo, width = 0.0, 1.0
     for _ in range(max_anchors):
@@ -552,7 +558,7 @@ def _cover(at: Any, balanced: Any, max_anchors: int) -> SegmentCertificate:
         lyap = ShiftedLyapunov(balanced(c)[0])
         decay = -float(np.max(lyap.eigenvalues().real))
         if not decay > 0:
-            return _not_hurwitz(at, c, proved)
+            return _not_hurwitz(at, c, lyap.eigenvalues(), proved)
         alpha = ANCHOR_DECAY_FRACTION * decay
         P = lyap.solve(alpha)
         if P is None:

@@ -19,12 +19,11 @@ import sys
 from fractions import Fraction
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from passivity_cert.parameters import ParameterSet
 from passivity_cert.results import Check, Margin, Status
-from passivity_cert.rigorous import UNIT_ROUNDOFF, verify_positive_definite
+from passivity_cert.rigorous import UNIT_ROUNDOFF, lambda_min_estimate, verify_positive_definite
 
 __all__ = [
     "SYMMETRY_TOLERANCE",
@@ -169,10 +168,9 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
     km, mass = _unit_scaled(mass)
     reduced = f"M^-1 {label}"
     try:
-        estimate = float(scipy.linalg.eigh(sym_a, mass, eigvals_only=True,
-                                           subset_by_index=[0, 0])[0])
+        estimate = lambda_min_estimate(sym_a, mass)
     except (np.linalg.LinAlgError, ValueError):
-        # scipy's eigh(a, M) factors M by Cholesky: M is not positive definite (A2 fails)
+        # M's Cholesky factorisation fails: M is not positive definite (A2 fails)
         return Check.not_evaluated(check_id, "M > 0", f"{reduced} is undefined as a "
                                    f"positive definite form: M is not positive definite, "
                                    f"A2_mass_spd fails", units=units)

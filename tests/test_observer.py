@@ -334,3 +334,19 @@ def test_error_energy_is_never_wrong(n, seed, damping_shift, epsilon):
         assert cert.dissipation.absolute <= np.linalg.eigvalsh((D + D.T) / 2)[0]
     elif np.linalg.eigvalsh((D + D.T) / 2)[0] > 1e-6 * np.linalg.norm(D):
         raise AssertionError("a clearly positive definite dissipation was not certified")
+
+
+def test_eigenpair_witness_by_inverse_iteration():
+    """The requested eigenvalue's own vector (also one orthogonal to the all-ones start a
+    naive iteration would use), real and complex, with a small residual."""
+    from passivity_cert.observer import eigenpair_witness
+
+    sym = np.array([[2.0, 1.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, 5.0]])    # 1: (1, -1, 0)
+    w = eigenpair_witness(sym, 1.0)
+    v = w["eigenvector"]["re"] + 1j * w["eigenvector"]["im"]
+    assert abs(v[0] + v[1]) <= 1e-10 and abs(v[2]) <= 1e-10 and w["residual"] <= 1e-10
+    rot = np.array([[0.0, -2.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, -1.0]])   # +-2i
+    w = eigenpair_witness(rot, 2.0j)
+    v = w["eigenvector"]["re"] + 1j * w["eigenvector"]["im"]
+    assert w["eigenvalue"] == {"re": 0.0, "im": 2.0}
+    assert np.linalg.norm(rot @ v - 2.0j * v) <= 1e-10 and abs(np.linalg.norm(v) - 1) <= 1e-12

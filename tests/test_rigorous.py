@@ -6,12 +6,16 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from passivity_cert.results import Status
 from passivity_cert.rigorous import (
+    CHOLESKY_BLOCK,
+    DENSE_EIGENVALUE_LIMIT,
     floating_cholesky_succeeds,
+    lambda_min_estimate,
     lyapunov_matrix,
     rump_constant,
     verify_lyapunov_decay,
@@ -245,3 +249,69 @@ def test_an_exactly_zero_last_pivot_is_not_a_successful_factorisation(B):
     assert not exact_positive_definite(B)
     assert floating_cholesky_succeeds(B) is False
     assert floating_cholesky_succeeds(B + 1e-3 * np.eye(len(B))) is True
+
+
+def _singular_dense(n):
+    """n I - J (J all ones): dense, integer entries, eigenvalues n and exactly 0 (vector 1)."""
+    return n * np.eye(n) - np.ones((n, n))
+
+
+@pytest.mark.parametrize("n", [CHOLESKY_BLOCK + 1, 3 * CHOLESKY_BLOCK + 7])
+def test_blocked_test_never_proves_a_singular_dense_matrix_nor_a_tiny_shift_above_it(n):
+    """Several panels of the blocked Cholesky: lambda_min = 0 exactly, so lambda_min > s is
+    false for every s >= 0 however small (a margin of one ulp of the diagonal included) and
+    true for every s < 0; the test proves it only for s below -(Rump's constant)."""
+    A = _singular_dense(n)
+    ulp = float(np.spacing(float(n - 1)))
+    for s in (0.0, ulp, 1e-12, 1e-6):
+        res = verify_positive_definite(A, shift=s)
+        assert res.status is Status.FAIL, s
+        v = res.witness["eigenvector"]
+        assert np.allclose(v / v[0], 1.0, atol=1e-8)          # the null vector, 1
+    assert verify_positive_definite(A, shift=1e-6).witness["disproved"]
+    assert not verify_positive_definite(A, shift=-ulp).passed     # true, but below resolution
+    proved = verify_positive_definite(A, shift=-1e-6)
+    assert proved.passed and -1e-6 <= proved.lower_bound < 0.0
+
+
+@pytest.mark.parametrize("n", [2 * CHOLESKY_BLOCK + 3, DENSE_EIGENVALUE_LIMIT + 50])
+def test_blocked_lower_bound_brackets_the_laplacians_closed_form(n):
+    """tridiag(-1, 2, -1): lambda_min = 4 sin^2(pi / (2 (n + 1))); the certified lower bound
+    lies below it and within 1e-5 of it, a shift 1e-6 above it is disproved."""
+    T = 2.0 * np.eye(n) - np.eye(n, k=1) - np.eye(n, k=-1)
+    lam = 4.0 * np.sin(np.pi / (2 * (n + 1))) ** 2
+    res = verify_positive_definite(T)
+    assert res.passed and lam * (1 - 1e-5) < res.lower_bound < lam * (1 - 1e-12)
+    assert res.eigenvalue_estimate == pytest.approx(lam, rel=1e-9)
+    above = verify_positive_definite(T, shift=lam * (1 + 1e-6))
+    assert above.status is Status.FAIL and above.witness["disproved"]
+    assert floating_cholesky_succeeds(T - lam * (1 - 1e-3) * np.eye(n))
+    assert not floating_cholesky_succeeds(T - lam * (1 + 1e-3) * np.eye(n))
+
+
+def test_lanczos_estimate_matches_the_dense_solver_and_rejects_an_indefinite_mass():
+    n = DENSE_EIGENVALUE_LIMIT + 50
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((n, n))
+    A = X @ X.T / n + np.eye(n)
+    M = np.diag(rng.uniform(1.0, 3.0, n))
+    dense = scipy.linalg.eigh(A, M, eigvals_only=True, subset_by_index=[0, 0])[0]
+    assert lambda_min_estimate(A, M) == pytest.approx(dense, rel=1e-9)
+    assert lambda_min_estimate(A) == pytest.approx(np.linalg.eigvalsh(A)[0], rel=1e-9)
+    M[0, 0] = -1.0
+    with pytest.raises(np.linalg.LinAlgError):
+        lambda_min_estimate(A, M)
+
+
+def test_shared_verifications_answers_only_the_same_question_from_memory():
+    from passivity_cert.rigorous import shared_verifications
+
+    A = _singular_dense(5) + np.eye(5)
+    with shared_verifications():
+        first = verify_positive_definite(A)
+        assert verify_positive_definite(A.copy()) is first
+        assert verify_positive_definite(A, refine=False) is not first
+        assert verify_positive_definite(A, shift=0.5) is not first
+        wide = verify_positive_definite(A, radius=np.full((5, 5), 0.5))
+        assert not wide.passed and first.passed          # the radius is part of the question
+    assert verify_positive_definite(A) is not first      # the memory ends with the block
