@@ -235,8 +235,8 @@ class _Recorder:
         u, v = Y[:, n:2 * n], Y[:, 2 * n:3 * n]
         work = np.array(self.cumulative)
         energy = {
-            "elastic": 0.5 * np.einsum("ij,jk,ik->i", u, system.stiffness, u),
-            "kinetic": 0.5 * np.einsum("ij,jk,ik->i", v, system.mass, v),
+            "elastic": 0.5 * _quadratic(u, system.stiffness),
+            "kinetic": 0.5 * _quadratic(v, system.mass),
             "friction_dissipated": work[:, 0],
             "viscous_dissipated": work[:, 1],
             "external_work": work[:, 2],
@@ -264,6 +264,16 @@ class _FullDense:
     def __call__(self, t: float | NDArray) -> NDArray:
         """(size,) at a scalar time, (m, size) rows at m times."""
         return self.dyn.full(self.raw(t))  # type: ignore[operator]
+
+
+def _quadratic(X: NDArray, A: NDArray, rows: int = 1024) -> NDArray:
+    """x_k^T A x_k for every row x_k of X: BLAS products in blocks of rows (a three-operand
+    einsum loops in C; the blocks keep the temporary at rows x n)."""
+    out = np.empty(X.shape[0])
+    for k in range(0, X.shape[0], rows):
+        block = X[k:k + rows]
+        out[k:k + rows] = np.einsum("ij,ij->i", block @ A, block)
+    return out
 
 
 def _cubic_minima(dense: object, rows: NDArray, sign: NDArray) -> tuple[NDArray, NDArray]:
