@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse.linalg
 from numpy.typing import NDArray
 
 from passivity_cert.parameters import ParameterSet
@@ -40,9 +41,12 @@ CHECK_ID = "pressure_feasibility"
 PATH_POINTS = 201
 # Relative residual at which a Newton solve of the equilibrium counts as converged.
 NEWTON_TOL = 1e-12
-# Above this many unknowns (n + q) Newton keeps its LU factors while they contract (chords)
-# and the path's tangent dp/dr uses them.
+# Above this many unknowns (n + q) Newton keeps its LU factors as GMRES preconditioner while
+# GMRES converges with them (below, a fresh factorisation is cheaper).
 CHORD_SIZE = 300
+# GMRES: relative residual of a Newton direction, most steps before fresh LU factors instead.
+KRYLOV_TOL = 1e-11
+KRYLOV_ITERATIONS = 20
 
 
 def reference_path(params: ParameterSet, s: NDArray[np.float64]
@@ -76,44 +80,94 @@ def _residual(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float
               jacobian: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
     """Residual and (unless ``jacobian`` is False) Jacobian of the equilibrium in z = (x, p)."""
     n = params.n
-    law, cp = params.friction, params.relation_matrix
-    x, p = z[:n], z[n:]
-    slip = params.initial_slip + x
-    stress = params.normal_stress - cp @ p
-    mu_a = law.mu(slip) * params.area
-    res = np.concatenate([params.stiffness @ x + mu_a * stress - params.equilibrium_friction,
-                          ct @ x - r])
+    cp = params.relation_matrix
+    res = np.concatenate([params.stiffness @ z[:n] + _mu_area(params, z) * _stress(params, z)
+                          - params.equilibrium_friction, ct @ z[:n] - r])
     if not jacobian:
         return res, None
-    top = np.hstack([params.stiffness + np.diag(law.slope(slip) * params.area * stress),
-                     -mu_a[:, None] * cp])
-    jac = np.vstack([top, np.hstack([ct, np.zeros((params.q, params.q))])])
+    jac = np.zeros((n + params.q, n + params.q))
+    jac[:n, :n] = params.stiffness
+    jac[np.arange(n), np.arange(n)] += _slope(params, z)
+    jac[:n, n:] = -_mu_area(params, z)[:, None] * cp
+    jac[n:, :n] = ct
     return res, jac
+
+
+def _mu_area(params: ParameterSet, z: NDArray[np.float64]) -> NDArray[np.float64]:
+    return params.friction.mu(params.initial_slip + z[:params.n]) * params.area
+
+
+def _stress(params: ParameterSet, z: NDArray[np.float64]) -> NDArray[np.float64]:
+    return params.normal_stress - params.relation_matrix @ z[params.n:]
+
+
+def _slope(params: ParameterSet, z: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The Jacobian's diagonal correction mu'(slip) A sigma' per element."""
+    n = params.n
+    return params.friction.slope(params.initial_slip + z[:n]) * params.area * _stress(params, z)
 
 
 def _factor(jac: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int32]] | None:
     """LU factors of a Jacobian, None when singular."""
-    lu = scipy.linalg.lu_factor(jac, check_finite=False)
+    lu = scipy.linalg.lu_factor(jac, overwrite_a=True, check_finite=False)
     return None if not np.all(np.isfinite(lu[0])) or np.any(np.diag(lu[0]) == 0) else lu
+
+
+def _direction(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64],
+               r: float, rhs: NDArray[np.float64], lu: Any
+               ) -> tuple[NDArray[np.float64] | None, Any, bool]:
+    """``J(z)^-1 rhs``, the LU factors used (None when J(z) is singular) and whether they are
+    fresh (of J(z) itself).
+
+    Above ``CHORD_SIZE`` unknowns with the factors ``lu`` of an earlier Jacobian: GMRES on
+    ``J(z)`` (products in O(n^2), J never formed) preconditioned by them, to a relative
+    residual ``KRYLOV_TOL`` within ``KRYLOV_ITERATIONS`` steps, the same direction as a fresh
+    factorisation to that accuracy; otherwise (or when GMRES does not get there) fresh LU
+    factors of J(z), an (n + q)^3 factorisation.  The tolerance is on the preconditioned
+    residual ``|lu^-1 (rhs - J d)| / |lu^-1 rhs|`` (left preconditioning), i.e. on the
+    direction itself: the rows of J differ in scale by some 20 orders of magnitude (forces in
+    Pa against slips in m), so the plain residual of even a direct solve says little.
+    """
+    n = params.n
+    if lu is not None and z.size > CHORD_SIZE:
+        slope, mu_a, cp = _slope(params, z), _mu_area(params, z), params.relation_matrix
+        size = z.size
+
+        def product(v: NDArray[np.float64]) -> NDArray[np.float64]:
+            x, p = v[:n], v[n:]
+            return np.concatenate([params.stiffness @ x + slope * x - mu_a * (cp @ p), ct @ x])
+
+        jac = scipy.sparse.linalg.LinearOperator((size, size), matvec=product, dtype=float)
+        pre = scipy.sparse.linalg.LinearOperator(
+            (size, size), matvec=lambda v: scipy.linalg.lu_solve(lu, v, check_finite=False),
+            dtype=float)
+        history: list[float] = []          # relative preconditioned residuals
+        step, _ = scipy.sparse.linalg.gmres(jac, rhs, rtol=KRYLOV_TOL, atol=0.0, M=pre,
+                                            restart=KRYLOV_ITERATIONS, maxiter=1,
+                                            callback=history.append, callback_type="pr_norm")
+        if history and history[-1] <= KRYLOV_TOL and np.all(np.isfinite(step)):
+            return step, lu, False
+    lu = _factor(_residual(params, ct, z, r)[1])
+    if lu is None:
+        return None, None, True
+    return scipy.linalg.lu_solve(lu, rhs, check_finite=False), lu, True
 
 
 def _solve(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64], r: float,
            scale: NDArray[np.float64], lu: Any = None) -> tuple[NDArray[np.float64] | None, Any]:
-    """Damped chord-Newton on the equilibrium at r from z: the LU factors ``lu`` of an earlier
-    Jacobian are reused while they contract the scaled residual by half, refreshed when they
-    do not (an (n + q)^3 factorisation is the cost at n = 2500); backtracking keeps the
-    iteration in the basin of the root nearest z.  Returns (solution or None, the factors)."""
+    """Damped Newton on the equilibrium at r from z, each direction by :func:`_direction`
+    (the LU factors ``lu`` of an earlier Jacobian reused as GMRES preconditioner while it
+    converges: an (n + q)^3 factorisation is the cost at n = 2500; a step whose line search
+    fails is retried with fresh factors); backtracking keeps the iteration in the basin of
+    the root nearest z.  Returns (solution or None, the factors)."""
     res, _ = _residual(params, ct, z, r, jacobian=False)
     size = float(np.max(np.abs(res) / scale))
-    fresh = False
     for _ in range(80):
         if size <= NEWTON_TOL:
             return z, lu
-        if lu is None:
-            lu, fresh = _factor(_residual(params, ct, z, r)[1]), True
-            if lu is None:
-                return None, None
-        dz = scipy.linalg.lu_solve(lu, res, check_finite=False)
+        dz, lu, fresh = _direction(params, ct, z, r, res, lu)
+        if dz is None:
+            return None, None
         step, accepted = 1.0, None
         for _ in range(30):
             trial = z - step * dz
@@ -123,37 +177,34 @@ def _solve(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64]
                 accepted = (trial, res_t, size_t)
                 break
             step *= 0.5
-        if accepted is None or (not fresh and accepted[2] > 0.5 * size):
+        if accepted is None:
             if fresh:
                 return None, lu
-            lu = None                      # refresh the Jacobian here and retry
+            lu = None                      # retry the step with fresh factors of J(z)
             continue
         z, res, size = accepted
-        fresh = False
-        if z.size <= CHORD_SIZE:           # small: a fresh Jacobian is cheaper than chords
-            lu = None
     return (z if size <= 1e3 * NEWTON_TOL else None), lu
 
 
 def _march(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64],
            dz: NDArray[np.float64], r0: float, r1: float, scale: NDArray[np.float64],
-           max_halvings: int = 6) -> tuple[NDArray[np.float64] | None, Any]:
+           lu: Any = None, max_halvings: int = 6) -> tuple[NDArray[np.float64] | None, Any]:
     """Continuation from the root z at r0 to r1 in 2^k equal sub-steps (tangent predictor),
     k = 0..max_halvings, when a solve from the uniform-slip guess fails (near a fold of the
     weakening equilibrium)."""
     rhs_r = np.concatenate([np.zeros(params.n), -np.ones(params.q)])
     for k in range(max_halvings + 1):
-        zk, dzk, lu = z, dz, None
+        zk, dzk = z, dz
         step = (r1 - r0) / 2**k
         for r_sub in np.linspace(r0, r1, 2**k + 1)[1:]:
-            zk, lu = _solve(params, ct, zk + dzk * step, float(r_sub), scale)
+            zk, lu = _solve(params, ct, zk + dzk * step, float(r_sub), scale, lu)
             if zk is None:
                 break
-            tangent = _factor(_residual(params, ct, zk, float(r_sub))[1])
+            tangent, lu, _ = _direction(params, ct, zk, float(r_sub), rhs_r, lu)
             if tangent is None:
                 zk = None
                 break
-            dzk = -scipy.linalg.lu_solve(tangent, rhs_r, check_finite=False)
+            dzk = -tangent
         if zk is not None:
             return zk, lu
     return None, None
@@ -204,19 +255,15 @@ def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS, *,
                              scale, lu)
             if sol is None and k:
                 sol, lu = _march(params, ct, previous, rows_dz[-1], float(r[k - 1]),
-                                 float(r[k]), scale)
+                                 float(r[k]), scale, lu)
             if sol is None:
                 message = f"no equilibrium found at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
                 break
-            # the tangent dz/dr: exact factors when small, the chord's (a Jacobian near the
-            # solution) when large
-            tangent = (lu if lu is not None and sol.size > CHORD_SIZE
-                       else _factor(_residual(params, ct, sol, float(r[k]))[1]))
+            tangent, lu, _ = _direction(params, ct, sol, float(r[k]), rhs_r, lu)   # -dz/dr
             if tangent is None:
                 message = f"singular equilibrium at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
                 break
-            lu = tangent
-            dz = -scipy.linalg.lu_solve(tangent, rhs_r, check_finite=False)
+            dz = -tangent
             rows_z.append(sol)
             rows_dz.append(dz)
             previous = sol

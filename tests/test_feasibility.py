@@ -75,3 +75,23 @@ def test_margin_and_bounds_are_enforced_with_witnesses():
     assert low.witness["condition"] == "well pressure above its maximum"
     assert low.witness["well_pressure_Pa"] > 0.5 * top
     assert check_pressure_feasibility(one_block(d_max=0.8, bounds=(-1e9, 2 * top))).passed
+
+
+def test_gmres_directions_follow_the_path_of_fresh_factorisations(monkeypatch):
+    """Above CHORD_SIZE unknowns the Newton directions and tangents come from GMRES
+    preconditioned by earlier LU factors; the path (roots, dp/dr and where it ends) is the one
+    a fresh factorisation at every step gives."""
+    from passivity_cert import feasibility
+    from passivity_cert.parameters import load_parameters
+
+    p = load_parameters(overrides={"fault.nx": 18, "fault.nz": 18, "fault.kernel": "cutde"})
+    assert p.n + p.q > feasibility.CHORD_SIZE
+    krylov = quasi_static_path(p, 101)
+    monkeypatch.setattr(feasibility, "CHORD_SIZE", 10**9)
+    fresh = quasi_static_path(p, 101)
+    assert (krylov.converged, krylov.message) == (fresh.converged, fresh.message)
+    assert krylov.pressure.shape == fresh.pressure.shape and len(fresh.pressure) > 1
+    scale = np.max(np.abs(fresh.pressure))
+    np.testing.assert_allclose(krylov.pressure, fresh.pressure, rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(krylov.well_pressure, fresh.well_pressure, rtol=0,
+                               atol=1e-9 * np.max(np.abs(fresh.well_pressure)))
