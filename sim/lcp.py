@@ -384,14 +384,22 @@ class FactorCache:
         self.inverse = None if inverse is None else np.ascontiguousarray(inverse, dtype=float)
         self.diag = np.ascontiguousarray(np.diag(self.W))
         self.symmetric = bool(np.array_equal(self.W, self.W.T))
-        self._entries: dict[bytes, tuple[NDArray, bool]] = {}
+        self._entries: dict[bytes, tuple[NDArray, bool, NDArray, int]] = {}
         self._bytes = 0.0
         self.max_entries = max_entries
         self.max_bytes = max_bytes
         self.factorisations = 0
 
     def block_inverse(self, state: NDArray) -> tuple[NDArray, bool]:
-        """(inverse, primal) for the free set of ``state`` (computed once per set)."""
+        """(inverse, primal) for the free set of ``state`` (computed once per set).
+
+        A block of at least ``_UPDATE_MIN`` rows whose index set differs from that of a kept
+        block of the same kind in a few entries (at most ``k // 8``, 16) is obtained from
+        it by a block (rank-d) update, O(k^2 d) instead of an O(k^3) inverse: in a closed
+        loop the stuck set of consecutive LCPs with one W usually changes by a few elements.
+        An update of an update counts a generation; after ``_UPDATE_GENERATIONS`` the block
+        is inverted afresh (the caller's KKT check catches any loss of accuracy).
+        """
         free = state == 0
         key = free.tobytes()
         hit = self._entries.pop(key, None)
@@ -400,16 +408,62 @@ class FactorCache:
             primal = self.inverse is not None and free.size - nf < nf
             idx = np.flatnonzero(~free if primal else free)
             source = self.inverse if primal else self.W
-            hit = (np.linalg.inv(source[np.ix_(idx, idx)]) if idx.size else np.zeros((0, 0)),
-                   primal)
+            hit = self._updated(source, idx, primal)
+            if hit is None:
+                inverse = (np.linalg.inv(source[np.ix_(idx, idx)]) if idx.size
+                           else np.zeros((0, 0)))
+                hit = (inverse, primal, idx, 0)
             self.factorisations += 1
             self._bytes += hit[0].nbytes
             while self._entries and (len(self._entries) >= self.max_entries
                                      or self._bytes > self.max_bytes):
                 self._bytes -= self._entries.pop(next(iter(self._entries)))[0].nbytes
         self._entries[key] = hit
-        return hit
+        return hit[0], hit[1]
 
+    def _updated(self, source: NDArray, idx: NDArray, primal: bool
+                 ) -> tuple[NDArray, bool, NDArray, int] | None:
+        """The inverse of ``source[idx, idx]`` by updating the closest kept block, or None."""
+        if idx.size < _UPDATE_MIN:
+            return None
+        best = None
+        for inverse, kind, old, generation in list(self._entries.values())[-4:]:
+            if kind != primal or generation >= _UPDATE_GENERATIONS or old.size < _UPDATE_MIN:
+                continue
+            removed = ~np.isin(old, idx, assume_unique=True)
+            added = idx[~np.isin(idx, old, assume_unique=True)]
+            d = int(np.count_nonzero(removed)) + added.size
+            if d <= min(16, idx.size // 8) and (best is None or d < best[0]):
+                best = (d, inverse, old, removed, added, generation)
+        if best is None:
+            return None
+        _, B, old, removed, added, generation = best
+        keep = ~removed
+        kept = old[keep]
+        inv_kk = B[np.ix_(keep, keep)]
+        if removed.any():
+            # the inverse of a principal submatrix from the inverse of the whole
+            inv_kk -= B[np.ix_(keep, removed)] @ np.linalg.solve(B[np.ix_(removed, removed)],
+                                                                B[np.ix_(removed, keep)])
+        if added.size:
+            # bordering with the added rows and columns (Schur complement S)
+            ai_c = inv_kk @ source[np.ix_(kept, added)]
+            d_ai = source[np.ix_(added, kept)] @ inv_kk
+            s_inv = np.linalg.inv(source[np.ix_(added, added)]
+                                  - source[np.ix_(added, kept)] @ ai_c)
+            top = np.hstack([inv_kk + ai_c @ (s_inv @ d_ai), -ai_c @ s_inv])
+            full = np.vstack([top, np.hstack([-s_inv @ d_ai, s_inv])])
+            order = np.argsort(np.concatenate([kept, added]), kind="stable")
+            inv_kk = full[np.ix_(order, order)]
+        return inv_kk, primal, idx, generation + 1
+
+
+_UPDATE_MIN = 64
+"""Smallest block that ``FactorCache`` updates instead of inverting (below it an inverse is
+cheap, and small systems keep their exact baseline arithmetic)."""
+
+_UPDATE_GENERATIONS = 16
+"""Updates of updates before a block is inverted afresh."""
 
 _EMPTY = np.zeros((0, 0))
 
