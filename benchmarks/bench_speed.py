@@ -1,7 +1,7 @@
 """Before/after speed of the simulator on the paper's fault, measured side by side in one run.
 
     python benchmarks/bench_speed.py [--baseline DIR] [--cases quake,quake_default,fs,obs,...]
-                                     [--timeout S]
+                                     [--timeout S] [--repeat R]
 
 ``--baseline DIR`` is another checkout of this repository (e.g. ``git worktree add
 /tmp/baseline <commit>``); every case then runs twice, each in its own process, one importing
@@ -19,6 +19,8 @@ Printed: wall and CPU time of the integration (compilation excluded, and reporte
 first tiny run loads the kernels), the ratios baseline / new (the CPU ratio moves less with
 the load of other jobs), and the results that must agree (final mean slip, worst |mean
 slip - r(t)|, peak slip rate).  A case that exceeds ``--timeout`` is reported as such.
+``--repeat R`` runs R alternating pairs per case and adds a row of the median seconds (one
+pair's ratio can be off by 30 % on a shared machine).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
 from fault_cases import run_case
 
 HERE = Path(__file__).resolve().parent
@@ -50,6 +53,8 @@ def main() -> None:
     ap.add_argument("--baseline", type=Path, default=None, help="checkout to compare with")
     ap.add_argument("--cases", default=",".join(CASES), help="comma-separated case names")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per case")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="alternating pairs per case (then also a row of medians)")
     args = ap.parse_args()
     trees = [("new", ROOT)] + ([("baseline", args.baseline.resolve())] if args.baseline
                                else [])
@@ -58,21 +63,44 @@ def main() -> None:
           f"{'steps':>6} {'final mean slip m':>18} {'worst track m':>14} {'peak m/s':>10}  "
           f"status")
     for name in args.cases.split(","):
-        rows = {label: run_case(CASES[name], tree, args.timeout) for label, tree in trees}
-        base = rows.get("baseline", {})
-        for label, row in rows.items():
-            ratio = cpu_ratio = ""
-            if label == "new" and "wall_s" in base and "wall_s" in row:
-                ratio = f"{base['wall_s'] / row['wall_s']:.1f}x"
-            if label == "new" and "cpu_s" in base and "cpu_s" in row:
-                cpu_ratio = f"{base['cpu_s'] / row['cpu_s']:.1f}x"
-            print(f"{name:<14} {label:<9} {_cell(row, 'wall_s', '8.2f'):>8} "
-                  f"{_cell(row, 'cpu_s', '8.2f'):>8} "
-                  f"{_cell(row, 'compile_s', '9.2f'):>9} {ratio:>6} {cpu_ratio:>9} "
-                  f"{_cell(row, 'steps', '6d'):>6} {_cell(row, 'final_mean_slip', '18.10f'):>18} "
-                  f"{_cell(row, 'worst_tracking', '14.6e'):>14} "
-                  f"{_cell(row, 'peak_rate', '10.4e'):>10}  "
-                  f"{row.get('status', row.get('error', ''))}", flush=True)
+        runs: dict[str, list[dict]] = {label: [] for label, _ in trees}
+        for _ in range(args.repeat):
+            rows = {label: run_case(CASES[name], tree, args.timeout) for label, tree in trees}
+            for label, row in rows.items():
+                runs[label].append(row)
+            _print_pair(name, rows)
+        if args.repeat > 1:
+            _print_pair(f"{name}:median", {label: _median(rows) for label, rows in runs.items()})
+
+
+def _median(rows: list[dict]) -> dict:
+    """The first row with the wall and CPU seconds replaced by the medians of all rows."""
+    done = [row for row in rows if "wall_s" in row]
+    if not done:
+        return rows[0]
+    out = dict(done[0])
+    for key in ("wall_s", "cpu_s", "compile_s"):
+        values = [row[key] for row in done if key in row]
+        if values:
+            out[key] = float(np.median(values))
+    return out
+
+
+def _print_pair(name: str, rows: dict[str, dict]) -> None:
+    base = rows.get("baseline", {})
+    for label, row in rows.items():
+        ratio = cpu_ratio = ""
+        if label == "new" and "wall_s" in base and "wall_s" in row:
+            ratio = f"{base['wall_s'] / row['wall_s']:.1f}x"
+        if label == "new" and "cpu_s" in base and "cpu_s" in row:
+            cpu_ratio = f"{base['cpu_s'] / row['cpu_s']:.1f}x"
+        print(f"{name:<14} {label:<9} {_cell(row, 'wall_s', '8.2f'):>8} "
+              f"{_cell(row, 'cpu_s', '8.2f'):>8} "
+              f"{_cell(row, 'compile_s', '9.2f'):>9} {ratio:>6} {cpu_ratio:>9} "
+              f"{_cell(row, 'steps', '6d'):>6} {_cell(row, 'final_mean_slip', '18.10f'):>18} "
+              f"{_cell(row, 'worst_tracking', '14.6e'):>14} "
+              f"{_cell(row, 'peak_rate', '10.4e'):>10}  "
+              f"{row.get('status', row.get('error', ''))}", flush=True)
 
 
 if __name__ == "__main__":
