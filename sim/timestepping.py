@@ -214,8 +214,9 @@ class StepOperator:
     def entry(self, h: float, theta: float) -> tuple[NDArray, NDArray, NDArray, FactorCache]:
         """(W, G, W^{-1}, factor cache of W) for step h."""
         key = (float(h), float(theta))
-        hit = self._cache.get(key)
+        hit = self._cache.pop(key, None)
         if hit is not None:
+            self._cache[key] = hit  # least recently used first: h_max stays cached
             return hit
         what = self.mass + theta * h * self.damping + theta**2 * h**2 * self.kb
         W = self._inverse(what, h, theta)
