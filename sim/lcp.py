@@ -138,27 +138,10 @@ def _solve_free(W, b, lam, state):  # pragma: no cover - compiled
 @numba.njit(cache=True)
 def _pdas(W, b, lo, hi, lam, state, max_iter):  # pragma: no cover - compiled
     """Primal-dual active set from lam. Returns iterations, or -iterations if not converged."""
-    n = b.size
+    diag = np.diag(W).copy()
     for it in range(1, max_iter + 1):
         w = W @ lam + b
-        changed = it == 1
-        for i in range(n):
-            new = 0
-            if lo[i] == hi[i]:
-                new = -1
-            else:
-                trial = lam[i] - w[i] / W[i, i]
-                if trial <= lo[i]:
-                    new = -1
-                elif trial >= hi[i]:
-                    new = 1
-            if new != state[i]:
-                changed = True
-                state[i] = new
-            if new == -1:
-                lam[i] = lo[i]
-            elif new == 1:
-                lam[i] = hi[i]
+        changed = _set_update(diag, w, lo, hi, lam, state) or it == 1
         if not changed:
             return it - 1
         _solve_free(W, b, lam, state)
