@@ -160,14 +160,24 @@ def integrate(system: Any, t_span: tuple[float, float], x0: Any, *, method: str,
 
     ``"events"``: ``sim.events.integrate`` (exact stick/slip events); ``"timestepping"``:
     ``sim.timestepping.integrate`` (Moreau-Jean with exact LCP); ``"auto"``: ``sim.simulate``
-    (switches between the two).
+    (switches between the two): ``opts`` are then the time-stepping segments' options, the
+    event-driven segments take ``rtol`` from them, ``policy`` is the ``sim.AutoPolicy``,
+    ``progress`` is one bar over the run, and
+    there is no checkpoint (a run under the auto policy does not resume).
     """
     if method == "events":
         from sim.events import integrate as integrator
     elif method == "timestepping":
         from sim.timestepping import integrate as integrator
     elif method == "auto":
-        from sim import simulate as integrator
+        from sim import simulate
+
+        segments = {k: v for k, v in opts.items() if k not in ("progress", "checkpoint",
+                                                                "resume", "policy")}
+        return simulate(system, t_span, x0, controller=controller, method="auto",
+                        rtol=segments.get("rtol"), policy=opts.get("policy"),
+                        timestepping_options=segments,
+                        progress=bool(opts.get("progress", False)))
     else:
         raise ExperimentError(f"method: expected events, timestepping or auto, got {method!r}")
     return integrator(system, t_span, x0, controller=controller, **opts)

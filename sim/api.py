@@ -47,7 +47,7 @@ def simulate(system: FrictionSystem, t_span: ArrayLike, x0: object, *,
     policy : AutoPolicy for ``method="auto"``
     timestepping_options : keyword arguments for the time-stepping segments of ``auto``
     **opts : further keyword arguments of the chosen integrator (for ``auto``: of the
-        event-driven one)
+        event-driven one, except ``progress``: one bar over the whole run)
 
     Returns
     -------
@@ -86,8 +86,9 @@ def simulate(system: FrictionSystem, t_span: ArrayLike, x0: object, *,
         ev_opts["max_events"] = max_events
     if method == "events":
         return events.integrate(system, t_span, x0, controller, **ev_opts)
+    progress = bool(ev_opts.pop("progress", False))
     return integrate_auto(system, t_span, x0, controller, policy=policy, events_options=ev_opts,
-                          timestepping_options=timestepping_options)
+                          timestepping_options=timestepping_options, progress=progress)
 
 
 def load_result(path: str | Path) -> SimulationResult:

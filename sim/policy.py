@@ -90,7 +90,8 @@ class _Continued:
 def integrate_auto(system: FrictionSystem, t_span: ArrayLike, x0: object,
                    controller: Controller | None = None, *, policy: AutoPolicy | None = None,
                    events_options: Mapping[str, Any] | None = None,
-                   timestepping_options: Mapping[str, Any] | None = None) -> SimulationResult:
+                   timestepping_options: Mapping[str, Any] | None = None,
+                   progress: bool = False) -> SimulationResult:
     """Run ``system`` with the automatic event-driven / time-stepping policy.
 
     Parameters
@@ -99,6 +100,9 @@ def integrate_auto(system: FrictionSystem, t_span: ArrayLike, x0: object,
     policy : AutoPolicy or None (defaults)
     events_options : keyword arguments for ``sim.events.integrate`` (rtol, atol, ...)
     timestepping_options : keyword arguments for ``sim.timestepping.integrate``
+    progress : show one progress bar over the whole span on stderr, labelled with the
+        integrator of the current segment and the number of hand-overs (the segments' own
+        bars are off)
 
     Returns
     -------
@@ -112,6 +116,8 @@ def integrate_auto(system: FrictionSystem, t_span: ArrayLike, x0: object,
     span = t1 - t0
     ev_opts = dict(events_options or {})
     ts_opts = dict(timestepping_options or {})
+    ts_opts["progress"] = False
+    bar = timestepping.progress_bar(progress, t0, t1, t0)
     ev_opts.setdefault("chatter_limit", policy.chatter_limit)
     ev_opts.setdefault("chatter_window", policy.window(span))
     max_events = ev_opts.pop("max_events", None)
@@ -163,12 +169,18 @@ def integrate_auto(system: FrictionSystem, t_span: ArrayLike, x0: object,
                     f"transition rate {rate:.4g}/s over [{t:.6g}, {res.t[-1]:.6g}] s fell "
                     f"below {policy.back_factor:g} x {policy.rate(span):.4g}/s"))
                 method = "events"
+        if bar is not None:
+            bar.set_postfix_str(f"{method}, {len(switches)} hand-overs", refresh=False)
+            bar.update(float(res.t[-1]) - t)
         t = float(res.t[-1])
         slip, u, v = res.final_state
         v[res.modes[-1] == 0] = 0.0  # stuck elements: exactly zero, not the solver's rounding
         state = (slip, u, v)
         if controller is not None:
             z = np.asarray(res.controller_state[-1], dtype=float)
+    if bar is not None:
+        bar.update(float(segments[-1].t[-1]) - t0 - bar.n)
+        bar.close()
     result = concatenate(segments)
     counters = dict(result.counters)
     counters["switches"] = len(switches)

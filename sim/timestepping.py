@@ -915,7 +915,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
     # local error of order p + 1 (p = 2 for the trapezoidal theta = 1/2, else 1)
     expo = 1.0 / 3.0 if theta == 0.5 else 0.5
     writer = CheckpointWriter(checkpoint) if checkpoint is not None else None
-    bar = _progress_bar(progress, t_start, t_end, st.t)
+    bar = progress_bar(progress, t_start, t_end, st.t)
     status, message = "success", ""
     wall0 = time.perf_counter()
     try:
@@ -1107,13 +1107,15 @@ def _build_result(rec: _Recorder, system: FrictionSystem, controller: Controller
                             peak_slip_rate=peak)
 
 
-def _progress_bar(enabled: bool, t0: float, t1: float, t: float):
+def progress_bar(enabled: bool, t0: float, t1: float, t: float):
+    """A tqdm bar on stderr over simulated seconds [t0, t1], at t (None when not enabled);
+    shared by time-stepping and the auto policy."""
     if not enabled:
         return None
     from tqdm import tqdm
 
     bar = tqdm(total=t1 - t0, file=sys.stderr, unit="s(sim)", dynamic_ncols=True,
-               bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s [{elapsed}<{remaining}]")
+               bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s [{elapsed}<{remaining}{postfix}]")
     bar.n = 0.0
     bar.update(t - t0)
     return bar

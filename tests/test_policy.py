@@ -70,3 +70,32 @@ def test_auto_without_chattering_is_pure_events():
     res = sim.simulate(system, (0.0, 30.0), (0.0, 12.0, 6.0))
     assert res.method == "events" and res.switches == ()
     assert res.displacement[-1, 0] == pytest.approx(0.6821789367, abs=1e-5)  # rtol 1e-6
+
+
+def test_auto_progress_is_one_bar_over_the_run(capsys):
+    """``progress`` goes to the policy (one bar labelled with the segment's integrator and the
+    hand-overs), not to the event-driven integrator, which has no such option."""
+    res = sim.simulate(burst_system(), (0.0, 2.0), (0.0, 0.0, 0.0), method="auto",
+                       policy=POLICY, rtol=1e-8, atol=1e-11, progress=True,
+                       timestepping_options={"rtol": 1e-4, "atol": 1e-8, "progress": True})
+    err = capsys.readouterr().err
+    assert res.status == "success" and res.switches
+    assert "hand-overs" in err and err.rstrip().endswith("]")
+    assert "2/2 s" in err                       # the bar reaches the end of the span
+    assert err.count("0/2 s [") == 1            # one bar, not one per segment
+
+
+def test_experiment_options_reach_the_time_stepping_segments_of_auto(tmp_path):
+    """The experiments' time-stepping options (h0, h_max, checkpoint) under method=auto:
+    `python -m experiments controlled --set method=auto` raised TypeError for h0."""
+    from experiments.runner import integrate
+
+    res = integrate(burst_system(), (0.0, 2.0), (0.0, 0.0, 0.0), method="auto", rtol=1e-4,
+                    atol=1e-8, h0=1e-3, h_max=0.05, progress=False, policy=POLICY,
+                    checkpoint=tmp_path / "never.ckpt")
+    assert res.status == "success" and res.method == "events+timestepping"
+    assert not (tmp_path / "never.ckpt").exists()
+    stepping = [seg for seg in res.switches if seg.to_method == "timestepping"]
+    start = stepping[0].time
+    steps = np.diff(res.t[(res.t >= start) & (res.t <= start + 0.5)])
+    assert steps.max() <= 0.05 * (1 + 1e-9)        # h_max reached the time-stepping segment
