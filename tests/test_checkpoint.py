@@ -36,11 +36,10 @@ def start(out: Path, checkpoint: Path | str, stall_at: int = 0) -> subprocess.Po
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def wait_for(proc: subprocess.Popen, word: str) -> None:
-    for line in proc.stdout:
-        if line.strip() == word:
-            return
-    raise AssertionError(f"child ended without printing {word}: {proc.stderr.read()}")
+def wait_for(proc: subprocess.Popen, word: str) -> bool:
+    """True when the child printed ``word``; False when it ended first (a resumed run can
+    finish before its k-th checkpoint write)."""
+    return any(line.strip() == word for line in proc.stdout)
 
 
 def finish(proc: subprocess.Popen) -> None:
@@ -81,13 +80,17 @@ def kill_sequence(tmp_path: Path, reference, kills) -> list[float]:
     for how, when in kills:
         before = checkpoint_time(path)
         proc = start(out, path, stall_at=when if how == "stall" else 0)
-        wait_for(proc, "STALLED" if how == "stall" else "RUNNING")
-        if how == "after":
+        reached = wait_for(proc, "STALLED" if how == "stall" else "RUNNING")
+        if reached and how == "after":
             time.sleep(when)
+        if not reached or proc.poll() is not None:
+            finish(proc)              # the run completed before this kill: nothing to interrupt
+            break
         kill(proc)
         times.append(checkpoint_time(path))
         assert times[-1] >= before                    # a kill never loses a checkpoint
-    finish(start(out, path))
+    else:
+        finish(start(out, path))
     assert_same_run(out, reference)
     return times
 
@@ -108,7 +111,8 @@ def test_resume_after_many_random_sigkills(tmp_path, reference):
     kills = [("after", float(t)) for t in rng.uniform(0.05, 1.5, 6)]
     kills += [("stall", int(k)) for k in rng.integers(1, 6, 3)]
     rng.shuffle(kills)
-    kill_sequence(tmp_path, reference, [tuple(k) for k in kills])
+    times = kill_sequence(tmp_path, reference, [tuple(k) for k in kills])
+    assert len(times) >= 3, times                 # the run was interrupted, not just finished
 
 
 # --- the policy and the file format, in process -------------------------------------------
