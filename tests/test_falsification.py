@@ -317,7 +317,8 @@ def _oracle(raw: dict) -> tuple[dict[str, bool], dict[str, float], bool | None]:
                    ("A3_viscosity_pd", plant["viscosity"]), ("A3_diffusion_pd", diff)):
         arr = np.array(a)
         sym = (arr + arr.T) / 2
-        margin[cid] = float(np.linalg.eigvalsh(sym)[0] / np.max(np.abs(sym)))
+        scale = float(np.max(np.abs(sym)))      # a zero matrix sits on the boundary: 0
+        margin[cid] = float(np.linalg.eigvalsh(sym)[0] / scale) if scale > 0 else 0.0
     for cid, a in (("A2_mass_spd", mass), ("A3_stiffness_symmetric", plant["stiffness"]),
                    ("A3_viscosity_symmetric", plant["viscosity"]),
                    ("A3_diffusion_symmetric", diff)):
