@@ -61,12 +61,18 @@ __all__ = [
     "observer_system_matrix",
     "output_matrix",
     "scaled_gains",
+    "system_eigen",
     "unobservable_modes",
 ]
 
 CHECK_ID = "observer_hurwitz"
 # A mode is unobservable when ||C v|| <= PBH_TOLERANCE ||C|| ||v|| for its eigenvector v.
 PBH_TOLERANCE = 1e-8
+# The nominal model counts as classically damped (one orthogonal basis diagonalises both mass-
+# scaled K0^or and H0^or) when the off-diagonal part of H0^or in the eigenbasis of K0^or is
+# below MODAL_TOLERANCE * n * u * ||H0^or||_2 (mass-scaled): a perturbation of the size of a
+# dense eigensolver's backward error.
+MODAL_TOLERANCE = 8.0
 # Eigenvalues this close (relative to max(||A||_F, 1)) are treated as one repeated eigenvalue.
 REPEATED_EIGENVALUE_TOLERANCE = 1e-9
 # Relative singular-value threshold for the dimension of a repeated eigenvalue's eigenspace.
@@ -242,6 +248,56 @@ def observer_error_matrix(params: ParameterSet, L1: NDArray[np.float64] | None =
     return observer_error_enclosure(params, L1, L2, high_gain=high_gain).value
 
 
+def system_eigen(params: ParameterSet
+                 ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]] | None:
+    """Eigenpairs of ``A0`` (:func:`observer_system_matrix`) from two n x n symmetric problems,
+    when the nominal model is classically damped; None otherwise.
+
+    With ``M0`` diagonal positive and ``K0^or``, ``H0^or`` symmetric, ``d = diag(M0)^-1/2``,
+    ``K~ = d K0^or d``, ``H~ = d H0^or d``: when one orthonormal basis ``Phi`` diagonalises
+    both (``K~ phi_i = k_i phi_i``, ``H~ phi_i = h_i phi_i``; checked on the eigenbasis of
+    ``K~`` to ``MODAL_TOLERANCE n u ||H~||_2``), every mode of ``A0`` is a root of
+    ``lambda^2 + h_i lambda + k_i = 0`` with eigenvector ``(d phi_i, lambda d phi_i)``: an
+    O(n^3) symmetric eigendecomposition of n x n instead of a nonsymmetric one of 2n x 2n (8
+    times the size, with a much larger constant).  The result has the form of
+    ``np.linalg.eig(A0)`` (a conjugate pair adjacent, ``+`` first), for
+    :func:`unobservable_modes`.  A numerical decomposition (the PBH report is an estimate, like
+    the dense one).
+    """
+    M0 = np.asarray(params.nominal_mass, dtype=float)
+    K = np.asarray(params.nominal_stiffness, dtype=float)
+    H = np.asarray(params.nominal_viscosity, dtype=float)
+    mass = np.diag(M0)
+    if (np.count_nonzero(M0 - np.diag(mass)) or not np.all(mass > 0)
+            or not (np.array_equal(K, K.T) and np.array_equal(H, H.T))):
+        return None
+    d = 1.0 / np.sqrt(mass)
+    Kt, Ht = d[:, None] * K * d[None, :], d[:, None] * H * d[None, :]
+    if not (np.all(np.isfinite(Kt)) and np.all(np.isfinite(Ht))):
+        return None
+    k, Phi = np.linalg.eigh(Kt)
+    HPhi = Ht @ Phi
+    h = np.einsum("ij,ij->j", Phi, HPhi)
+    n = params.n
+    if (np.linalg.norm(HPhi - Phi * h[None, :])
+            > MODAL_TOLERANCE * n * UNIT_ROUNDOFF * np.linalg.norm(Ht, 2)):
+        return None
+    disc = h * h - 4.0 * k
+    root = np.sqrt(np.abs(disc))
+    # overdamped: the larger root first, the other from the product k (no cancellation)
+    big = -0.5 * (h + root)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        small = np.where(big != 0, k / big, 0.0)
+    first = np.where(disc >= 0, big, -0.5 * h + 0.5j * root)
+    second = np.where(disc >= 0, small, -0.5 * h - 0.5j * root)
+    w = np.empty(2 * n, dtype=complex)
+    w[0::2], w[1::2] = first, second
+    shapes = d[:, None] * Phi
+    shapes = np.repeat(shapes, 2, axis=1)
+    V = np.vstack([shapes, shapes * w[None, :]]).astype(complex)
+    return w, V
+
+
 @dataclass(frozen=True)
 class UnobservableModes:
     """Modes of ``(C, A0)`` the output cannot see (PBH eigenvector test).
@@ -317,7 +373,8 @@ def unobservable_modes(A: NDArray[np.float64], C: NDArray[np.float64], *,
     tol : float
         Relative PBH threshold.
     eigen : (ndarray, ndarray) or None
-        ``np.linalg.eig(A)`` when the caller has it already (not recomputed).
+        Eigenpairs of ``A`` when the caller has them already (``np.linalg.eig(A)`` or
+        :func:`system_eigen`; not recomputed).
     """
     w, V = np.linalg.eig(A) if eigen is None else eigen
     V = V / np.linalg.norm(V, axis=0)
@@ -668,7 +725,8 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
         values["unobservable_count"] = None   # a dense eigendecomposition: skipped, see below
         modes = None
     else:
-        modes = unobservable_modes(observer_system_matrix(params), output_matrix(params))
+        modes = unobservable_modes(observer_system_matrix(params), output_matrix(params),
+                                   eigen=system_eigen(params))
         values.update({
             "unobservable_count": modes.count,
             "unobservable_decay_bound": modes.decay_bound,
@@ -838,7 +896,7 @@ def design_observer(params: ParameterSet, *, alpha: float | None = None, margin:
                               _fail_check(_OVERFLOW, "input check", {}), sol,
                               "none: the nominal model overflows", {"total": 0.0})
     C = output_matrix(params)
-    modes = unobservable_modes(A0, C)
+    modes = unobservable_modes(A0, C, eigen=system_eigen(params))
     timing["decomposition"] = time.perf_counter() - t0
     if not 0 <= margin < 1:
         raise ValueError(f"margin: expected a fraction in [0, 1), got {margin}")

@@ -215,13 +215,27 @@ class SlidingModes:
     shapes: NDArray[np.float64] = field(repr=False)
 
 
-def sliding_modes(params: ParameterSet) -> SlidingModes:
-    """The unstable modes of ``B(W0)`` without output injection and the PBH test on them."""
+def sliding_modes(params: ParameterSet,
+                  schur: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+                  ) -> SlidingModes:
+    """The unstable modes of ``B(W0)`` without output injection and the PBH test on them.
+
+    Parameters
+    ----------
+    params : ParameterSet
+    schur : (ndarray, ndarray) or None
+        The real Schur form ``(T, U)`` of the balanced ``B(W0)`` (:func:`balance_matrix` of
+        ``sliding_error_enclosure(params, 1.0, gains=False).value``) when the caller has it;
+        the eigenvectors are then ``U`` times those of the quasi-triangular ``T`` (no second
+        dense reduction of ``B(W0)``).
+    """
     n = params.n
     A = sliding_error_enclosure(params, 1.0, gains=False).value
     Ab, exps = balance_matrix(A)
     Cb = np.ldexp(_output(params), exps[None, :])
-    w, V = np.linalg.eig(Ab)
+    T, U = scipy.linalg.schur(Ab, output="real") if schur is None else schur
+    w, VT = np.linalg.eig(T)
+    V = U @ VT
     modes = unobservable_modes(Ab, Cb, eigen=(w, V))
     unstable = np.flatnonzero(w.real >= 0)
     e3 = V[n:, unstable] * np.ldexp(1.0, exps[n:, None])
@@ -235,7 +249,8 @@ def sliding_modes(params: ParameterSet) -> SlidingModes:
     return SlidingModes(w[unstable], measure, hidden, shapes)
 
 
-def stabilizing_injection(A: NDArray[np.float64], C: NDArray[np.float64]
+def stabilizing_injection(A: NDArray[np.float64], C: NDArray[np.float64],
+                          schur: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
                           ) -> NDArray[np.float64] | None:
     """An output injection L with ``A - L C`` Hurwitz that moves only the unstable modes.
 
@@ -245,11 +260,27 @@ def stabilizing_injection(A: NDArray[np.float64], C: NDArray[np.float64]
     block triangular with blocks ``T11 - X C1^T C1`` (Hurwitz) and T22.  None when the
     Riccati equation has no stabilising solution (an unstable mode is not detectable).
     Numerical (a candidate, certified afterwards).
+
+    Parameters
+    ----------
+    A, C : ndarray
+        N x N and m x N.
+    schur : (ndarray, ndarray) or None
+        A real Schur form ``(T, U)`` of ``A`` already computed (e.g. by
+        :func:`sliding_modes`' caller); reordered here (LAPACK ``dtrsen``, what a sorted
+        ``scipy.linalg.schur`` does after the same unsorted reduction) instead of reducing
+        ``A`` again.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When the reordering fails (as a sorted ``scipy.linalg.schur`` does).
     """
     # "unstable" with a margin: an exactly singular weakened stiffness gives an eigenvalue at
     # -1e-16 that must be moved too
     margin = -1e-9 * max(1.0, float(np.linalg.norm(A, 1)))
-    T, U, k = scipy.linalg.schur(A, output="real", sort=lambda re, im: re >= margin)
+    T, U = scipy.linalg.schur(A, output="real") if schur is None else schur
+    T, U, k = _reorder_unstable_first(T, U, margin)
     if k == 0:
         return np.zeros((A.shape[0], C.shape[0]))
     T11, C1 = T[:k, :k], C @ U[:, :k]
@@ -260,6 +291,23 @@ def stabilizing_injection(A: NDArray[np.float64], C: NDArray[np.float64]
     if not np.all(np.isfinite(X)):
         return None
     return U[:, :k] @ (X @ C1.T)
+
+
+def _reorder_unstable_first(T: NDArray[np.float64], U: NDArray[np.float64], margin: float
+                            ) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+    """The real Schur form ``(T, U)`` reordered so that the eigenvalues with ``Re >= margin``
+    come first (LAPACK ``dtrsen``), and their number."""
+    # a standardised 2x2 block [[a, b], [c, a]] has the real part a for both eigenvalues
+    select = np.diag(T) >= margin
+    if not np.any(select):
+        return T, U, 0
+    Ts, Us, wr, _, k, _, _, info = scipy.linalg.lapack.dtrsen(
+        select.astype(np.int32), T, U, job="N")
+    if info != 0:
+        raise np.linalg.LinAlgError("Eigenvalues could not be separated for reordering.")
+    if not np.all(wr[:k] >= margin):
+        raise np.linalg.LinAlgError("Leading eigenvalues do not satisfy sort condition.")
+    return Ts, Us, int(k)
 
 
 def _mirror_fraction(params: ParameterSet, shape: NDArray[np.float64]) -> float | None:
@@ -293,10 +341,13 @@ def check_observer_sliding_detectable(params: ParameterSet) -> Check:
     if 2 * params.n > DENSE_SPECTRUM_LIMIT:
         return _detectable_by_stiffness(params)
     try:
-        modes = sliding_modes(params)
+        A = sliding_error_enclosure(params, 1.0, gains=False)
     except TypeError as exc:
         return Check(id=DETECTABLE_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
                      "PBH measure"), method=method, detail=f"no linearisation: {exc}")
+    Ab, exps = balance_matrix(A.value)
+    schur = scipy.linalg.schur(Ab, output="real")     # one reduction for both uses below
+    modes = sliding_modes(params, schur)
     k = modes.eigenvalues.size
     smallest = float(np.min(modes.velocity_measure)) if k else math.inf
     values: dict[str, Any] = {
@@ -306,10 +357,8 @@ def check_observer_sliding_detectable(params: ParameterSet) -> Check:
         "velocity_pbh_measures": modes.velocity_measure, "outputs": params.m}
     margin = Margin(smallest - PBH_TOLERANCE, 1.0 - PBH_TOLERANCE / smallest
                     if smallest > 0 else -math.inf, "PBH measure")
-    A = sliding_error_enclosure(params, 1.0, gains=False)
-    Ab, exps = balance_matrix(A.value)
     Cb = np.ldexp(_output(params), exps[None, :])
-    L = stabilizing_injection(Ab, Cb)
+    L = stabilizing_injection(Ab, Cb, schur)
     cert = None
     if L is not None:
         # back to the original coordinates: A - L C with L = D L_b, D = diag(2^e)

@@ -19,6 +19,7 @@ from passivity_cert.observer import (
     observer_error_matrix,
     observer_system_matrix,
     output_matrix,
+    system_eigen,
     unobservable_modes,
 )
 from passivity_cert.parameters import parameters_from_dict
@@ -350,3 +351,73 @@ def test_eigenpair_witness_by_inverse_iteration():
     v = w["eigenvector"]["re"] + 1j * w["eigenvector"]["im"]
     assert w["eigenvalue"] == {"re": 0.0, "im": 2.0}
     assert np.linalg.norm(rot @ v - 2.0j * v) <= 1e-10 and abs(np.linalg.norm(v) - 1) <= 1e-12
+
+
+def _classically_damped(n, seed, overdamped):
+    """Diagonal mass, SPD stiffness and a Caughey damping a M + b K + c K M^-1 K (one basis
+    diagonalises the mass-scaled K and H), a sensor averaging over a mirror-symmetric layout."""
+    rng = np.random.default_rng(seed)
+    M = np.diag(rng.uniform(1.0, 3.0, n))
+    X = rng.standard_normal((n, n))
+    K = X @ X.T + n * np.eye(n)
+    a, b, c = (2.0, 0.5, 0.01) if overdamped else (0.05, 0.01, 0.0)
+    H = a * M + b * K + c * K @ np.linalg.solve(M, K)
+    H = 0.5 * (H + H.T)
+    return M, K, H
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("overdamped", [False, True])
+def test_structured_eigenpairs_agree_with_the_dense_route(seed, overdamped):
+    """system_eigen's modes of A0 (two symmetric n x n problems) are eigenpairs of A0 and give
+    the dense route's PBH report: same count, decay bound and unobservable eigenvalues."""
+    n = 12
+    M, K, H = _classically_damped(n, seed, overdamped)
+    # a sensor blind to the eigenvectors 0..2 of the mass-scaled stiffness (3 unobservable
+    # DOFs, 6 states), seeing the others
+    d = 1.0 / np.sqrt(np.diag(M))
+    _, Phi = np.linalg.eigh(d[:, None] * K * d[None, :])
+    Cm = (Phi[:, 3:] @ np.linspace(1.0, 2.0, n - 3)) / d
+    p = make_params(M, K, H, [Cm])
+    eigen = system_eigen(p)
+    assert eigen is not None
+    w, V = eigen
+    A0, C = observer_system_matrix(p), output_matrix(p)
+    residual = np.linalg.norm(A0 @ V - V * w[None, :], axis=0) / np.linalg.norm(V, axis=0)
+    assert residual.max() <= 1e-12 * np.linalg.norm(A0)
+    np.testing.assert_allclose(np.sort_complex(w), np.sort_complex(np.linalg.eigvals(A0)),
+                               atol=1e-9 * np.linalg.norm(A0))
+    fast, dense = unobservable_modes(A0, C, eigen=eigen), unobservable_modes(A0, C)
+    assert fast.count == dense.count == 6
+    assert fast.decay_bound == pytest.approx(dense.decay_bound, rel=1e-10)
+    np.testing.assert_allclose(np.sort_complex(fast.eigenvalues),
+                               np.sort_complex(dense.eigenvalues), atol=1e-9)
+
+
+def test_structured_eigenpairs_refuse_nonclassical_damping():
+    """A damping that no basis diagonalises together with the stiffness (here a diagonal one
+    with distinct entries against a coupled chain), a full mass or an asymmetric stiffness:
+    no structured decomposition, the dense route decides."""
+    M, K, _ = chain(5)
+    assert system_eigen(make_params(M, K, np.diag(np.arange(1.0, 6.0)), [np.ones(5)])) is None
+    full = M + 0.1 * (np.eye(5, k=1) + np.eye(5, k=-1))
+    assert system_eigen(make_params(full, K, 0.1 * K, [np.ones(5)])) is None
+    skew = K + 0.01 * np.eye(5, k=1)
+    assert system_eigen(make_params(M, skew, 0.1 * K, [np.ones(5)])) is None
+
+
+def test_paper_fault_unobservable_report_same_by_both_routes():
+    """On the paper's fault (M0 a multiple of I, H0^or a function of K0^or) the structured
+    decomposition gives the dense report to rounding."""
+    from passivity_cert import load_parameters
+
+    p = load_parameters()
+    A0, C = observer_system_matrix(p), output_matrix(p)
+    eigen = system_eigen(p)
+    assert eigen is not None
+    fast, dense = unobservable_modes(A0, C, eigen=eigen), unobservable_modes(A0, C)
+    assert fast.count == dense.count == 100
+    assert fast.decay_bound == pytest.approx(dense.decay_bound, rel=1e-12)
+    assert fast.largest_unobservable_measure < 1e-12
+    assert fast.smallest_observable_measure == pytest.approx(
+        dense.smallest_observable_measure, rel=1e-8)

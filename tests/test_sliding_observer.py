@@ -13,6 +13,8 @@ from passivity_cert.sliding_observer import (
     design_sliding_observer,
     onset_weakening,
     sliding_error_enclosure,
+    sliding_modes,
+    stabilizing_injection,
 )
 
 
@@ -160,3 +162,37 @@ def test_large_system_routes_agree_with_the_dense_ones(monkeypatch):
     stiff = block(n=2, coupling=1e5, dmu=-0.001, L1=[0.0, 0.0], L2=[5.0, 5.0])
     passed = check_observer_sliding_hurwitz(stiff)
     assert passed.status is Status.PASS and passed.values["route"].startswith("error energy")
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_one_schur_form_gives_the_dense_modes_and_the_sorted_injection(seed):
+    """sliding_modes from a given Schur form equals np.linalg.eig's modes, and the injection
+    reordered from that unsorted form (dtrsen) equals the one from a sorted scipy.linalg.schur
+    of the same matrix (the same LAPACK steps)."""
+    import scipy.linalg
+
+    from passivity_cert.observer import balance_matrix
+
+    rng = np.random.default_rng(seed)
+    n = 6
+    p = block(n=n, coupling=3e5, output=[rng.uniform(0.5, 1.5, n).tolist()])
+    A = sliding_error_enclosure(p, 1.0, gains=False).value
+    Ab, exps = balance_matrix(A)
+    schur = scipy.linalg.schur(Ab, output="real")
+    fast, dense = sliding_modes(p, schur), sliding_modes(p)
+    w = np.linalg.eigvals(Ab)
+    unstable = np.sort_complex(w[w.real >= 0])
+    np.testing.assert_allclose(np.sort_complex(fast.eigenvalues), unstable, atol=1e-9)
+    np.testing.assert_allclose(np.sort(fast.velocity_measure), np.sort(dense.velocity_measure),
+                               rtol=1e-8)
+    assert np.array_equal(fast.unobservable, dense.unobservable)
+    C = np.ldexp(np.hstack([np.zeros((1, n)), np.asarray(p.output)]), exps[None, :])
+    margin = -1e-9 * max(1.0, float(np.linalg.norm(Ab, 1)))
+    T, U, k = scipy.linalg.schur(Ab, output="real", sort=lambda re, im: re >= margin)
+    assert k == unstable.size > 0
+    L = stabilizing_injection(Ab, C, schur)
+    assert L is not None
+    T11, C1 = T[:k, :k], C @ U[:, :k]
+    X = scipy.linalg.solve_continuous_are(T11.T, C1.T, np.eye(k), np.eye(1))
+    np.testing.assert_allclose(L, U[:, :k] @ (X @ C1.T), rtol=1e-9,
+                               atol=1e-12 * np.abs(L).max())
