@@ -42,6 +42,7 @@ pressure work h sum_i mu_i A_i (C_p p1)_i |v_theta,i|.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -76,6 +77,31 @@ _CONTRACTION = 0.25
 """A Newton step with a kept (not freshly computed) Jacobian is taken when it reduces the
 max-norm of the pressure residual at least by this factor; otherwise the Jacobian is
 recomputed at the current iterate."""
+
+
+_LADDER_RATIO = 2.0 ** 0.5
+"""Above ``_MODAL_MIN_N`` elements adaptive step sizes are taken from the ladder h_max r^-k,
+k = 0, 1, ..., with this ratio r (:func:`step_size`): a step size repeats whenever the error
+control asks for about the same step again, so ``StepOperator``'s cached W (an n x n modal
+product or inverse per step size, about 1 s at n = 2500) and the friction LCP's block
+factorisations of that W are reused instead of rebuilt at nearly every step (Hairer and
+Wanner's RADAU5 keeps h while the new step would be within a factor of the old one for the
+same reason; a discrete set makes the reuse exact).  Smaller systems take the step the
+error control asks for: their W costs well under a millisecond."""
+
+
+def step_size(h: float, h_max: float, h_min: float, ladder: bool) -> float:
+    """The next step for the step ``h`` the error control asks for, within [h_min, h_max].
+
+    ``ladder``: the largest step of the ladder h_max r^-k (``_LADDER_RATIO``) not above h, so
+    never a larger step than asked for.
+    """
+    if h >= h_max:
+        return h_max
+    if ladder:
+        h = h_max * _LADDER_RATIO ** -math.ceil(math.log(h_max / h) / math.log(_LADDER_RATIO)
+                                                - 1e-9)
+    return max(h_min, h)
 
 
 class StepFailure(RuntimeError):
@@ -812,7 +838,9 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
         when the controller has one; keys left out take the displacement value, or the
         default); None (default): ``default_atol`` = 1e-9 rtol times the problem's length and
         velocity scales, which resolves nucleation from rest
-    h0, h_min, h_max : initial, smallest and largest step (h_max default (t1 - t0) / 10)
+    h0, h_min, h_max : initial, smallest and largest step (h_max default (t1 - t0) / 10); from
+        ``_MODAL_MIN_N`` elements on, the adaptive steps after h0 lie on the ladder
+        h_max 2^(-k/2) (``step_size``: the step operator of each step size is built once)
     theta : 1 = implicit Euler (L-stable, default), 1/2 = Siconos's choice (energy-exact)
     fixed_step : h for fixed steps (no error control), the Siconos setting
     t_eval : times to save (linear interpolation between accepted steps, modes of the step
@@ -864,6 +892,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
     if fixed_step is not None and not fixed_step > 0:
         raise ValueError(f"fixed_step: expected a positive step, got {fixed_step}")
     h_max = (t_end - t_start) / 10.0 if h_max is None else float(h_max)
+    ladder = n >= _MODAL_MIN_N
     counters = empty_counters()
     counters.update(newton_iterations=0, forced_steps=0, stress_clamped=0, frozen_thresholds=0)
     if exact_slip is None:
@@ -947,12 +976,12 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
                         if h <= h_min:
                             status, message = "failed", f"t = {st.t:g}: {exc} at h = h_min"
                             break
-                        h = max(h_min, 0.25 * h)
+                        h = step_size(0.25 * h, h_max, h_min, ladder)
                         continue
                     if (err > 1.0 or not slip_ok) and h > h_min:
                         counters["rejected"] += 1
                         factor = 0.9 * err ** -expo if err > 1.0 else 0.5
-                        h = max(h_min, h * min(0.5, max(0.1, factor)))
+                        h = step_size(h * min(0.5, max(0.1, factor)), h_max, h_min, ladder)
                         continue
                     if err > 1.0:
                         counters["forced_steps"] += 1
@@ -961,7 +990,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
                     # h = t_end - t no longer moves)
                     accepted[-1][0].t = t_target
                     factor = 4.0 if err == 0.0 else min(4.0, max(0.2, 0.9 * err ** -expo))
-                    h_next = h * factor
+                    h_next = step_size(h * factor, h_max, h_min, ladder)
                 for new, inc in accepted:
                     _log_events(rec, st, new, inc, counters)
                     for key, value in (("friction_dissipated", inc.friction),

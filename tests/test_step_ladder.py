@@ -1,0 +1,78 @@
+"""Adaptive step sizes on the ladder h_max r^-k above ``_MODAL_MIN_N`` elements
+(``sim.timestepping.step_size``): the step operator's W is reused, the accuracy kept."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import sim.timestepping as ts
+from passivity_cert import Coulomb
+from sim.system import FrictionSystem
+from sim.timestepping import _LADDER_RATIO, _MODAL_MIN_N, integrate, step_size
+
+
+def _rung(h: float, h_max: float) -> float:
+    """k of h = h_max r^-k (a float: an integer for a step on the ladder)."""
+    return math.log(h_max / h) / math.log(_LADDER_RATIO)
+
+
+@pytest.mark.parametrize("h", [1e-9, 3.3e-4, 0.0123, 0.7, 0.99999, 1.0, 5.0])
+def test_ladder_step_is_the_largest_rung_not_above_h(h: float) -> None:
+    h_max, h_min = 1.0, 1e-12
+    got = step_size(h, h_max, h_min, ladder=True)
+    assert got <= h * (1 + 1e-12) and got <= h_max
+    k = _rung(got, h_max)
+    assert abs(k - round(k)) < 1e-9
+    assert got * _LADDER_RATIO > min(h, h_max) * (1 - 1e-12)     # the next rung is above h
+    assert step_size(got, h_max, h_min, ladder=True) == got      # a rung maps to itself
+    assert step_size(h, h_max, h_min, ladder=False) == min(h, h_max)
+
+
+def test_ladder_respects_h_min() -> None:
+    assert step_size(1e-9, 1.0, 1e-6, ladder=True) == 1e-6
+    assert step_size(1e-9, 1.0, 1e-6, ladder=False) == 1e-6
+
+
+def _coupled_blocks(n: int) -> FrictionSystem:
+    """n blocks, M = m I, K SPD (coupled springs), D = 0.05 K (the modal structure), pushed by
+    forces growing at different rates: they break away one after another and slide on."""
+    rng = np.random.default_rng(0)
+    m, k, c = 1.0, 100.0, 2.0
+    stiffness = k * np.eye(n) + c * (n * np.eye(n) - np.ones((n, n))) / n
+    rates = 1.0 + rng.integers(0, 4, n) / 4.0     # four groups
+
+    def force(t: float) -> np.ndarray:
+        return rates * t
+
+    return FrictionSystem(m * np.eye(n), stiffness, 0.05 * stiffness, Coulomb(0.5),
+                          np.full(n, 10.0), external_force=force)
+
+
+def _run(monkeypatch: pytest.MonkeyPatch, ladder: bool):
+    n = _MODAL_MIN_N
+    if not ladder:
+        monkeypatch.setattr(ts, "_MODAL_MIN_N", n + 1)
+    system = _coupled_blocks(n)
+    res = integrate(system, (0.0, 8.0), (np.zeros(n), np.zeros(n), np.zeros(n)), rtol=1e-3,
+                    atol=1e-6, h0=1e-3, h_max=0.5)
+    monkeypatch.undo()
+    assert res.status == "success"
+    return res
+
+
+def test_steps_on_the_ladder_reuse_w_and_keep_the_accuracy(monkeypatch) -> None:
+    on, off = _run(monkeypatch, True), _run(monkeypatch, False)
+    # the first two steps are h0 / 2 (the first step is doubled), the last lands on t_end
+    steps_on, steps_off = np.diff(on.t)[2:-1], np.diff(off.t)[2:-1]
+    k = np.array([_rung(h, 0.5) for h in steps_on])
+    np.testing.assert_allclose(k, np.round(k), atol=1e-9)
+    # a step size repeats: far fewer distinct W than steps, and than without the ladder
+    assert np.unique(steps_on).size <= 40 < np.unique(steps_off).size
+    assert on.counters["steps"] < 2 * off.counters["steps"]
+    # the same motion to the tolerance: every block has broken away, at the same slip
+    assert np.all(off.slip[-1] > 0)
+    scale = np.max(np.abs(off.slip[-1]))
+    np.testing.assert_allclose(on.slip[-1], off.slip[-1], atol=1e-3 * scale)
