@@ -88,18 +88,20 @@ def case_kernel(nx: int, nz: int) -> dict[str, Any]:
     from passivity_cert import kernel
 
     kernel.clear_kernel_cache()
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     params = fault_parameters(nx, nz)
-    return {"wall_s": time.perf_counter() - t, "n": params.n}
+    return {"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - cpu,
+            "n": params.n}
 
 
 def case_certify(nx: int | None, nz: int | None) -> dict[str, Any]:
     from passivity_cert.certify import certify
 
     params = fault_parameters(nx, nz)
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     cert = certify(params)
-    return {"wall_s": time.perf_counter() - t, "n": params.n, "certified": cert.certified,
+    return {"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - cpu,
+            "n": params.n, "certified": cert.certified,
             "failed": [c.id for c in cert.checks if c.status != "pass"]}
 
 
