@@ -13,14 +13,16 @@ Cases (``benchmarks/fault_cases.py``):
 * ``fs``: the 360-day actuated loop of ``python -m experiments controlled --set
   observer=false`` (full state); ``obs``: the same with the high-gain observer (the paper's
   loop); ``quake400``, ``obs400``: the earthquake (rtol 1e-6) and the observer loop on the
-  paper's fault generated on a 20 x 20 grid (n = 400, ``benchmarks/fault_cases.py``).
+  paper's fault generated on a 20 x 20 grid (n = 400, ``benchmarks/fault_cases.py``);
+  ``quake2500``: the earthquake on the 50 x 50 grid (n = 2500; each process builds the
+  kernel first, ~100 s, not counted).
 
 Printed: wall and CPU time of the integration (compilation excluded, and reported apart: a
 first tiny run loads the kernels), the ratios baseline / new (the CPU ratio moves less with
 the load of other jobs), and the results that must agree (final mean slip, worst |mean
-slip - r(t)|, peak slip rate).  A case that exceeds ``--timeout`` is reported as such.
-``--repeat R`` runs R alternating pairs per case and adds a row of the median seconds (one
-pair's ratio can be off by 30 % on a shared machine).
+slip - r(t)|, peak slip rate, the earthquake's event count).  A case that exceeds
+``--timeout`` is reported as such.  ``--repeat R`` runs R alternating pairs per case and adds
+a row of the median seconds (one pair's ratio can be off by 30 % on a shared machine).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ CASES = {
     "obs": ["loop", "paper", "360", "observer"],
     "quake400": ["quake", "20", "20", "60", "1e-6"],
     "obs400": ["loop", "20", "20", "360", "observer"],
+    "quake2500": ["quake", "50", "50", "60", "1e-6"],
 }
 
 
@@ -60,8 +63,8 @@ def main() -> None:
                                else [])
     print(f"{'case':<14} {'tree':<9} {'wall s':>8} {'cpu s':>8} {'compile s':>9} {'ratio':>6} "
           f"{'cpu ratio':>9} "
-          f"{'steps':>6} {'final mean slip m':>18} {'worst track m':>14} {'peak m/s':>10}  "
-          f"status")
+          f"{'steps':>6} {'events':>6} {'final mean slip m':>18} {'worst track m':>14} "
+          f"{'peak m/s':>12}  status")
     for name in args.cases.split(","):
         runs: dict[str, list[dict]] = {label: [] for label, _ in trees}
         for _ in range(args.repeat):
@@ -97,9 +100,10 @@ def _print_pair(name: str, rows: dict[str, dict]) -> None:
         print(f"{name:<14} {label:<9} {_cell(row, 'wall_s', '8.2f'):>8} "
               f"{_cell(row, 'cpu_s', '8.2f'):>8} "
               f"{_cell(row, 'compile_s', '9.2f'):>9} {ratio:>6} {cpu_ratio:>9} "
-              f"{_cell(row, 'steps', '6d'):>6} {_cell(row, 'final_mean_slip', '18.10f'):>18} "
+              f"{_cell(row, 'steps', '6d'):>6} {_cell(row, 'events', '6d'):>6} "
+              f"{_cell(row, 'final_mean_slip', '18.10f'):>18} "
               f"{_cell(row, 'worst_tracking', '14.6e'):>14} "
-              f"{_cell(row, 'peak_rate', '10.4e'):>10}  "
+              f"{_cell(row, 'peak_rate', '12.8e'):>12}  "
               f"{row.get('status', row.get('error', ''))}", flush=True)
 
 

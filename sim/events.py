@@ -47,14 +47,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import Radau
+from scipy.integrate._ivp.radau import RadauDenseOutput
 from scipy.optimize import brentq
 
 from sim._threads import single_threaded
-from sim.jacobian import mode_jacobian
+from sim.jacobian import mode_jacobian, use_schur_complement
 from sim.lcp import warm_up
 from sim.modes import (
     STUCK,
     ModeDynamics,
+    ModeLayout,
     consistent_modes,
     switch_name,
     switch_selection,
@@ -161,7 +163,7 @@ class _Recorder:
             self.pressure.append(dyn.pressure(t, y))
         self.cumulative.append(self.work.copy())
 
-    def advance(self, dyn: ModeDynamics, dense: object | None, t_a: float, t_b: float,
+    def advance(self, dyn: ModeDynamics, dense: _FullDense | None, t_a: float, t_b: float,
                 y_b: NDArray, modes: NDArray, save_end: bool = True) -> None:
         """Account for the interval [t_a, t_b] of one mode: energy terms and saved rows.
 
@@ -191,21 +193,19 @@ class _Recorder:
         if S.size == 0 or t_b <= t_a:
             return
         raw = dense.raw
-        rows = dyn.ns + np.arange(dyn.ns)
         h, t_old = raw.h, raw.t_old  # type: ignore[attr-defined]
         x_a, x_b = (t_a - t_old) / h, (t_b - t_old) / h
-        critical, _ = _cubic_minima(raw, rows, np.ones(rows.size))
-        critical[(critical < x_a) | (critical > x_b)] = np.nan
-        x = np.concatenate([np.full((rows.size, 1), x_a), np.full((rows.size, 1), x_b),
-                            np.nan_to_num(critical, nan=x_a)], axis=1)
-        c0 = raw.y_old[rows][:, None]  # type: ignore[attr-defined]
-        c1, c2, c3 = (q[:, None] for q in raw.Q[rows].T)  # type: ignore[attr-defined]
-        v = np.abs(c0 + x * (c1 + x * (c2 + x * c3)))
+        critical = dense.velocity_critical_points()
+        x = np.empty((S.size, 4))
+        x[:, 0], x[:, 1] = x_a, x_b
+        # a critical point outside [x_a, x_b] (or none, NaN) is replaced by x_a
+        x[:, 2:] = np.where((critical >= x_a) & (critical <= x_b), critical, x_a)
+        v = np.abs(dense.velocity(x))
         i, j = divmod(int(np.argmax(v)), v.shape[1])
         if self.peak is None or v[i, j] > self.peak.value:
             self.peak = PeakRate(float(v[i, j]), float(t_old + x[i, j] * h), int(S[i]))
 
-    def _power_integral(self, dyn: ModeDynamics, dense: object, t_a: float,
+    def _power_integral(self, dyn: ModeDynamics, dense: _FullDense, t_a: float,
                         t_b: float) -> NDArray:
         """Integrals of the four power terms over [t_a, t_b] on the dense output."""
         if t_b <= t_a:
@@ -220,7 +220,7 @@ class _Recorder:
         friction, P = dyn.slipping_friction(ts, Y)
         power = np.zeros((ts.size, 4))
         power[:, 0] = np.einsum("ij,ij->i", friction, v[:, S])
-        power[:, 1] = np.einsum("ij,ij->i", v @ system.viscosity, v)  # one BLAS product
+        power[:, 1] = np.einsum("ij,ij->i", dense.viscous(ts), v[:, S])  # v_T = 0
         if system.external_force is not None:
             power[:, 2] = np.einsum("ij,ij->i", np.array([system.external(t) for t in ts]), v)
         if P is not None:
@@ -255,15 +255,76 @@ class _Recorder:
 
 
 class _FullDense:
-    """Full states from Radau's dense output of the reduced state of a mode."""
+    """Full states, applied forces and viscous forces from Radau's dense output of the reduced
+    state of a mode.
+
+    The forces are cubics in the step's normalised time like the state
+    (``ModeDynamics.force_cubic``); their coefficients are computed on first use, once per
+    step, and every later evaluation costs O(n).
+    """
 
     def __init__(self, dyn: ModeDynamics, raw: object) -> None:
         self.dyn = dyn
         self.raw = raw
+        self._cubic: tuple[NDArray, NDArray] | None = None
+        self._vcubic: tuple[NDArray, NDArray, NDArray, NDArray] | None = None
+        self._critical: NDArray | None = None
 
     def __call__(self, t: float | NDArray) -> NDArray:
         """(size,) at a scalar time, (m, size) rows at m times."""
         return self.dyn.full(self.raw(t))  # type: ignore[operator]
+
+    def _powers(self, ts: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        """(times (m,), [1, s, s^2, s^3] (m, 4), the coefficients) at times ``ts``."""
+        raw = self.raw
+        if self._cubic is None:
+            # a zero-length step or an empty reduced state: scipy's constant dense output
+            constant = not hasattr(raw, "Q")
+            x_old = raw.value if constant else raw.y_old  # type: ignore[attr-defined]
+            Q = np.zeros((x_old.size, 3)) if constant else raw.Q  # type: ignore[attr-defined]
+            self._cubic = self.dyn.force_cubic(x_old, Q)
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        h = raw.t - raw.t_old  # type: ignore[attr-defined]
+        s = (ts - raw.t_old) / h if h else np.zeros(ts.size)  # type: ignore[attr-defined]
+        return ts, s[:, None] ** np.arange(4), self._cubic
+
+    def applied(self, ts: ArrayLike) -> NDArray:
+        """The applied force -K u - H v + f_ext(t) (m, n) at times ``ts`` (entries of the
+        slipping elements NaN unless the mass couples them to the stuck forces)."""
+        ts, powers, (coefficients, _) = self._powers(ts)
+        force = powers @ coefficients
+        system = self.dyn.system
+        if system.external_force is not None:
+            force += np.array([system.external(t) for t in ts])
+        return force
+
+    def velocity(self, x: NDArray) -> NDArray:
+        """The slipping velocities v_S at normalised times ``x`` (ns, m), row i at x[i]."""
+        c0, c1, c2, c3 = self._velocity_cubic()
+        return c0 + x * (c1 + x * (c2 + x * c3))
+
+    def velocity_critical_points(self) -> NDArray:
+        """Interior critical points (ns, 2) of the slipping velocities' cubics in the step's
+        normalised time (``_critical_points``), computed once per step."""
+        if self._critical is None:
+            self._critical = _critical_points(*(c[:, 0] for c in self._velocity_cubic()[1:]))
+        return self._critical
+
+    def _velocity_cubic(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Coefficients (ns, 1) of the v_S rows of Radau's cubic interpolant."""
+        if self._vcubic is None:
+            rows = slice(self.dyn.ns, 2 * self.dyn.ns)
+            Q = self.raw.Q[rows]  # type: ignore[attr-defined]
+            if Q.shape[1] != 3:  # pragma: no cover - Radau's dense output is always cubic
+                raise RuntimeError("unexpected dense output order")
+            self._vcubic = (self.raw.y_old[rows][:, None],  # type: ignore[attr-defined]
+                            Q[:, 0:1], Q[:, 1:2], Q[:, 2:3])
+        return self._vcubic
+
+    def viscous(self, ts: ArrayLike) -> NDArray:
+        """(H v)_S (m, ns), the viscous force on the slipping elements, at times ``ts``."""
+        _, powers, (_, viscous) = self._powers(ts)
+        return powers @ viscous
 
 
 def _quadratic(X: NDArray, A: NDArray, rows: int = 1024) -> NDArray:
@@ -276,20 +337,12 @@ def _quadratic(X: NDArray, A: NDArray, rows: int = 1024) -> NDArray:
     return out
 
 
-def _cubic_minima(dense: object, rows: NDArray, sign: NDArray) -> tuple[NDArray, NDArray]:
-    """Interior critical points x in (0, 1) of s_i v_i(x) on Radau's cubic dense output.
-
-    Returns (x, g) arrays of shape (len(rows), 2), NaN where there is no interior critical
-    point; ``g`` is the value of s_i v_i there.
-    """
-    Q = dense.Q[rows]  # type: ignore[attr-defined]
-    if Q.shape[1] != 3:  # pragma: no cover - Radau's dense output is always cubic
-        raise RuntimeError("unexpected dense output order")
-    c0 = dense.y_old[rows]  # type: ignore[attr-defined]
-    c1, c2, c3 = Q[:, 0], Q[:, 1], Q[:, 2]
+def _critical_points(c1: NDArray, c2: NDArray, c3: NDArray) -> NDArray:
+    """Interior critical points x in (0, 1) of the cubics c0 + c1 x + c2 x^2 + c3 x^3 (one per
+    row): (rows, 2), NaN where there is none."""
     # derivative c1 + 2 c2 x + 3 c3 x^2 = 0
     a, b, c = 3.0 * c3, 2.0 * c2, c1
-    xs = np.full((rows.size, 2), np.nan)
+    xs = np.full((c1.size, 2), np.nan)
     quad = np.abs(a) > 1e-300
     disc = b * b - 4.0 * a * c
     ok = quad & (disc >= 0)
@@ -300,12 +353,10 @@ def _cubic_minima(dense: object, rows: NDArray, sign: NDArray) -> tuple[NDArray,
         lin = ~quad & (np.abs(b) > 1e-300)
         xs[:, 0] = np.where(lin, -c / np.where(lin, b, 1.0), xs[:, 0])
     xs[(xs <= 0.0) | (xs >= 1.0)] = np.nan
-    g = sign[:, None] * (c0[:, None] + c1[:, None] * xs + c2[:, None] * xs**2
-                         + c3[:, None] * xs**3)
-    return xs, g
+    return xs
 
 
-def _locate(dyn: ModeDynamics, dense: object, t_a: float, t_b: float, g_start: NDArray,
+def _locate(dyn: ModeDynamics, dense: _FullDense, t_a: float, t_b: float, g_start: NDArray,
             offset: NDArray, samples: int,
             xtol: float) -> tuple[float, NDArray, NDArray] | None:
     """Earliest mode-invalidating crossing in (t_a, t_b] on the dense output.
@@ -322,7 +373,7 @@ def _locate(dyn: ModeDynamics, dense: object, t_a: float, t_b: float, g_start: N
     h = t_b - t_a
     xs = np.arange(1, samples + 1) / samples
     Y = dense(t_a + xs * h)
-    G = dyn.event_values(t_a + xs * h, Y) + offset
+    G = dyn.event_values(t_a + xs * h, Y, dense.applied(t_a + xs * h)) + offset
     g_start = g_start + offset
     flagged = (G < 0).any(axis=0) | (g_start < 0)
     S = dyn.slipping
@@ -333,8 +384,9 @@ def _locate(dyn: ModeDynamics, dense: object, t_a: float, t_b: float, g_start: N
     row_of = np.full(ncol, -1)
     row_of[S] = dyn.ns + np.arange(dyn.ns)  # v_S in the reduced state
     if S.size:
-        cx, cg = _cubic_minima(raw, row_of[S], dyn.sign[S])
-        extra_x[S], extra_g[S] = cx, cg + offset[S, None]
+        cx = dense.velocity_critical_points()
+        extra_x[S] = cx
+        extra_g[S] = dyn.sign[S, None] * dense.velocity(cx) + offset[S, None]
         flagged[S] |= np.nan_to_num(extra_g[S], nan=1.0).min(axis=1) < 0
     if not flagged.any():
         return None
@@ -346,7 +398,8 @@ def _locate(dyn: ModeDynamics, dense: object, t_a: float, t_b: float, g_start: N
             q1, q2, q3 = raw.Q[row]
             s, off = dyn.sign[i], offset[i]
             return lambda x: s * (c0 + x * (q1 + x * (q2 + x * q3))) + off
-        return lambda x: dyn.event_value(t_a + x * h, dense(t_a + x * h), i) + offset[i]
+        return lambda x: dyn.event_value(t_a + x * h, dense(t_a + x * h), i,
+                                         dense.applied(t_a + x * h)[0]) + offset[i]
 
     brackets = []
     for i in np.flatnonzero(flagged):
@@ -393,6 +446,31 @@ def _locate(dyn: ModeDynamics, dense: object, t_a: float, t_b: float, g_start: N
             triggered[i] = True
     t_event = t_a + best * h
     return t_event, triggered, G[-1]
+
+
+def _warm_start(dense: _FullDense, dyn: ModeDynamics) -> RadauDenseOutput:
+    """The cut step's interpolant on the reduced state of the next mode ``dyn``.
+
+    Radau's Newton iteration starts from its previous step's interpolant, extrapolated over
+    the new step; a fresh solver has none and starts from zero, which costs the fault's
+    fixed-point collocation (``jacobian="none"``) five iterations instead of two after every
+    event (with the mode's Jacobian, Newton needs two either way).  The state is continuous
+    at the event, so the cut step's cubic restricted to the elements still slipping is as good
+    a start as in the uninterrupted step; an element that starts slipping starts from its
+    frozen displacement at rest.
+    """
+    old, raw, ns = dense.dyn, dense.raw, dyn.ns
+    n = dyn.system.n
+    where = np.full(n, -1)
+    where[old.slipping] = np.arange(old.ns)
+    index = where[dyn.slipping]
+    kept = index >= 0
+    rows = np.concatenate([index, old.ns + index, 2 * old.ns + np.arange(dyn.k)])
+    mask = np.concatenate([kept, kept, np.ones(dyn.k, bool)])
+    x_old = np.where(mask, raw.y_old[rows], 0.0)  # type: ignore[attr-defined]
+    x_old[:ns][~kept] = dyn.base[n + dyn.slipping[~kept]]
+    Q = np.where(mask[:, None], raw.Q[rows], 0.0)  # type: ignore[attr-defined]
+    return RadauDenseOutput(raw.t_old, raw.t, x_old, Q)  # type: ignore[attr-defined]
 
 
 def _jump_all_stuck(dyn: ModeDynamics, t: float, y: NDArray, t1: float,
@@ -567,17 +645,21 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
     recent: deque[EventRecord] = deque()
 
     t = t0
+    layout = ModeLayout(system, u0)  # the K, H blocks of every mode of the run (O(n) updates)
     if modes0 is None:
         start = np.sign(v0).astype(np.int8)
         decision = consistent_modes(system, t, y[:n], y[n:2 * n], y[2 * n:3 * n],
-                                    ModeDynamics(system, start, y, controller, t).pressure(t, y),
-                                    start)
+                                    ModeDynamics(system, start, y, controller, t,
+                                                 layout=layout).pressure(t, y), start)
         modes = decision.modes
         counters["lcp_solves"] += decision.lcp_solves
     else:
         modes = np.asarray(modes0, dtype=np.int8)
-    switches = _initial_switches(ModeDynamics(system, modes, y, controller, t), t, y)
-    dyn = ModeDynamics(system, modes, y, controller, t, switches)
+    switches = _initial_switches(ModeDynamics(system, modes, y, controller, t, layout=layout),
+                                 t, y)
+    dyn = ModeDynamics(system, modes, y, controller, t, switches, layout=layout)
+    force: NDArray | None = None  # the applied force at (t, y) when known
+    last_dense: _FullDense | None = None  # the step an event cut, to warm-start the next one
     rec.add(t, y, modes, dyn, forced=rec.t_eval is None or t in rec.t_eval)
     status, message = "success", ""
     stalls = 0
@@ -585,7 +667,6 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
     spacing = min(max_step, (t1 - t0) / 1000.0)
     min_step = 1e-12 * max(t1 - t0, 1.0)
     while t < t1:
-        dyn = ModeDynamics(system, modes, y, controller, t, switches)
         hit: tuple[float, NDArray] | None = None
         if dyn.all_stuck and controller is None:
             t_next, triggered = _jump_all_stuck(dyn, t, y, t1, spacing)
@@ -599,10 +680,17 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
         else:
             first = None if h_last is None else min(h_last, t1 - t)
             x_start = dyn.reduce(y)
+            jac = _radau_jacobian(dyn, x_start.size, jacobian)
             solver = Radau(dyn.rhs, t, x_start, t1, rtol=rtol,
                            atol=dyn.reduced_atol(atol_full), max_step=max_step,
-                           first_step=first, jac=_radau_jacobian(dyn, x_start.size, jacobian))
-            g_start = dyn.event_values(t, y)[0]
+                           first_step=first, jac=jac)
+            if callable(jac) and controller is None:
+                use_schur_complement(solver)
+            if last_dense is not None and not callable(jac):
+                # the fixed-point collocation (no Jacobian) needs a good start
+                solver.sol = _warm_start(last_dense, dyn)
+            last_dense = None
+            g_start = dyn.event_values(t, y, None if force is None else force[None, :])[0]
             collapsed = 0
             # elements slipping from rest are armed once they move clear of zero velocity,
             # switching functions restarted on the wrong side by rounding once they move clear
@@ -642,7 +730,7 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                 counters["event_evals"] += samples
                 if located is None:
                     rec.advance(dyn, dense, t_a, solver.t, y_end, modes)
-                    g_start = dyn.event_values(solver.t, y_end)[0]
+                    g_start = dyn.event_values(solver.t, y_end, dense.applied(solver.t))[0]
                     unarmed &= g_start <= v_off
                     h_last = solver.step_size
                     if solver.status == "finished":
@@ -651,9 +739,9 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                 t_event, triggered, _ = located
                 rec.advance(dyn, dense, t_a, t_event, dense(t_event), modes, save_end=False)
                 y_event = np.array(dense(t_event), dtype=float)
-                if t_event > t_a:
-                    h_last = max(t_event - t_a, solver.step_size * 1e-3)
+                h_last = solver.h_abs
                 hit = (t_event, triggered)
+                last_dense = dense
                 break
             counters["rhs_evals"] += solver.nfev
             counters["jac_evals"] += solver.njev
@@ -682,9 +770,11 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
         # cycle slip <-> stick without time advancing
         fresh = (modes != STUCK) & (y[2 * n:3 * n] == 0.0) & ~slipping_hit
         y[2 * n + np.flatnonzero(slipping_hit)] = 0.0
+        force = dyn.applied(t, y)[0]
         decision = consistent_modes(system, t, y[:n], y[n:2 * n], y[2 * n:3 * n],
                                     dyn.pressure(t, y), modes,
-                                    released=(triggered & (modes == STUCK)) | fresh)
+                                    released=(triggered & (modes == STUCK)) | fresh,
+                                    force=force)
         counters["lcp_solves"] += decision.lcp_solves
         new = decision.modes
         for i in np.flatnonzero(new != modes):
@@ -703,7 +793,7 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
             jumped = np.setdiff1d(np.flatnonzero((switches != 0) & (switches * g_now < 0)),
                                   crossed)
         if crossed.size or jumped.size:
-            probe = ModeDynamics(system, new, y, controller, t, switches)
+            probe = ModeDynamics(system, new, y, controller, t, switches, layout=layout)
             for j in np.union1d(crossed, jumped):
                 plus, minus = probe.surface_rates(t, y, int(j))
                 new_switches[j] = (np.sign(g_now[j]) if j in jumped else
@@ -721,11 +811,11 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
         changed = np.any(new != modes) or not np.array_equal(new_switches, switches)
         stalls = 0 if progress or changed else stalls + 1
         switches = new_switches
-        restarted = ModeDynamics(system, new, y, controller, t, switches)
+        restarted = ModeDynamics(system, new, y, controller, t, switches, layout=layout)
         if not np.array_equal(restarted.direction, dyn.direction):
             counters["switching_surfaces"] += 1
-        modes = new
-        rec.add(t, y, modes, restarted)
+        modes, dyn = new, restarted
+        rec.add(t, y, modes, dyn)
         while recent and recent[0].time < t - window:
             recent.popleft()
         if len(recent) > chatter_limit:

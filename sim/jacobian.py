@@ -14,16 +14,23 @@ s_S^2 = 1), d(dv_S)/dv_S = -M_SS^{-1} H_SS, and through the pressure
 d(dv_S)/dx = M_SS^{-1} diag(s mu A)_S C_p,S dp/dx (zero where the effective stress is clamped
 at 0).  The controller's derivatives dp/dx and d(dz/dt)/dx are taken from its ``jacobian``
 method when it has one, otherwise by forward differences on the reduced state.
+
+Without a controller the Jacobian is J = [[0, I], [J_vu, J_vv]], so Radau's linear systems
+(c I - J) x = b reduce to one ns x ns system of the Schur complement c^2 I - c J_vv - J_vu
+(``use_schur_complement``): an LU of half the size (1/8 of the work) and half the work per
+solve.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.integrate import Radau
+from scipy.linalg.lapack import get_lapack_funcs
 
 from sim.modes import ModeDynamics
 
-__all__ = ["controller_derivatives", "mode_jacobian"]
+__all__ = ["controller_derivatives", "mode_jacobian", "use_schur_complement"]
 
 _FD_STEP = np.sqrt(np.finfo(float).eps)
 
@@ -86,3 +93,49 @@ def mode_jacobian(dyn: ModeDynamics, t: float, x: NDArray) -> NDArray:
             dfric = (dyn.sign[S] * mu_a)[:, None] * (dstress @ dp)       # dF_S / dx
             J[rows] -= dyn.apply_minv(dfric)
     return J
+
+
+SchurFactors = tuple[NDArray, NDArray, object, NDArray, complex]
+"""LU and pivots of the Schur complement, LAPACK's getrs for them, A_vu, and c."""
+
+
+def schur_factor(matrix: NDArray) -> SchurFactors:
+    """Factor ``matrix = c I - J`` (2 ns x 2 ns) with J = [[0, I], [J_vu, J_vv]] (a plant mode).
+
+    The first block row reads c x_u - x_v = b_u, so x_u = (b_u + x_v) / c and the second
+    block row becomes (A_vu + c A_vv) x_v = c b_v - A_vu b_u with A = c I - J: one LU of
+    ns x ns.
+    """
+    ns = matrix.shape[0] // 2
+    c = matrix[0, 0]
+    a_vu = matrix[ns:, :ns].copy()
+    schur = a_vu + c * matrix[ns:, ns:]
+    # LAPACK directly: scipy's lu_factor / lu_solve wrappers cost more than the solve at
+    # n = 100 (Radau solves ~6 times per step)
+    getrf, getrs = get_lapack_funcs(("getrf", "getrs"), (schur,))
+    lu, piv, info = getrf(schur, overwrite_a=True)
+    if info < 0:  # pragma: no cover - an argument error, not a singular matrix
+        raise ValueError(f"getrf: illegal argument {-info}")
+    return lu, piv, getrs, a_vu, c
+
+
+def schur_solve(factors: SchurFactors, b: NDArray) -> NDArray:
+    """Solve ``matrix x = b`` with the factors of ``schur_factor``."""
+    lu, piv, getrs, a_vu, c = factors
+    ns = a_vu.shape[0]
+    x_v, _ = getrs(lu, piv, c * b[ns:] - a_vu @ b[:ns])  # type: ignore[operator]
+    return np.concatenate([(b[:ns] + x_v) / c, x_v])
+
+
+def use_schur_complement(solver: Radau) -> None:
+    """Make a dense-Jacobian ``Radau`` of a plant mode (reduced state [u_S, v_S], no
+    controller) factor and solve its linear systems by ``schur_factor`` / ``schur_solve``.
+
+    Radau forms c I - J with c = MU / h from the Jacobian of ``mode_jacobian``, whose first
+    block row [0, I] is exact, so the reduction is exact algebra (only the rounding differs).
+    """
+    def factor(matrix: NDArray) -> SchurFactors:
+        solver.nlu += 1
+        return schur_factor(matrix)
+
+    solver.lu, solver.solve_lu = factor, schur_solve

@@ -63,9 +63,6 @@ _FD_STEP = float(np.sqrt(np.finfo(float).eps))
 THRESHOLD_TOL = 1e-9
 """Relative distance to F_s within which a released element counts as at its threshold."""
 
-SUBMATRIX_LIMIT = 1000
-"""Slipping sets up to this size keep K_SS, H_SS (copies, O(ns^2) per mode); larger modes
-evaluate the applied force with the full matrices instead."""
 
 
 def transition_name(old: int, new: int) -> str:
@@ -123,6 +120,89 @@ def switch_selection(rate_plus: float, rate_minus: float, old: float,
     return -int(np.sign(old)) if old != 0 else 1
 
 
+class ModeLayout:
+    """K and H reordered with the slipping elements first, and the load of the stuck ones.
+
+    For the mode with slipping set S and stuck set T the blocks K_SS, K_TS, H_SS, H_TS are
+    views of the reordered copies (``blocks``; BLAS reads them in place), and ``frozen``
+    holds -K_{:,T} u_T, the applied force of the frozen stuck displacements on every element
+    (layout order).  A change of mode moves each element that changes between S and T by one
+    row and column swap and updates ``frozen`` by one column, O(n) per element instead of the
+    O(n^2) copies and products of the new blocks: an event that sticks one element of the
+    n = 2500 fault costs O(n).
+
+    One layout serves one mode at a time (``arrange``); a ``ModeDynamics`` built on it checks
+    that it was not re-arranged for another mode since (``version``).
+
+    Parameters
+    ----------
+    system : FrictionSystem
+    u : (n,) displacements (those of the stuck elements are frozen in ``frozen``)
+    """
+
+    def __init__(self, system: FrictionSystem, u: NDArray) -> None:
+        n = system.n
+        self.order = np.arange(n)
+        self.position = np.arange(n)
+        self.stiffness = np.array(system.stiffness, dtype=float)
+        self.viscosity = np.array(system.viscosity, dtype=float)
+        self.frozen_u = np.array(u, dtype=float)  # 0 for the slipping elements
+        self.frozen = -(self.stiffness @ self.frozen_u)
+        self.ns = 0
+        self.version = 0
+
+    def arrange(self, modes: NDArray, u: NDArray) -> None:
+        """Reorder for the mode ``modes`` (0 stuck) with displacements ``u``.
+
+        Elements leaving the slipping set freeze at their ``u``; a stuck element whose ``u``
+        differs from the frozen value (a new state) is re-frozen.  Bumps ``version`` when
+        anything changed.
+        """
+        ns, order = self.ns, self.order
+        slipping = np.asarray(modes) != STUCK
+        was_s, was_t = order[:ns], order[ns:]
+        leaving = was_s[~slipping[was_s]]
+        entering = was_t[slipping[was_t]]
+        staying = was_t[~slipping[was_t]]
+        moved = staying[self.frozen_u[staying] != u[staying]]
+        if not (leaving.size or entering.size or moved.size):
+            return
+        for j in moved:
+            self._refreeze(int(j), float(u[j]))
+        for j in leaving:
+            self._refreeze(int(j), float(u[j]))
+            self._swap(int(self.position[j]), self.ns - 1)
+            self.ns -= 1
+        for j in entering:
+            self._refreeze(int(j), 0.0)
+            self._swap(int(self.position[j]), self.ns)
+            self.ns += 1
+        self.version += 1
+
+    def _refreeze(self, j: int, value: float) -> None:
+        """Set element j's frozen displacement to ``value`` (0: not frozen) in ``frozen``."""
+        self.frozen -= self.stiffness[:, self.position[j]] * (value - self.frozen_u[j])
+        self.frozen_u[j] = value
+
+    def _swap(self, a: int, b: int) -> None:
+        """Exchange layout positions a and b (rows and columns of both matrices)."""
+        if a == b:
+            return
+        pair, swapped = [a, b], [b, a]
+        for matrix in (self.stiffness, self.viscosity):
+            matrix[pair] = matrix[swapped]
+            matrix[:, pair] = matrix[:, swapped]
+        self.frozen[pair] = self.frozen[swapped]
+        self.order[pair] = self.order[swapped]
+        self.position[self.order[pair]] = pair
+
+    def blocks(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Views (K_{:,S}, H_{:,S}, K_SS, H_SS), rows in layout order (S first, then T)."""
+        ns = self.ns
+        k_s, h_s = self.stiffness[:, :ns], self.viscosity[:, :ns]
+        return k_s, h_s, k_s[:ns], h_s[:ns]
+
+
 class ModeDynamics:
     """The smooth vector field of one stick/slip mode, on the reduced state of the mode.
 
@@ -153,24 +233,31 @@ class ModeDynamics:
     t0 : time at the start of the mode
     switches : (k,) held signs of the controller's switching functions (None: sign(g) at
         the start, 0 read as +1)
+    layout : ModeLayout or None
+        The reordered matrices shared by the modes of one run (re-arranged here for this
+        mode, O(n) per element that changed); None builds one (O(n^2)).
     """
 
     def __init__(self, system: FrictionSystem, modes: NDArray, y0: NDArray,
                  controller: Controller | None = None, t0: float = 0.0,
-                 switches: ArrayLike | None = None) -> None:
+                 switches: ArrayLike | None = None, layout: ModeLayout | None = None) -> None:
         n = system.n
         self.system = system
         self.controller = controller
         self.modes = np.asarray(modes, dtype=np.int8).copy()
         self.sign = self.modes.astype(float)
-        self.slipping = np.flatnonzero(self.modes)
-        self.stuck = np.flatnonzero(self.modes == STUCK)
         self.k = 0 if controller is None else int(controller.n_states)
         self.size = 3 * n + self.k
-        S, T = self.slipping, self.stuck
-        self.ns = S.size
-        mass = system.mass
         self.base = np.array(y0, dtype=float)
+        self.layout = ModeLayout(system, self.base[n:2 * n]) if layout is None else layout
+        self.layout.arrange(self.modes, self.base[n:2 * n])
+        self._version = self.layout.version
+        self.ns = self.layout.ns
+        # both in layout order: the reduced state [u_S, v_S, z] follows it
+        self._order = self.layout.order.copy()
+        self.slipping, self.stuck = self._order[:self.ns], self._order[self.ns:]
+        S, T = self.slipping, self.stuck
+        mass = system.mass
         self.base[2 * n + T] = 0.0
         if system.mass_is_diagonal:
             # M_SS^{-1} is a vector and M_TS = 0: no factorisation, no coupling of the stuck
@@ -186,14 +273,6 @@ class ModeDynamics:
                 self.minv_ss = np.zeros((0, 0))
             # r_T = f_T - P (f_S - F_S) with P = M_TS M_SS^{-1}
             self.coupling = mass[np.ix_(T, S)] @ self.minv_ss
-        if S.size <= SUBMATRIX_LIMIT:
-            u_t = self.base[n + T]
-            self.k_ss = system.stiffness[np.ix_(S, S)]
-            self.h_ss = system.viscosity[np.ix_(S, S)]
-            self.load_s = -system.stiffness[np.ix_(S, T)] @ u_t  # frozen stuck displacements
-        else:
-            # large modes: the applied force from the full matrices (no O(n^2) copies per mode)
-            self.k_ss = self.h_ss = self.load_s = None
         self.all_stuck = S.size == 0
         self._stress_s: NDArray | None = None
         self.rhs_evals = 0
@@ -272,27 +351,34 @@ class ModeDynamics:
             return self.minv_s * x if x.ndim == 1 else self.minv_s[:, None] * x
         return self.minv_ss @ x
 
+    def _blocks(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """The layout's views (K_{:,S}, H_{:,S}, K_SS, H_SS), checked to be this mode's."""
+        if self.layout.version != self._version:
+            raise RuntimeError("the mode layout was re-arranged for another mode since this "
+                               "ModeDynamics was built")
+        return self.layout.blocks()
+
     def stiffness_ss(self) -> NDArray:
-        """K_SS (a copy)."""
-        S = self.slipping
-        return self.k_ss if self.k_ss is not None else self.system.stiffness[np.ix_(S, S)]
+        """K_SS (a read-only use view of the layout, rows and columns in S order)."""
+        return self._blocks()[2]
 
     def viscosity_ss(self) -> NDArray:
-        """H_SS (a copy)."""
-        S = self.slipping
-        return self.h_ss if self.h_ss is not None else self.system.viscosity[np.ix_(S, S)]
+        """H_SS (a read-only use view of the layout, rows and columns in S order)."""
+        return self._blocks()[3]
+
+    def _slipping_applied(self, t: float, u_s: NDArray, v_s: NDArray) -> NDArray:
+        """The applied force f_S = -K_ST u_T - K_SS u_S - H_SS v_S + f_ext,S(t) (ns,)."""
+        _, _, k_ss, h_ss = self._blocks()
+        f = self.layout.frozen[:self.ns] - k_ss @ u_s - h_ss @ v_s
+        if self.system.external_force is not None:
+            f = f + self.system.external(t)[self.slipping]
+        return f
 
     def slipping_force(self, t: float, y: NDArray) -> tuple[NDArray, NDArray | None]:
         """(f_S - F_S, p): net force on the slipping elements at a full state."""
         system, S, n = self.system, self.slipping, self.system.n
         p = self.pressure(t, y)
-        u_s, v_s = y[n + S], y[2 * n + S]
-        if self.k_ss is not None:
-            f = self.load_s - self.k_ss @ u_s - self.h_ss @ v_s
-        else:
-            f = (-(system.stiffness @ y[n:2 * n]) - system.viscosity @ y[2 * n:3 * n])[S]
-        if system.external_force is not None:
-            f = f + system.external(t)[S]
+        f = self._slipping_applied(t, y[n + S], y[2 * n + S])
         stress = system.effective_stress(p)[S]
         kinetic = system.friction.mu(y[:n])[S] * system.area[S] * stress
         return f - self.sign[S] * kinetic, p
@@ -301,7 +387,7 @@ class ModeDynamics:
         """dx/dt of the reduced state in this mode."""
         self.rhs_evals += 1
         ns = self.ns
-        if self.controller is None and self.k_ss is not None:
+        if self.controller is None:
             return self._plant_rhs(t, x)
         y = self.full(x)
         net, _ = self.slipping_force(t, y)
@@ -319,15 +405,54 @@ class ModeDynamics:
         u_s, v_s = x[:ns], x[ns:2 * ns]
         delta = self.base[:n].copy()
         delta[S] = self.base[S] + np.maximum(self.sign[S] * (u_s - self.base[n + S]), 0.0)
-        f = self.load_s - self.k_ss @ u_s - self.h_ss @ v_s
-        if system.external_force is not None:
-            f = f + system.external(t)[S]
+        f = self._slipping_applied(t, u_s, v_s)
         stress = self._free_stress
         kinetic = system.friction.mu(delta)[S] * system.area[S] * stress
         out = np.empty_like(x)
         out[:ns] = v_s
         out[ns:2 * ns] = self.apply_minv(f - self.sign[S] * kinetic)
         return out
+
+    def applied(self, ts: ArrayLike, Y: NDArray) -> NDArray:
+        """The applied force f = -K u - H v + f_ext(t) (m, n) at full states ``Y`` (m, size)
+        of this mode: the frozen load of the stuck elements plus the slipping columns, an
+        (m x ns) x (ns x n) product instead of (m x n) x (n x n)."""
+        n, S = self.system.n, self.slipping
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        Y = np.atleast_2d(Y)
+        k_s, h_s, _, _ = self._blocks()
+        f = np.empty((Y.shape[0], n))
+        f[:, self._order] = self.layout.frozen - Y[:, n + S] @ k_s.T - Y[:, 2 * n + S] @ h_s.T
+        if self.system.external_force is not None:
+            f += np.array([self.system.external(t) for t in ts])
+        return f
+
+    def force_cubic(self, x_old: NDArray, Q: NDArray) -> tuple[NDArray, NDArray]:
+        """The applied force along a cubic dense output of the reduced state, in closed form.
+
+        ``x(s) = x_old + Q [s, s^2, s^3]`` (Radau's dense output, s in [0, 1]) makes the
+        applied force a cubic in s too: f(s) = c_0 + c_1 s + c_2 s^2 + c_3 s^3 + f_ext(t).
+        One (n x ns) x (ns x 4) product of K and of H gives the four coefficients, which
+        then give f at any number of points in O(n) each (the event function at the samples,
+        ``brentq`` on a stuck element, the energy quadrature).
+
+        Returns
+        -------
+        coefficients : (4, n) c_0..c_3 of f - f_ext, element order; the slipping elements'
+            entries are NaN unless the mass couples them to the stuck forces (the stuck
+            forces need only the rows T of K, the energy the rows S of H)
+        viscous : (4, ns) the same for (H v)_S, the viscous force of the slipping elements
+        """
+        ns, n = self.ns, self.system.n
+        k_s, h_s, _, _ = self._blocks()
+        first = 0 if self.coupling is not None else ns  # the rows of K needed
+        hv = h_s @ np.column_stack([x_old[ns:2 * ns], Q[ns:2 * ns]])
+        force = np.full((n, 4), np.nan)
+        force[first:] = -(k_s[first:] @ np.column_stack([x_old[:ns], Q[:ns]])) - hv[first:]
+        force[first:, 0] += self.layout.frozen[first:]
+        coefficients = np.empty((4, n))
+        coefficients[:, self._order] = force.T
+        return coefficients, hv[:ns].T
 
     @property
     def _free_stress(self) -> NDArray:
@@ -336,21 +461,22 @@ class ModeDynamics:
             self._stress_s = self.system.effective_stress(None)[self.slipping]
         return self._stress_s
 
-    def forces(self, ts: ArrayLike, Y: NDArray) -> tuple[NDArray, NDArray, NDArray | None]:
+    def forces(self, ts: ArrayLike, Y: NDArray, applied: NDArray | None = None
+               ) -> tuple[NDArray, NDArray, NDArray | None]:
         """Friction forces, static thresholds and pressures at full states ``Y`` (m, size).
 
         Slipping elements carry the kinetic friction with their sign, stuck elements the force
         r_T = f_T - M_TS M_SS^{-1} (f_S - F_S) that keeps them stuck (the mode is valid while
         |r_T| < F_s).  Returns (m, n), (m, n) and (m, q) arrays (pressure None without a
-        controller); ``ts`` are the m times.
+        controller); ``ts`` are the m times.  ``applied`` (m, n) is the applied force f at
+        the states when the caller has it (e.g. from ``force_cubic``), else ``applied``
+        computes it.
         """
         system, S, T = self.system, self.slipping, self.stuck
         ts = np.atleast_1d(np.asarray(ts, dtype=float))
         Y = np.atleast_2d(Y)
-        delta, u, v, _ = self.split(Y)
-        f = -u @ system.stiffness.T - v @ system.viscosity.T
-        if system.external_force is not None:
-            f += np.array([system.external(t) for t in ts])
+        delta = Y[:, :system.n]
+        f = self.applied(ts, Y) if applied is None else applied
         strength, P = self._strength(ts, Y)
         friction = np.empty_like(f)
         friction[:, S] = self.sign[S] * (system.friction.mu(delta) * strength)[:, S]
@@ -363,7 +489,8 @@ class ModeDynamics:
         """(A sigma'(p) (m, n), pressures (m, q) or None) at full states ``Y`` (m, size)."""
         system = self.system
         if self.controller is None:
-            return system.area * system.effective_stress(None), None
+            return np.broadcast_to(system.area * system.effective_stress(None),
+                                   (ts.size, system.n)), None
         P = np.array([self.pressure(t, yk) for t, yk in zip(ts, Y, strict=True)])
         return system.area * np.array([system.effective_stress(p) for p in P]), P
 
@@ -378,7 +505,8 @@ class ModeDynamics:
         delta = Y[:, :self.system.n]
         return self.sign[S] * (self.system.friction.mu(delta) * strength)[:, S], P
 
-    def event_values(self, ts: ArrayLike, Y: NDArray) -> NDArray:
+    def event_values(self, ts: ArrayLike, Y: NDArray,
+                     applied: NDArray | None = None) -> NDArray:
         """Vectorised event function (m, 2n + k) at full states ``Y`` (m, size), > 0 if valid.
 
         Columns 0..n-1: s_i v_i for slipping elements (crosses zero when the velocity does),
@@ -387,12 +515,13 @@ class ModeDynamics:
         direction_i r_i for the stuck elements when the controller uses the Filippov
         direction (its sign() terms switch where a stuck force changes sign), +inf otherwise.
         Columns 2n..2n+k-1: the controller's switching surfaces, s_j g_j for a held sign
-        s_j = +-1, the sliding margin (``sliding_margins``) where s_j = 0.
+        s_j = +-1, the sliding margin (``sliding_margins``) where s_j = 0.  ``applied``: the
+        applied force (m, n) at the states if known (``forces``).
         """
         n = self.system.n
         ts = np.atleast_1d(np.asarray(ts, dtype=float))
         Y = np.atleast_2d(Y)
-        friction, threshold, _ = self.forces(ts, Y)
+        friction, threshold, _ = self.forces(ts, Y, applied)
         v = self.split(Y)[2]
         g = np.full((friction.shape[0], 2 * n + self.switches.size), np.inf)
         g[:, :n] = threshold * (1.0 + THRESHOLD_SLACK) - np.abs(friction)
@@ -407,23 +536,29 @@ class ModeDynamics:
                                    for tk, yk in zip(ts, Y, strict=True)]
         return g
 
-    def event_value(self, t: float, y: NDArray, i: int) -> float:
+    def event_value(self, t: float, y: NDArray, i: int,
+                    applied: NDArray | None = None) -> float:
         """Column i of ``event_values`` at one full state ``y``.
 
         A stuck element's threshold margin (or direction surface) in a mode without stuck-force
-        coupling (diagonal M) needs only its own applied force, one row of K and of H: O(n)
-        per evaluation instead of the n x n products of ``event_values`` (``brentq`` calls
-        this tens of times per located event).
+        coupling (diagonal M) needs only its own applied force: entry j of ``applied`` (n,),
+        the applied force at the state when the caller has it (``force_cubic``: O(1)), else
+        one row of K and of H (O(n)), instead of the products of ``event_values`` (``brentq``
+        calls this tens of times per located event).
         """
         n, system = self.system.n, self.system
         j = i - n if i >= n else i
+        y = np.asarray(y, dtype=float).reshape(-1)
         if (self.coupling is not None or i >= 2 * n or self.modes[j] != STUCK
                 or (i >= n and not self.uses_direction)):
-            return float(self.event_values(t, y)[0, i])
-        y = np.asarray(y, dtype=float).reshape(-1)
-        force = -(system.stiffness[j] @ y[n:2 * n]) - system.viscosity[j] @ y[2 * n:3 * n]
-        if system.external_force is not None:
-            force += system.external(t)[j]
+            return float(self.event_values(t, y, None if applied is None
+                                           else applied[None, :])[0, i])
+        if applied is not None:
+            force = float(applied[j])
+        else:
+            force = -(system.stiffness[j] @ y[n:2 * n]) - system.viscosity[j] @ y[2 * n:3 * n]
+            if system.external_force is not None:
+                force += system.external(t)[j]
         if i >= n:
             return float(self.direction[j] * force)
         strength = self._strength(np.array([t]), y[None, :])[0][0, j]
@@ -447,7 +582,7 @@ class ModeDynamics:
             switches = self.switches.copy()
             switches[j] = selection
             hit = ModeDynamics(self.system, self.modes, self.base, self.controller, t,
-                               switches=switches)
+                               switches=switches, layout=self.layout)
             hit.direction = self.direction
             self._siblings[key] = hit
         return hit
@@ -511,7 +646,8 @@ class ModeDecision:
 
 def consistent_modes(system: FrictionSystem, t: float, delta: NDArray, u: NDArray,
                      v: NDArray, pressure: NDArray | None, previous: NDArray,
-                     released: NDArray | None = None) -> ModeDecision:
+                     released: NDArray | None = None,
+                     force: NDArray | None = None) -> ModeDecision:
     """Decide stick/slip for every element simultaneously at one state (box LCP).
 
     Parameters
@@ -525,6 +661,10 @@ def consistent_modes(system: FrictionSystem, t: float, delta: NDArray, u: NDArra
         Stuck elements whose force has just reached the static threshold (a threshold event):
         if the LCP leaves one of them exactly at its threshold with zero acceleration (the
         force is still rising through F_s), it starts slipping in the direction of the force.
+    force : (n,) or None
+        The applied force -K u - H v + f_ext(t) at the state when the caller already has it
+        (the event-driven integrator does, from the step's ``ModeDynamics.force_cubic``);
+        None computes it (two n x n products).
 
     Returns
     -------
@@ -534,7 +674,7 @@ def consistent_modes(system: FrictionSystem, t: float, delta: NDArray, u: NDArra
     previous = np.asarray(previous, dtype=np.int8)
     released = np.zeros(n, bool) if released is None else np.asarray(released, bool)
     modes = np.where((previous != STUCK) & (v != 0.0), previous, STUCK).astype(np.int8)
-    f = system.applied_force(t, u, v)
+    f = system.applied_force(t, u, v) if force is None else np.asarray(force, dtype=float)
     kinetic = system.kinetic_friction(delta, pressure)
     threshold = system.slip_threshold(delta, pressure)
     minv = system.mass_inverse

@@ -1,0 +1,187 @@
+"""The event-driven integrator's fast paths: the reordered mode layout (O(n) per mode change),
+the applied force in closed form on the dense output, the Schur-complement LU of Radau's
+systems; each against the plain computation, and the event sequence against closed forms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate._ivp.radau import MU_COMPLEX, MU_REAL, RadauDenseOutput
+
+import sim
+from sim.events import _FullDense
+from sim.jacobian import mode_jacobian, schur_factor, schur_solve
+from sim.modes import ModeDynamics, ModeLayout
+
+
+def coupled_system(n: int, seed: int, diagonal_mass: bool = True,
+                   external: bool = True) -> sim.FrictionSystem:
+    """A random n-element system with a non-symmetric K, dense H and f_ext(t)."""
+    rng = np.random.default_rng(seed)
+    stiffness = np.eye(n) * 4.0 + 0.3 * rng.standard_normal((n, n))
+    viscosity = 0.1 * np.eye(n) + 0.02 * rng.standard_normal((n, n))
+    if diagonal_mass:
+        mass = np.diag(rng.uniform(1.0, 2.0, n))
+    else:
+        a = rng.standard_normal((n, n))
+        mass = np.eye(n) * n + 0.3 * (a + a.T)
+    weights = rng.standard_normal(n)
+    return sim.FrictionSystem(mass=mass, stiffness=stiffness, viscosity=viscosity,
+                              friction=sim.SlipWeakening(0.6, -0.1, 0.05),
+                              normal_stress=rng.uniform(1.0, 3.0, n),
+                              external_force=(lambda t: weights * np.sin(t)) if external
+                              else None)
+
+
+def random_modes(rng: np.random.Generator, n: int) -> np.ndarray:
+    return rng.choice(np.array([-1, 0, 1], np.int8), size=n)
+
+
+def test_layout_blocks_and_frozen_load_equal_the_recomputed_ones():
+    n = 12
+    system = coupled_system(n, 0)
+    rng = np.random.default_rng(1)
+    u = rng.standard_normal(n)
+    layout = ModeLayout(system, u)
+    for _ in range(40):
+        modes = random_modes(rng, n)
+        moved = rng.random(n) < 0.2  # also stuck elements at a new displacement
+        u = np.where(moved, rng.standard_normal(n), u)
+        layout.arrange(modes, u)
+        S, T = layout.order[:layout.ns], layout.order[layout.ns:]
+        assert set(S) == set(np.flatnonzero(modes)) and set(T) == set(np.flatnonzero(modes == 0))
+        k_s, h_s, k_ss, h_ss = layout.blocks()
+        rows = layout.order
+        np.testing.assert_array_equal(k_s, system.stiffness[np.ix_(rows, S)])
+        np.testing.assert_array_equal(h_s, system.viscosity[np.ix_(rows, S)])
+        np.testing.assert_array_equal(k_ss, system.stiffness[np.ix_(S, S)])
+        np.testing.assert_array_equal(h_ss, system.viscosity[np.ix_(S, S)])
+        exact = -system.stiffness[np.ix_(rows, T)] @ u[T]
+        np.testing.assert_allclose(layout.frozen, exact, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("diagonal_mass", [True, False])
+def test_mode_forces_from_the_layout_and_the_cubic_equal_the_full_products(diagonal_mass):
+    n = 9
+    system = coupled_system(n, 2, diagonal_mass)
+    rng = np.random.default_rng(3)
+    y0 = np.concatenate([rng.uniform(0, 0.1, n), rng.standard_normal(n),
+                         rng.standard_normal(n)])
+    layout = ModeLayout(system, y0[n:2 * n])
+    for _ in range(5):
+        modes = random_modes(rng, n)
+        dyn = ModeDynamics(system, modes, y0, layout=layout)
+        ns = dyn.ns
+        x_old = dyn.reduce(dyn.base)
+        Q = rng.standard_normal((2 * ns, 3))
+        dense = _FullDense(dyn, RadauDenseOutput(0.3, 0.8, x_old, Q))
+        ts = np.linspace(0.3, 0.8, 7)
+        Y = dense(ts)
+        plain = np.array([system.applied_force(t, yk[n:2 * n], yk[2 * n:3 * n])
+                          for t, yk in zip(ts, Y, strict=True)])
+        np.testing.assert_allclose(dyn.applied(ts, Y), plain, rtol=1e-13, atol=1e-12)
+        cubic = dense.applied(ts)
+        needed = dyn.stuck if diagonal_mass else np.arange(n)
+        np.testing.assert_allclose(cubic[:, needed], plain[:, needed], rtol=1e-13, atol=1e-12)
+        S = dyn.slipping
+        viscous = Y[:, 2 * n:3 * n] @ system.viscosity.T
+        np.testing.assert_allclose(dense.viscous(ts), viscous[:, S], rtol=1e-13, atol=1e-12)
+        # the event function with the closed-form force equals the one from the full products
+        with_cubic = dyn.event_values(ts, Y, cubic)
+        friction, threshold, _ = dyn.forces(ts, Y, plain)
+        g = threshold * (1 + 1e-12) - np.abs(friction)
+        g[:, S] = dyn.sign[S] * Y[:, 2 * n + S]
+        np.testing.assert_allclose(with_cubic[:, :n], g, rtol=1e-12, atol=1e-11)
+        for i in dyn.stuck:
+            value = dyn.event_value(ts[3], Y[3], int(i), cubic[3])
+            assert value == pytest.approx(g[3, i], rel=1e-12, abs=1e-11)
+            assert dyn.event_value(ts[3], Y[3], int(i)) == pytest.approx(g[3, i], rel=1e-12,
+                                                                         abs=1e-11)
+
+
+def test_a_mode_refuses_a_layout_rearranged_for_another_mode():
+    n = 4
+    system = coupled_system(n, 4)
+    y0 = np.zeros(3 * n)
+    layout = ModeLayout(system, y0[n:2 * n])
+    old = ModeDynamics(system, np.array([1, 1, 0, 0], np.int8), y0, layout=layout)
+    old.rhs(0.0, old.reduce(y0))
+    ModeDynamics(system, np.array([1, 0, 0, 0], np.int8), y0, layout=layout)
+    with pytest.raises(RuntimeError, match="re-arranged"):
+        old.rhs(0.0, old.reduce(y0))
+    same = ModeDynamics(system, np.array([1, 0, 0, 0], np.int8), y0, layout=layout)
+    same.rhs(0.0, same.reduce(y0))  # the same mode again: no re-arrangement
+
+
+@pytest.mark.parametrize("mu", [MU_REAL, MU_COMPLEX])
+def test_schur_complement_solve_equals_the_dense_solve(mu):
+    n = 7
+    system = coupled_system(n, 5, external=False)
+    rng = np.random.default_rng(6)
+    modes = np.array([1, -1, 1, 0, 1, 1, -1], np.int8)
+    y0 = np.concatenate([rng.uniform(0, 0.1, n), rng.standard_normal(n),
+                         rng.standard_normal(n)])
+    dyn = ModeDynamics(system, modes, y0)
+    x = dyn.reduce(dyn.base)
+    J = mode_jacobian(dyn, 0.0, x)
+    h = 0.01
+    matrix = mu / h * np.eye(x.size) - J
+    b = rng.standard_normal(x.size) + (1j * rng.standard_normal(x.size)
+                                       if np.iscomplexobj(matrix) else 0.0)
+    np.testing.assert_allclose(schur_solve(schur_factor(matrix.copy()), b),
+                               np.linalg.solve(matrix, b), rtol=1e-12, atol=1e-14)
+
+
+def test_uncoupled_oscillators_stick_at_their_closed_form_times_in_any_index_order():
+    """n free Coulomb oscillators released at rest from x0 in (F/k, 3F/k): each slips back
+    for half a period, pi / omega_i, and sticks for good at x = 2 F/k - x0.  The stops come in
+    an order unrelated to the element index, so every stick moves an element in the layout;
+    the uncoupled K keeps the closed forms exact."""
+    omega = np.array([1.3, 0.7, 2.1, 1.0, 1.7, 0.9, 2.5, 1.1])
+    n = omega.size
+    friction = 1.0
+    x0 = 2.0 * friction / omega**2 + np.linspace(0.1, 0.6, n) / omega**2
+    system = sim.FrictionSystem(mass=np.eye(n), stiffness=np.diag(omega**2),
+                                viscosity=np.zeros((n, n)), friction=sim.Coulomb(friction),
+                                normal_stress=1.0)
+    for jacobian in ("dense", "none"):
+        res = sim.simulate(system, (0.0, 10.0), (0.0, x0, 0.0), method="events", rtol=1e-10,
+                           atol=1e-13, jacobian=jacobian)
+        assert res.status == "success"
+        assert [e.transition for e in res.events] == ["stick"] * n
+        assert [e.element for e in res.events] == list(np.argsort(-omega))
+        np.testing.assert_allclose([e.time for e in res.events], np.sort(np.pi / omega),
+                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(res.displacement[-1], 2 * friction / omega**2 - x0,
+                                   rtol=0, atol=1e-9)
+
+
+def test_relabelled_elements_give_the_relabelled_run():
+    """The layout orders the slipping elements by the history of their mode changes, so a
+    relabelling of the elements changes every block and product order: a coupled chain
+    (non-symmetric K, dense H, f_ext, slip weakening) run in two labellings must give the same
+    events and states, element for element."""
+    n = 6
+    system = coupled_system(n, 7)
+    rng = np.random.default_rng(8)
+    u0, v0 = 0.5 * rng.standard_normal(n), rng.standard_normal(n)
+    perm = np.array([3, 0, 5, 1, 4, 2])
+    mass, stiffness, viscosity = (np.asarray(a)[np.ix_(perm, perm)] for a in
+                                  (system.mass, system.stiffness, system.viscosity))
+    law = system.friction
+    weights = system.external(np.pi / 2)[perm]
+    relabelled = sim.FrictionSystem(mass=mass, stiffness=stiffness, viscosity=viscosity,
+                                    friction=law, normal_stress=system.normal_stress[perm],
+                                    external_force=lambda t: weights * np.sin(t))
+    t_span = (0.0, 3.0)
+    res = sim.simulate(system, t_span, (0.0, u0, v0), method="events", rtol=1e-10,
+                       atol=1e-12, t_eval=[3.0])
+    other = sim.simulate(relabelled, t_span, (0.0, u0[perm], v0[perm]), method="events",
+                         rtol=1e-10, atol=1e-12, t_eval=[3.0])
+    assert res.status == other.status == "success" and len(res.events) > n
+    assert [(perm[e.element], e.transition) for e in other.events] == [
+        (e.element, e.transition) for e in res.events]
+    np.testing.assert_allclose([e.time for e in other.events], [e.time for e in res.events],
+                               rtol=0, atol=1e-8)
+    np.testing.assert_allclose(other.displacement[-1], res.displacement[-1][perm], atol=1e-8)
+    np.testing.assert_allclose(other.slip[-1], res.slip[-1][perm], atol=1e-8)
