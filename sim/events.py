@@ -32,6 +32,15 @@ Chattering / Zeno protection: more than ``chatter_limit`` transitions within a s
 elements involved, and everything computed so far (the auto policy of ``sim.policy`` then
 hands over to time-stepping).
 
+Cost: the modes of one run share a ``sim.modes.ModeLayout`` (K and H with the slipping
+elements first, the load of the frozen stuck displacements), so a mode change costs O(n) per
+element that changes; the applied force is a cubic on each step's dense output
+(``ModeDynamics.force_cubic``, one product of the stuck rows per step), which gives the stuck
+forces at the samples, in ``brentq`` and at the event without further n x n products.  After
+an event Radau restarts with the step size it proposed for its next step (the state and, for
+the elements still slipping, the field are continuous there) and, without a Jacobian, from
+the cut step's interpolant (``_warm_start``).
+
 Energy terms are integrated exactly on the dense output of each step (3-point Gauss-Legendre):
 friction power F_r . v, viscous v^T H v, external f_ext . v and pressure work
 (F_r(p) - F_r(0)) . v.
