@@ -34,9 +34,11 @@ hands over to time-stepping).
 
 Cost: the modes of one run share a ``sim.modes.ModeLayout`` (K and H with the slipping
 elements first, the load of the frozen stuck displacements), so a mode change costs O(n) per
-element that changes; the applied force is a cubic on each step's dense output
-(``ModeDynamics.force_cubic``, one product of the stuck rows per step), which gives the stuck
-forces at the samples, in ``brentq`` and at the event without further n x n products.  After
+element that changes, and symmetric K_SS, H_SS are applied by BLAS ``dsymv`` (one triangle
+read).  The applied force is a cubic on each step's dense output
+(``ModeDynamics.force_cubic``), evaluated only for the stuck elements whose margin the step
+can use up (``ModeDynamics.crossing_candidates``: a bound on the force change), which gives
+their forces at the samples and in ``brentq`` without further products.  After
 an event Radau restarts with the step size it proposed for its next step (the state and, for
 the elements still slipping, the field are continuous there) and, without a Jacobian, from
 the cut step's interpolant (``_warm_start``).
@@ -267,15 +269,29 @@ class _FullDense:
     """Full states, applied forces and viscous forces from Radau's dense output of the reduced
     state of a mode.
 
-    The forces are cubics in the step's normalised time like the state
-    (``ModeDynamics.force_cubic``); their coefficients are computed on first use, once per
-    step, and every later evaluation costs O(n).
+    The applied force is a cubic in the step's normalised time like the state
+    (``ModeDynamics.force_cubic``); its coefficients are computed on first use, once per
+    step, for the stuck elements whose threshold can be crossed within the step
+    (``ModeDynamics.crossing_candidates``; NaN for the others, whose event function then
+    stays unflagged), and every later evaluation costs O(n).
+
+    Parameters
+    ----------
+    dyn : ModeDynamics
+    raw : Radau's dense output of the step (reduced state)
+    force : (n,) the applied force at the step start, exact on the stuck elements (None:
+        computed)
+    margins : (n,) the event function at the step start (None: every stuck element is a
+        candidate)
     """
 
-    def __init__(self, dyn: ModeDynamics, raw: object) -> None:
+    def __init__(self, dyn: ModeDynamics, raw: object, force: NDArray | None = None,
+                 margins: NDArray | None = None) -> None:
         self.dyn = dyn
         self.raw = raw
-        self._cubic: tuple[NDArray, NDArray] | None = None
+        self.force = force
+        self.margins = margins
+        self._cubic: NDArray | None = None
         self._vcubic: tuple[NDArray, NDArray, NDArray, NDArray] | None = None
         self._critical: NDArray | None = None
 
@@ -283,28 +299,28 @@ class _FullDense:
         """(size,) at a scalar time, (m, size) rows at m times."""
         return self.dyn.full(self.raw(t))  # type: ignore[operator]
 
-    def _powers(self, ts: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
-        """(times (m,), [1, s, s^2, s^3] (m, 4), the coefficients) at times ``ts``."""
-        raw = self.raw
+    def applied(self, ts: ArrayLike) -> NDArray:
+        """The applied force -K u - H v + f_ext(t) (m, n) at times ``ts`` (NaN except for the
+        stuck elements that can cross their threshold, and all elements when the mass couples
+        the stuck forces to the slipping ones)."""
+        raw, dyn = self.raw, self.dyn
         if self._cubic is None:
             # a zero-length step or an empty reduced state: scipy's constant dense output
             constant = not hasattr(raw, "Q")
             x_old = raw.value if constant else raw.y_old  # type: ignore[attr-defined]
             Q = np.zeros((x_old.size, 3)) if constant else raw.Q  # type: ignore[attr-defined]
-            self._cubic = self.dyn.force_cubic(x_old, Q)
+            t_old = raw.t_old  # type: ignore[attr-defined]
+            force = (dyn.applied(t_old, dyn.full(x_old))[0] if self.force is None
+                     else self.force)
+            rows = (dyn.stuck if self.margins is None
+                    else dyn.crossing_candidates(self.margins, force, Q))
+            self._cubic = dyn.force_cubic(force, t_old, Q, rows)
         ts = np.atleast_1d(np.asarray(ts, dtype=float))
         h = raw.t - raw.t_old  # type: ignore[attr-defined]
         s = (ts - raw.t_old) / h if h else np.zeros(ts.size)  # type: ignore[attr-defined]
-        return ts, s[:, None] ** np.arange(4), self._cubic
-
-    def applied(self, ts: ArrayLike) -> NDArray:
-        """The applied force -K u - H v + f_ext(t) (m, n) at times ``ts`` (entries of the
-        slipping elements NaN unless the mass couples them to the stuck forces)."""
-        ts, powers, (coefficients, _) = self._powers(ts)
-        force = powers @ coefficients
-        system = self.dyn.system
-        if system.external_force is not None:
-            force += np.array([system.external(t) for t in ts])
+        force = (s[:, None] ** np.arange(4)) @ self._cubic
+        if dyn.system.external_force is not None:
+            force += np.array([dyn.system.external(t) for t in ts])
         return force
 
     def velocity(self, x: NDArray) -> NDArray:
@@ -332,8 +348,9 @@ class _FullDense:
 
     def viscous(self, ts: ArrayLike) -> NDArray:
         """(H v)_S (m, ns), the viscous force on the slipping elements, at times ``ts``."""
-        _, powers, (_, viscous) = self._powers(ts)
-        return powers @ viscous
+        ns = self.dyn.ns
+        v_s = np.atleast_2d(self.raw(np.atleast_1d(ts)).T[:, ns:2 * ns])  # type: ignore[operator]
+        return self.dyn.viscous_force(v_s)
 
 
 def _quadratic(X: NDArray, A: NDArray, rows: int = 1024) -> NDArray:
@@ -699,7 +716,9 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                 # the fixed-point collocation (no Jacobian) needs a good start
                 solver.sol = _warm_start(last_dense, dyn)
             last_dense = None
-            g_start = dyn.event_values(t, y, None if force is None else force[None, :])[0]
+            if force is None:
+                force = dyn.applied(t, y)[0]
+            g_start = dyn.event_values(t, y, force[None, :])[0]
             collapsed = 0
             # elements slipping from rest are armed once they move clear of zero velocity,
             # switching functions restarted on the wrong side by rounding once they move clear
@@ -731,7 +750,7 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                                f"at t = {solver.t:.9g} s (a discontinuity the mode does not "
                                f"resolve, e.g. in the controller)")
                     break
-                dense = _FullDense(dyn, solver.dense_output())
+                dense = _FullDense(dyn, solver.dense_output(), force, g_start[:n])
                 y_end = dyn.full(solver.y)
                 located = _locate(dyn, dense, t_a, solver.t, g_start,
                                   np.where(unarmed, v_off, 0.0), samples,
@@ -739,7 +758,8 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                 counters["event_evals"] += samples
                 if located is None:
                     rec.advance(dyn, dense, t_a, solver.t, y_end, modes)
-                    g_start = dyn.event_values(solver.t, y_end, dense.applied(solver.t))[0]
+                    force = dyn.applied(solver.t, y_end)[0]
+                    g_start = dyn.event_values(solver.t, y_end, force[None, :])[0]
                     unarmed &= g_start <= v_off
                     h_last = solver.step_size
                     if solver.status == "finished":

@@ -23,13 +23,16 @@ than the static one, so the LCP is solved again for the rest until no element is
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import inspect
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg import cho_factor, cho_solve, cython_blas
 
 from sim.lcp import solve_box_lcp
 from sim.system import FrictionSystem
@@ -120,6 +123,45 @@ def switch_selection(rate_plus: float, rate_minus: float, old: float,
     return -int(np.sign(old)) if old != 0 else 1
 
 
+SYMV_MIN = 256
+"""Slipping sets from this size on multiply a symmetric K_SS, H_SS by BLAS ``dsymv``, which
+reads one triangle: the products are memory-bound, 1.6-1.8x faster than ``gemv`` at
+ns = 1250-2500 on one thread; smaller ones by ``@`` (less call overhead)."""
+
+
+@functools.cache
+def _dsymv() -> Callable[..., None]:
+    """BLAS ``dsymv`` (Fortran interface) from scipy's Cython BLAS exports."""
+    capsule = cython_blas.__pyx_capi__["dsymv"]
+    get_name = ctypes.pythonapi.PyCapsule_GetName
+    get_name.restype, get_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
+    get_pointer = ctypes.pythonapi.PyCapsule_GetPointer
+    get_pointer.restype = ctypes.c_void_p
+    get_pointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+    pointer = get_pointer(capsule, get_name(capsule))
+    return ctypes.CFUNCTYPE(None, ctypes.c_char_p, *[ctypes.c_void_p] * 9)(pointer)
+
+
+def symmetric_matvec(a: NDArray, x: NDArray) -> NDArray:
+    """``a @ x`` for a symmetric float64 matrix ``a`` by BLAS ``dsymv`` (one triangle read).
+
+    ``a`` may be a view with unit column stride and any row stride (a leading block of a
+    larger C-ordered matrix: BLAS's leading dimension); ``x`` a contiguous float64 vector.
+    """
+    if a.strides[1] != a.itemsize or a.dtype != np.float64 or not x.flags.c_contiguous:
+        raise ValueError("symmetric_matvec: expected a float64 view with unit column stride "
+                         "and a contiguous vector")
+    y = np.empty(x.size)
+    size = ctypes.c_int(x.size)
+    lda = ctypes.c_int(max(a.strides[0] // a.itemsize, 1))
+    one, alpha, beta = ctypes.c_int(1), ctypes.c_double(1.0), ctypes.c_double(0.0)
+    address = ctypes.c_void_p
+    _dsymv()(b"U", ctypes.byref(size), ctypes.byref(alpha), address(a.ctypes.data),
+             ctypes.byref(lda), address(x.ctypes.data), ctypes.byref(one), ctypes.byref(beta),
+             address(y.ctypes.data), ctypes.byref(one))
+    return y
+
+
 class ModeLayout:
     """K and H reordered with the slipping elements first, and the load of the stuck ones.
 
@@ -146,6 +188,12 @@ class ModeLayout:
         self.position = np.arange(n)
         self.stiffness = np.array(system.stiffness, dtype=float)
         self.viscosity = np.array(system.viscosity, dtype=float)
+        self.symmetric = bool(np.array_equal(self.stiffness, self.stiffness.T)
+                              and np.array_equal(self.viscosity, self.viscosity.T))
+        # (2, n) sum_{j != i} |K_ij|, |H_ij| (element order): bounds of a stuck element's
+        # force change per unit of slipping displacement and velocity
+        self.coupling_bounds = np.array([np.abs(m).sum(axis=1) - np.abs(np.diag(m))
+                                         for m in (self.stiffness, self.viscosity)])
         self.frozen_u = np.array(u, dtype=float)  # 0 for the slipping elements
         self.frozen = -(self.stiffness @ self.frozen_u)
         self.ns = 0
@@ -201,6 +249,14 @@ class ModeLayout:
         ns = self.ns
         k_s, h_s = self.stiffness[:, :ns], self.viscosity[:, :ns]
         return k_s, h_s, k_s[:ns], h_s[:ns]
+
+    def slipping_load(self, u_s: NDArray, v_s: NDArray) -> NDArray:
+        """K_SS u_S + H_SS v_S (``symmetric_matvec`` for symmetric K and H from ``SYMV_MIN``
+        slipping elements on: the right-hand side of every Radau stage)."""
+        _, _, k_ss, h_ss = self.blocks()
+        if self.symmetric and self.ns >= SYMV_MIN:
+            return symmetric_matvec(k_ss, u_s) + symmetric_matvec(h_ss, v_s)
+        return k_ss @ u_s + h_ss @ v_s
 
 
 class ModeDynamics:
@@ -351,11 +407,15 @@ class ModeDynamics:
             return self.minv_s * x if x.ndim == 1 else self.minv_s[:, None] * x
         return self.minv_ss @ x
 
-    def _blocks(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        """The layout's views (K_{:,S}, H_{:,S}, K_SS, H_SS), checked to be this mode's."""
+    def _check_layout(self) -> None:
+        """Raise if the layout was re-arranged for another mode since this one was built."""
         if self.layout.version != self._version:
             raise RuntimeError("the mode layout was re-arranged for another mode since this "
                                "ModeDynamics was built")
+
+    def _blocks(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """The layout's views (K_{:,S}, H_{:,S}, K_SS, H_SS), checked to be this mode's."""
+        self._check_layout()
         return self.layout.blocks()
 
     def stiffness_ss(self) -> NDArray:
@@ -368,8 +428,8 @@ class ModeDynamics:
 
     def _slipping_applied(self, t: float, u_s: NDArray, v_s: NDArray) -> NDArray:
         """The applied force f_S = -K_ST u_T - K_SS u_S - H_SS v_S + f_ext,S(t) (ns,)."""
-        _, _, k_ss, h_ss = self._blocks()
-        f = self.layout.frozen[:self.ns] - k_ss @ u_s - h_ss @ v_s
+        self._check_layout()
+        f = self.layout.frozen[:self.ns] - self.layout.slipping_load(u_s, v_s)
         if self.system.external_force is not None:
             f = f + self.system.external(t)[self.slipping]
         return f
@@ -416,43 +476,82 @@ class ModeDynamics:
     def applied(self, ts: ArrayLike, Y: NDArray) -> NDArray:
         """The applied force f = -K u - H v + f_ext(t) (m, n) at full states ``Y`` (m, size)
         of this mode: the frozen load of the stuck elements plus the slipping columns, an
-        (m x ns) x (ns x n) product instead of (m x n) x (n x n)."""
-        n, S = self.system.n, self.slipping
+        (m x ns) x (ns x n) product instead of (m x n) x (n x n) (the rows S of one state by
+        ``ModeLayout.slipping_load``)."""
+        n, S, ns = self.system.n, self.slipping, self.ns
         ts = np.atleast_1d(np.asarray(ts, dtype=float))
         Y = np.atleast_2d(Y)
         k_s, h_s, _, _ = self._blocks()
+        u_s, v_s = Y[:, n + S], Y[:, 2 * n + S]
         f = np.empty((Y.shape[0], n))
-        f[:, self._order] = self.layout.frozen - Y[:, n + S] @ k_s.T - Y[:, 2 * n + S] @ h_s.T
+        f[:, self.stuck] = (self.layout.frozen[ns:] - u_s @ k_s[ns:].T - v_s @ h_s[ns:].T)
+        if Y.shape[0] == 1:
+            f[0, S] = self.layout.frozen[:ns] - self.layout.slipping_load(u_s[0], v_s[0])
+        else:
+            f[:, S] = self.layout.frozen[:ns] - u_s @ k_s[:ns].T - v_s @ h_s[:ns].T
         if self.system.external_force is not None:
             f += np.array([self.system.external(t) for t in ts])
         return f
 
-    def force_cubic(self, x_old: NDArray, Q: NDArray) -> tuple[NDArray, NDArray]:
+    def crossing_candidates(self, margins: NDArray, force: NDArray, Q: NDArray) -> NDArray:
+        """The stuck elements whose threshold may be crossed within a step (element indices).
+
+        ``margins`` (n,) are the stuck margins F_s,i (1 + slack) - |f_i| and ``force`` (n,)
+        the applied force at the step start, ``Q`` the step's dense-output coefficients of
+        the reduced state.  Without a controller or an external force the thresholds of the
+        stuck elements are constant in the mode and f_i changes only through u_S, v_S, by at
+        most sum_{j != i} |K_ij| max_S |du_j| + sum_{j != i} |H_ij| max_S |dv_j| with
+        |du_j| <= sum_k |Q_jk| over the step (``ModeLayout.coupling_bounds``): the elements
+        with a larger margin cannot cross and need no force evaluation.  With a controller or
+        an external force (thresholds or forces that change otherwise), every stuck element.
+        """
+        T, ns = self.stuck, self.ns
+        if self.controller is not None or self.system.external_force is not None:
+            return T
+        du = np.abs(Q[:ns]).sum(axis=1).max(initial=0.0)
+        dv = np.abs(Q[ns:2 * ns]).sum(axis=1).max(initial=0.0)
+        bound = self.layout.coupling_bounds[0, T] * du + self.layout.coupling_bounds[1, T] * dv
+        # rounding of the force evaluation (relative 1e-9 of the terms, far above eps)
+        bound = bound * (1.0 + 1e-6) + 1e-9 * (np.abs(force[T]) + bound)
+        return T[margins[T] <= bound]
+
+    def force_cubic(self, force: NDArray, t_old: float, Q: NDArray,
+                    rows: NDArray) -> NDArray:
         """The applied force along a cubic dense output of the reduced state, in closed form.
 
-        ``x(s) = x_old + Q [s, s^2, s^3]`` (Radau's dense output, s in [0, 1]) makes the
-        applied force a cubic in s too: f(s) = c_0 + c_1 s + c_2 s^2 + c_3 s^3 + f_ext(t).
-        One (n x ns) x (ns x 4) product of K and of H gives the four coefficients, which
-        then give f at any number of points in O(n) each (the event function at the samples,
-        ``brentq`` on a stuck element, the energy quadrature).
+        ``x(s) = x(0) + Q [s, s^2, s^3]`` (Radau's dense output, s in [0, 1]) makes the
+        applied force a cubic in s too: f(s) = c_0 + c_1 s + c_2 s^2 + c_3 s^3 + f_ext(t),
+        with c_0 = f(0) - f_ext(t_old) from ``force`` (the applied force at the step start,
+        (n,)) and c_1..c_3 from one (r x ns) x (ns x 3) product of K and of H for the r
+        elements ``rows`` (all of them when the mass couples the stuck forces to the slipping
+        ones); f then costs O(r) at any number of points (the event function at the samples,
+        ``brentq`` on a stuck element).
 
         Returns
         -------
-        coefficients : (4, n) c_0..c_3 of f - f_ext, element order; the slipping elements'
-            entries are NaN unless the mass couples them to the stuck forces (the stuck
-            forces need only the rows T of K, the energy the rows S of H)
-        viscous : (4, ns) the same for (H v)_S, the viscous force of the slipping elements
+        coefficients : (4, n) c_0..c_3 of f - f_ext, element order, NaN outside ``rows``
         """
-        ns, n = self.ns, self.system.n
-        k_s, h_s, _, _ = self._blocks()
-        first = 0 if self.coupling is not None else ns  # the rows of K needed
-        hv = h_s @ np.column_stack([x_old[ns:2 * ns], Q[ns:2 * ns]])
-        force = np.full((n, 4), np.nan)
-        force[first:] = -(k_s[first:] @ np.column_stack([x_old[:ns], Q[:ns]])) - hv[first:]
-        force[first:, 0] += self.layout.frozen[first:]
-        coefficients = np.empty((4, n))
-        coefficients[:, self._order] = force.T
-        return coefficients, hv[:ns].T
+        n, ns = self.system.n, self.ns
+        self._check_layout()
+        rows = np.arange(n) if self.coupling is not None else rows
+        at = self.layout.position[rows]
+        coefficients = np.full((4, n), np.nan)
+        coefficients[:, rows] = 0.0
+        coefficients[0, rows] = force[rows]
+        if self.system.external_force is not None:
+            coefficients[0, rows] -= self.system.external(t_old)[rows]
+        if ns:
+            k_rows = self.layout.stiffness[at, :ns]
+            h_rows = self.layout.viscosity[at, :ns]
+            coefficients[1:, rows] = -(k_rows @ Q[:ns]).T - (h_rows @ Q[ns:2 * ns]).T
+        return coefficients
+
+    def viscous_force(self, v_s: NDArray) -> NDArray:
+        """(H v)_S (m, ns) for slipping velocities ``v_s`` (m, ns) (v_T = 0)."""
+        _, _, _, h_ss = self._blocks()
+        if self.layout.symmetric and self.ns >= SYMV_MIN:
+            return np.array([symmetric_matvec(h_ss, np.ascontiguousarray(v)) for v in v_s])
+        return v_s @ h_ss.T
 
     @property
     def _free_stress(self) -> NDArray:

@@ -11,7 +11,7 @@ from scipy.integrate._ivp.radau import MU_COMPLEX, MU_REAL, RadauDenseOutput
 import sim
 from sim.events import _FullDense
 from sim.jacobian import mode_jacobian, schur_factor, schur_solve
-from sim.modes import ModeDynamics, ModeLayout
+from sim.modes import ModeDynamics, ModeLayout, symmetric_matvec
 
 
 def coupled_system(n: int, seed: int, diagonal_mass: bool = True,
@@ -185,3 +185,49 @@ def test_relabelled_elements_give_the_relabelled_run():
                                rtol=0, atol=1e-8)
     np.testing.assert_allclose(other.displacement[-1], res.displacement[-1][perm], atol=1e-8)
     np.testing.assert_allclose(other.slip[-1], res.slip[-1][perm], atol=1e-8)
+
+
+def test_crossing_candidates_exclude_only_elements_that_cannot_cross():
+    """A stuck element left out of the step's force evaluation keeps a positive margin at
+    every point of the step (its force recomputed from the full products)."""
+    n = 30
+    system = coupled_system(n, 9, external=False)
+    rng = np.random.default_rng(10)
+    y0 = np.concatenate([rng.uniform(0, 0.1, n), rng.standard_normal(n),
+                         rng.standard_normal(n)])
+    excluded = 0
+    for scale in (1e-4, 1e-3, 1e-2, 1e-1):
+        modes = random_modes(rng, n)
+        dyn = ModeDynamics(system, modes, y0)
+        x_old = dyn.reduce(dyn.base)
+        Q = scale * rng.standard_normal((2 * dyn.ns, 3))
+        force = dyn.applied(0.0, dyn.base)[0]
+        margins = dyn.event_values(0.0, dyn.base, force[None, :])[0, :n]
+        rows = dyn.crossing_candidates(margins, force, Q)
+        assert set(rows) <= set(dyn.stuck)
+        dense = _FullDense(dyn, RadauDenseOutput(0.0, 1.0, x_old, Q), force, margins)
+        ts = np.linspace(0.0, 1.0, 201)
+        Y = dense(ts)
+        plain = np.array([system.applied_force(t, yk[n:2 * n], yk[2 * n:3 * n])
+                          for t, yk in zip(ts, Y, strict=True)])
+        g = dyn.event_values(ts, Y, plain)[:, :n]
+        left_out = np.setdiff1d(dyn.stuck, rows)
+        assert np.all(g[:, left_out] > 0)
+        excluded += left_out.size
+        cubic = dense.applied(ts)
+        np.testing.assert_allclose(cubic[:, rows], plain[:, rows], rtol=1e-13, atol=1e-12)
+        assert np.all(np.isnan(cubic[:, left_out]))
+    assert excluded > 0  # the small steps leave elements out
+
+
+def test_symmetric_matvec_on_a_leading_block_equals_the_product():
+    rng = np.random.default_rng(11)
+    a = rng.standard_normal((40, 40))
+    a = a + a.T
+    for size in (1, 17, 40):
+        block = a[:size, :size]
+        x = rng.standard_normal(size)
+        np.testing.assert_allclose(symmetric_matvec(block, x), block @ x, rtol=1e-13,
+                                   atol=1e-13)
+    with pytest.raises(ValueError, match="unit column stride"):
+        symmetric_matvec(a[:, ::2][:20], rng.standard_normal(20))
