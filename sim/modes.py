@@ -585,11 +585,11 @@ class ModeDynamics:
         return friction, system.friction.mu_static(delta) * strength, P
 
     def _strength(self, ts: NDArray, Y: NDArray) -> tuple[NDArray, NDArray | None]:
-        """(A sigma'(p) (m, n), pressures (m, q) or None) at full states ``Y`` (m, size)."""
+        """(A sigma'(p) (m, n), pressures (m, q)) at full states ``Y`` (m, size); without a
+        controller ((n,), None): sigma' does not change."""
         system = self.system
         if self.controller is None:
-            return np.broadcast_to(system.area * system.effective_stress(None),
-                                   (ts.size, system.n)), None
+            return system.area * system.effective_stress(None), None
         P = np.array([self.pressure(t, yk) for t, yk in zip(ts, Y, strict=True)])
         return system.area * np.array([system.effective_stress(p) for p in P]), P
 
@@ -660,7 +660,7 @@ class ModeDynamics:
                 force += system.external(t)[j]
         if i >= n:
             return float(self.direction[j] * force)
-        strength = self._strength(np.array([t]), y[None, :])[0][0, j]
+        strength = np.atleast_2d(self._strength(np.array([t]), y[None, :])[0])[0, j]
         threshold = system.friction.mu_static(y[:n])[j] * strength
         return float(threshold * (1.0 + THRESHOLD_SLACK) - abs(force))
 
