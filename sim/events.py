@@ -62,7 +62,7 @@ from scipy.integrate._ivp.radau import RadauDenseOutput
 from scipy.optimize import brentq
 
 from sim._threads import single_threaded
-from sim.jacobian import mode_jacobian, use_schur_complement
+from sim.jacobian import mode_jacobian, use_schur_complement, use_zero_jacobian
 from sim.lcp import warm_up
 from sim.modes import (
     STUCK,
@@ -710,7 +710,9 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
             solver = Radau(dyn.rhs, t, x_start, t1, rtol=rtol,
                            atol=dyn.reduced_atol(atol_full), max_step=max_step,
                            first_step=first, jac=jac)
-            if callable(jac) and controller is None:
+            if not callable(jac):
+                use_zero_jacobian(solver)
+            elif controller is None:
                 use_schur_complement(solver)
             if last_dense is not None and not callable(jac):
                 # the fixed-point collocation (no Jacobian) needs a good start

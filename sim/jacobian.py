@@ -30,7 +30,8 @@ from scipy.linalg.lapack import get_lapack_funcs
 
 from sim.modes import ModeDynamics
 
-__all__ = ["controller_derivatives", "mode_jacobian", "use_schur_complement"]
+__all__ = ["controller_derivatives", "mode_jacobian", "use_schur_complement",
+           "use_zero_jacobian"]
 
 _FD_STEP = np.sqrt(np.finfo(float).eps)
 
@@ -139,3 +140,25 @@ def use_schur_complement(solver: Radau) -> None:
         return schur_factor(matrix)
 
     solver.lu, solver.solve_lu = factor, schur_solve
+
+
+def use_zero_jacobian(solver: Radau) -> None:
+    """Make a ``Radau`` with the zero Jacobian (fixed-point collocation, ``jacobian="none"``)
+    solve its systems (c I - 0) x = b as x = b / c.
+
+    Its matrices are scaled identities, so "factoring" keeps c: no sparse LU of a (2 ns)^2
+    identity per step and step-size change (~3 ms per step at 2500 slipping elements).
+    """
+    if solver.J.nnz:  # type: ignore[union-attr]
+        raise ValueError("use_zero_jacobian: the solver's Jacobian is not zero")
+
+    def factor(matrix: object) -> complex:
+        solver.nlu += 1
+        return matrix.diagonal()[0]  # type: ignore[attr-defined]
+
+    solver.lu, solver.solve_lu = factor, _divide
+
+
+def _divide(c: complex, b: NDArray) -> NDArray:
+    """b / c: the solve of ``use_zero_jacobian``."""
+    return b / c

@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.integrate import Radau
 from scipy.integrate._ivp.radau import MU_COMPLEX, MU_REAL, RadauDenseOutput
+from scipy.sparse import csc_matrix
 
 import sim
 from sim.events import _FullDense
-from sim.jacobian import mode_jacobian, schur_factor, schur_solve
+from sim.jacobian import mode_jacobian, schur_factor, schur_solve, use_zero_jacobian
 from sim.modes import ModeDynamics, ModeLayout, symmetric_matvec
 
 
@@ -231,3 +233,26 @@ def test_symmetric_matvec_on_a_leading_block_equals_the_product():
                                    atol=1e-13)
     with pytest.raises(ValueError, match="unit column stride"):
         symmetric_matvec(a[:, ::2][:20], rng.standard_normal(20))
+
+
+def test_zero_jacobian_solve_takes_the_same_steps_as_the_sparse_lu():
+    """Radau with the zero Jacobian: dividing by c instead of scipy's sparse LU of c I."""
+    a = np.array([[0.0, 1.0], [-4.0, -0.3]])
+
+    def run(replace: bool) -> tuple[list[float], np.ndarray]:
+        solver = Radau(lambda t, x: a @ x + np.sin(t), 0.0, np.array([1.0, 0.0]), 5.0,
+                       rtol=1e-8, atol=1e-10, jac=csc_matrix((2, 2)))
+        if replace:
+            use_zero_jacobian(solver)
+        times = []
+        while solver.status == "running":
+            solver.step()
+            times.append(solver.t)
+        return times, solver.y
+
+    plain, fast = run(False), run(True)
+    np.testing.assert_allclose(fast[0], plain[0], rtol=1e-12)
+    np.testing.assert_allclose(fast[1], plain[1], rtol=1e-12, atol=1e-14)
+    solver = Radau(lambda t, x: a @ x, 0.0, np.ones(2), 1.0, jac=csc_matrix(a))
+    with pytest.raises(ValueError, match="not zero"):
+        use_zero_jacobian(solver)
