@@ -10,7 +10,8 @@ trees alternating, so that a baseline checkout (``git worktree add /tmp/base <co
 this one share the machine's load; on a shared machine compare the ratios, and the CPU
 seconds (``time.process_time`` per check: one BLAS thread, so waiting for a core is not
 counted) rather than the wall time.  Prints one markdown table per size: CPU seconds per
-check, status and margin of each tree, the ratio, and both totals (CPU and wall).
+check, status and margin (10 significant digits) of each tree, the ratio, and both totals
+(CPU and wall).
 """
 
 from __future__ import annotations
@@ -53,10 +54,10 @@ def table(nx: int, new: dict, base: dict | None) -> str:
             "|---|---:|---|" + ("---:|---|---:|" if base else "")]
     old = {c[0]: c for c in base["checks"]} if base else {}
     for cid, t, status, margin in new["checks"]:
-        row = f"| {cid} | {t:.2f} | {status} {margin:.6g} |"
+        row = f"| {cid} | {t:.2f} | {status} {margin:.10g} |"
         if base:
             _, tb, sb, mb = old[cid]
-            row += f" {tb:.2f} | {sb} {mb:.6g} | {tb / t if t > 0 else float('nan'):.1f} |"
+            row += f" {tb:.2f} | {sb} {mb:.10g} | {tb / t if t > 0 else float('nan'):.1f} |"
         rows.append(row)
     total = f"| **total CPU (wall)** | {new['cpu']:.1f} ({new['wall']:.1f}) | |"
     if base:

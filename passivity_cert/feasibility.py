@@ -44,8 +44,11 @@ NEWTON_TOL = 1e-12
 # Above this many unknowns (n + q) Newton keeps its LU factors as GMRES preconditioner while
 # GMRES converges with them (below, a fresh factorisation is cheaper).
 CHORD_SIZE = 300
-# GMRES: relative residual of a Newton direction, most steps before fresh LU factors instead.
-KRYLOV_TOL = 1e-11
+# GMRES: relative preconditioned residual of a Newton direction, most steps before fresh LU
+# factors instead.  1e-11 is not enough: near a fold two roots lie close together and the
+# continuation from the previous root lands on the other one (n = 2500, path point 43); at
+# 1e-13 the path is the one fresh factorisations give at every step, to 1e-11.
+KRYLOV_TOL = 1e-13
 KRYLOV_ITERATIONS = 20
 
 
@@ -76,12 +79,34 @@ class QuasiStaticPath:
     message: str
 
 
-def _residual(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64], r: float,
-              jacobian: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+@dataclass(frozen=True)
+class _Equilibrium:
+    """The equilibrium's fixed data: parameters, ``C_t``, the residual's scale per row, and
+    whether ``K^or`` is exactly symmetric (its products then read one triangle, BLAS
+    ``dsymv``: half the memory traffic of a general product, the cost of every GMRES step
+    and residual at n = 2500)."""
+
+    params: ParameterSet
+    ct: NDArray[np.float64]
+    scale: NDArray[np.float64]
+    symmetric: bool
+
+    def stiffness(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``K^or x``."""
+        K = self.params.stiffness
+        if self.symmetric:
+            # the transpose of a C-ordered K is Fortran-ordered, no copy; K = K^T
+            return scipy.linalg.blas.dsymv(1.0, K.T, x, lower=0)
+        return K @ x
+
+
+def _residual(eq: _Equilibrium, z: NDArray[np.float64], r: float, jacobian: bool = True
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
     """Residual and (unless ``jacobian`` is False) Jacobian of the equilibrium in z = (x, p)."""
+    params, ct = eq.params, eq.ct
     n = params.n
     cp = params.relation_matrix
-    res = np.concatenate([params.stiffness @ z[:n] + _mu_area(params, z) * _stress(params, z)
+    res = np.concatenate([eq.stiffness(z[:n]) + _mu_area(params, z) * _stress(params, z)
                           - params.equilibrium_friction, ct @ z[:n] - r])
     if not jacobian:
         return res, None
@@ -113,21 +138,22 @@ def _factor(jac: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.i
     return None if not np.all(np.isfinite(lu[0])) or np.any(np.diag(lu[0]) == 0) else lu
 
 
-def _direction(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64],
-               r: float, rhs: NDArray[np.float64], lu: Any
-               ) -> tuple[NDArray[np.float64] | None, Any, bool]:
+def _direction(eq: _Equilibrium, z: NDArray[np.float64], r: float, rhs: NDArray[np.float64],
+               lu: Any) -> tuple[NDArray[np.float64] | None, Any, bool]:
     """``J(z)^-1 rhs``, the LU factors used (None when J(z) is singular) and whether they are
     fresh (of J(z) itself).
 
     Above ``CHORD_SIZE`` unknowns with the factors ``lu`` of an earlier Jacobian: GMRES on
     ``J(z)`` (products in O(n^2), J never formed) preconditioned by them, to a relative
-    residual ``KRYLOV_TOL`` within ``KRYLOV_ITERATIONS`` steps, the same direction as a fresh
-    factorisation to that accuracy; otherwise (or when GMRES does not get there) fresh LU
-    factors of J(z), an (n + q)^3 factorisation.  The tolerance is on the preconditioned
-    residual ``|lu^-1 (rhs - J d)| / |lu^-1 rhs|`` (left preconditioning), i.e. on the
-    direction itself: the rows of J differ in scale by some 20 orders of magnitude (forces in
-    Pa against slips in m), so the plain residual of even a direct solve says little.
+    residual ``KRYLOV_TOL`` within ``KRYLOV_ITERATIONS`` steps (Newton directions; tangents
+    are always solved fresh, :func:`_tangent`); otherwise (or when GMRES does not get there)
+    fresh LU factors of J(z), an (n + q)^3 factorisation.  The tolerance is on the
+    preconditioned residual ``|lu^-1 (rhs - J d)| / |lu^-1 rhs|`` (left preconditioning),
+    i.e. on the direction itself: the rows of J differ in scale by some 20 orders of
+    magnitude (forces in Pa against slips in m), so the plain residual of even a direct
+    solve says little.
     """
+    params, ct = eq.params, eq.ct
     n = params.n
     if lu is not None and z.size > CHORD_SIZE:
         slope, mu_a, cp = _slope(params, z), _mu_area(params, z), params.relation_matrix
@@ -135,43 +161,65 @@ def _direction(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.floa
 
         def product(v: NDArray[np.float64]) -> NDArray[np.float64]:
             x, p = v[:n], v[n:]
-            return np.concatenate([params.stiffness @ x + slope * x - mu_a * (cp @ p), ct @ x])
+            return np.concatenate([eq.stiffness(x) + slope * x - mu_a * (cp @ p), ct @ x])
 
         jac = scipy.sparse.linalg.LinearOperator((size, size), matvec=product, dtype=float)
         pre = scipy.sparse.linalg.LinearOperator(
             (size, size), matvec=lambda v: scipy.linalg.lu_solve(lu, v, check_finite=False),
             dtype=float)
-        history: list[float] = []          # relative preconditioned residuals
+        # scipy reports |lu^-1 (rhs - J d)| / |rhs| (the preconditioned residual over the
+        # unpreconditioned right-hand side: units of z over units of the residual); the test
+        # is on |lu^-1 (rhs - J d)| / |lu^-1 rhs|, the one its own inner iteration stops at
+        history: list[float] = []
         step, _ = scipy.sparse.linalg.gmres(jac, rhs, rtol=KRYLOV_TOL, atol=0.0, M=pre,
                                             restart=KRYLOV_ITERATIONS, maxiter=1,
                                             callback=history.append, callback_type="pr_norm")
-        if history and history[-1] <= KRYLOV_TOL and np.all(np.isfinite(step)):
+        reference = float(np.linalg.norm(pre.matvec(rhs))) / float(np.linalg.norm(rhs))
+        if (history and history[-1] <= KRYLOV_TOL * reference
+                and np.all(np.isfinite(step))):
             return step, lu, False
-    lu = _factor(_residual(params, ct, z, r)[1])
+    lu = _factor(_residual(eq, z, r)[1])
     if lu is None:
         return None, None, True
     return scipy.linalg.lu_solve(lu, rhs, check_finite=False), lu, True
 
 
-def _solve(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64], r: float,
-           scale: NDArray[np.float64], lu: Any = None) -> tuple[NDArray[np.float64] | None, Any]:
+def _tangent(eq: _Equilibrium, z: NDArray[np.float64], r: float
+             ) -> tuple[NDArray[np.float64] | None, Any]:
+    """``-dz/dr = J(z)^-1 (0, -1)`` at a root and the fresh LU factors of J(z) (None, None when
+    singular).
+
+    Always a fresh factorisation: dp/dr gives the well pressures (``p + C_h^-1 dp/dt``), and
+    near a fold, where J is nearly singular, a Krylov solve leaves its residual amplified by
+    the conditioning (on an 18 x 18 fault the well pressures off by 1e-5 relative at a
+    preconditioned residual of 1e-11, 4e-9 at 1e-14, against 1e-13 with fresh factors).  The
+    factors then precondition the continuation from this root.
+    """
+    rhs = np.concatenate([np.zeros(eq.params.n), -np.ones(eq.params.q)])
+    tangent, lu, _ = _direction(eq, z, r, rhs, None)
+    return tangent, lu
+
+
+def _solve(eq: _Equilibrium, z: NDArray[np.float64], r: float, lu: Any = None
+           ) -> tuple[NDArray[np.float64] | None, Any]:
     """Damped Newton on the equilibrium at r from z, each direction by :func:`_direction`
     (the LU factors ``lu`` of an earlier Jacobian reused as GMRES preconditioner while it
     converges: an (n + q)^3 factorisation is the cost at n = 2500; a step whose line search
     fails is retried with fresh factors); backtracking keeps the iteration in the basin of
     the root nearest z.  Returns (solution or None, the factors)."""
-    res, _ = _residual(params, ct, z, r, jacobian=False)
+    scale = eq.scale
+    res, _ = _residual(eq, z, r, jacobian=False)
     size = float(np.max(np.abs(res) / scale))
     for _ in range(80):
         if size <= NEWTON_TOL:
             return z, lu
-        dz, lu, fresh = _direction(params, ct, z, r, res, lu)
+        dz, lu, fresh = _direction(eq, z, r, res, lu)
         if dz is None:
             return None, None
         step, accepted = 1.0, None
         for _ in range(30):
             trial = z - step * dz
-            res_t, _ = _residual(params, ct, trial, r, jacobian=False)
+            res_t, _ = _residual(eq, trial, r, jacobian=False)
             size_t = float(np.max(np.abs(res_t) / scale))
             if size_t < (1.0 - 1e-4 * step) * size:
                 accepted = (trial, res_t, size_t)
@@ -186,21 +234,20 @@ def _solve(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64]
     return (z if size <= 1e3 * NEWTON_TOL else None), lu
 
 
-def _march(params: ParameterSet, ct: NDArray[np.float64], z: NDArray[np.float64],
-           dz: NDArray[np.float64], r0: float, r1: float, scale: NDArray[np.float64],
-           lu: Any = None, max_halvings: int = 6) -> tuple[NDArray[np.float64] | None, Any]:
+def _march(eq: _Equilibrium, z: NDArray[np.float64], dz: NDArray[np.float64], r0: float,
+           r1: float, lu: Any = None, max_halvings: int = 6
+           ) -> tuple[NDArray[np.float64] | None, Any]:
     """Continuation from the root z at r0 to r1 in 2^k equal sub-steps (tangent predictor),
     k = 0..max_halvings, when a solve from the uniform-slip guess fails (near a fold of the
     weakening equilibrium)."""
-    rhs_r = np.concatenate([np.zeros(params.n), -np.ones(params.q)])
     for k in range(max_halvings + 1):
         zk, dzk = z, dz
         step = (r1 - r0) / 2**k
         for r_sub in np.linspace(r0, r1, 2**k + 1)[1:]:
-            zk, lu = _solve(params, ct, zk + dzk * step, float(r_sub), scale, lu)
+            zk, lu = _solve(eq, zk + dzk * step, float(r_sub), lu)
             if zk is None:
                 break
-            tangent, lu, _ = _direction(params, ct, zk, float(r_sub), rhs_r, lu)
+            tangent, lu = _tangent(eq, zk, float(r_sub))
             if tangent is None:
                 zk = None
                 break
@@ -241,25 +288,31 @@ def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS, *,
     scale = np.concatenate([np.full(n, max(float(np.max(np.abs(params.equilibrium_friction))),
                                             1.0)),
                             np.full(q, max(abs(params.d_max), 1e-300))])
+    K = np.asarray(params.stiffness, dtype=float)
+    eq = _Equilibrium(params, ct, scale, symmetric=bool(K.flags.c_contiguous
+                                                        and np.array_equal(K, K.T)))
     s_grid = np.linspace(0.0, 1.0, points)
     t, r, r3 = reference_path(params, s_grid)
-    rhs_r = np.concatenate([np.zeros(n), -np.ones(q)])
     rows_z: list[NDArray[np.float64]] = []
     rows_dz: list[NDArray[np.float64]] = []
     message = ""
     previous = np.zeros(n + q)
-    lu = None
+    # Two sets of LU factors kept as GMRES preconditioners (above CHORD_SIZE unknowns): those
+    # of the solves from the uniform-slip guess and those along the path of roots (tangents,
+    # continuation), which moves slowly; one set for both would be refactorised at nearly
+    # every switch between the two.
+    lu_guess = lu_path = None
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(points):
-            sol, lu = _solve(params, ct, _uniform_guess(params, ct, float(r[k])), float(r[k]),
-                             scale, lu)
+            sol, lu_guess = _solve(eq, _uniform_guess(params, ct, float(r[k])), float(r[k]),
+                                   lu_guess)
             if sol is None and k:
-                sol, lu = _march(params, ct, previous, rows_dz[-1], float(r[k - 1]),
-                                 float(r[k]), scale, lu)
+                sol, lu_path = _march(eq, previous, rows_dz[-1], float(r[k - 1]), float(r[k]),
+                                      lu_path)
             if sol is None:
                 message = f"no equilibrium found at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
                 break
-            tangent, lu, _ = _direction(params, ct, sol, float(r[k]), rhs_r, lu)   # -dz/dr
+            tangent, lu_path = _tangent(eq, sol, float(r[k]))
             if tangent is None:
                 message = f"singular equilibrium at r = {r[k]:.6g} m (s = {s_grid[k]:.4g})"
                 break

@@ -95,3 +95,53 @@ def test_gmres_directions_follow_the_path_of_fresh_factorisations(monkeypatch):
     np.testing.assert_allclose(krylov.pressure, fresh.pressure, rtol=0, atol=1e-9 * scale)
     np.testing.assert_allclose(krylov.well_pressure, fresh.well_pressure, rtol=0,
                                atol=1e-9 * np.max(np.abs(fresh.well_pressure)))
+
+
+def _equilibrium(p):
+    from passivity_cert import feasibility
+
+    cp = p.relation_matrix
+    ct = np.linalg.solve(cp.T @ cp, cp.T)
+    scale = np.concatenate([np.full(p.n, np.max(np.abs(p.equilibrium_friction))),
+                            np.full(p.q, p.d_max)])
+    K = p.stiffness
+    return feasibility._Equilibrium(p, ct, scale, symmetric=bool(np.array_equal(K, K.T)))
+
+
+def test_symmetric_stiffness_product_is_the_plain_product():
+    """The one-triangle product (BLAS dsymv) of an exactly symmetric K^or is K^or x to
+    rounding; without the symmetry flag the plain product is taken."""
+    import dataclasses
+
+    from passivity_cert.parameters import load_parameters
+
+    p = load_parameters()
+    eq = _equilibrium(p)
+    assert eq.symmetric
+    x = np.random.default_rng(1).standard_normal(p.n)
+    exact = p.stiffness @ x
+    assert np.all(np.abs(eq.stiffness(x) - exact) <= 1e-14 * (np.abs(p.stiffness) @ np.abs(x)))
+    plain = dataclasses.replace(eq, symmetric=False)
+    assert np.array_equal(plain.stiffness(x), exact)
+
+
+def test_krylov_direction_accepted_relative_to_the_preconditioned_rhs(monkeypatch):
+    """A right-hand side with no force part (the tangent's (0, -1)) and the factors of the same
+    Jacobian: GMRES converges at once, and the acceptance test compares the preconditioned
+    residual with |lu^-1 rhs| (scipy reports it over |rhs|, in other units), so the direction
+    is taken from GMRES and equals the direct solve."""
+    import scipy.linalg
+
+    from passivity_cert import feasibility
+    from passivity_cert.parameters import load_parameters
+
+    p = load_parameters()
+    monkeypatch.setattr(feasibility, "CHORD_SIZE", 10)
+    eq = _equilibrium(p)
+    z = feasibility._uniform_guess(p, eq.ct, 0.01)
+    rhs = np.concatenate([np.zeros(p.n), -np.ones(p.q)])
+    lu = feasibility._factor(feasibility._residual(eq, z, 0.01)[1])
+    direct = scipy.linalg.lu_solve(lu, rhs)
+    step, used, fresh = feasibility._direction(eq, z, 0.01, rhs, lu)
+    assert not fresh and used is lu
+    np.testing.assert_allclose(step, direct, rtol=0, atol=1e-10 * np.max(np.abs(direct)))
