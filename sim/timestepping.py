@@ -90,6 +90,15 @@ same reason; a discrete set makes the reuse exact).  Smaller systems take the st
 error control asks for: their W costs well under a millisecond."""
 
 
+_OFF_LADDER_STEPS = 100
+"""After a step whose joint Newton failed (the pressure residual jumps: an estimate's held
+sign flips within the step) the next steps leave the ladder for this many accepted steps:
+the way out is an end of step placed before the jump, and the ladder's few step sizes can
+miss it over and over (n = 900 observer loop, day 358.69: thousands of failed attempts at
+the same rungs, where the asked-for steps got through in 50).  100 steps cover the crawl
+past the jump and the growth back to h_max (a factor 4 per step)."""
+
+
 def step_size(h: float, h_max: float, h_min: float, ladder: bool) -> float:
     """The next step for the step ``h`` the error control asks for, within [h_min, h_max].
 
@@ -893,6 +902,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
         raise ValueError(f"fixed_step: expected a positive step, got {fixed_step}")
     h_max = (t_end - t_start) / 10.0 if h_max is None else float(h_max)
     ladder = n >= _MODAL_MIN_N
+    off_ladder = 0          # accepted steps left off the ladder after a failed joint step
     counters = empty_counters()
     counters.update(newton_iterations=0, forced_steps=0, stress_clamped=0, frozen_thresholds=0)
     if exact_slip is None:
@@ -976,12 +986,14 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
                         if h <= h_min:
                             status, message = "failed", f"t = {st.t:g}: {exc} at h = h_min"
                             break
-                        h = step_size(0.25 * h, h_max, h_min, ladder)
+                        off_ladder = _OFF_LADDER_STEPS
+                        h = step_size(0.25 * h, h_max, h_min, False)
                         continue
                     if (err > 1.0 or not slip_ok) and h > h_min:
                         counters["rejected"] += 1
                         factor = 0.9 * err ** -expo if err > 1.0 else 0.5
-                        h = step_size(h * min(0.5, max(0.1, factor)), h_max, h_min, ladder)
+                        h = step_size(h * min(0.5, max(0.1, factor)), h_max, h_min,
+                                      ladder and not off_ladder)
                         continue
                     if err > 1.0:
                         counters["forced_steps"] += 1
@@ -990,7 +1002,8 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
                     # h = t_end - t no longer moves)
                     accepted[-1][0].t = t_target
                     factor = 4.0 if err == 0.0 else min(4.0, max(0.2, 0.9 * err ** -expo))
-                    h_next = step_size(h * factor, h_max, h_min, ladder)
+                    off_ladder = max(off_ladder - 1, 0)
+                    h_next = step_size(h * factor, h_max, h_min, ladder and not off_ladder)
                 for new, inc in accepted:
                     _log_events(rec, st, new, inc, counters)
                     for key, value in (("friction_dissipated", inc.friction),

@@ -76,3 +76,27 @@ def test_steps_on_the_ladder_reuse_w_and_keep_the_accuracy(monkeypatch) -> None:
     assert np.all(off.slip[-1] > 0)
     scale = np.max(np.abs(off.slip[-1]))
     np.testing.assert_allclose(on.slip[-1], off.slip[-1], atol=1e-3 * scale)
+
+
+def test_a_failed_joint_step_leaves_the_ladder_for_a_while(monkeypatch) -> None:
+    """After a StepFailure the asked-for steps are taken (the ladder can miss the end of step
+    that gets past a jump of the joint residual) for ``_OFF_LADDER_STEPS`` accepted steps."""
+    failed = []
+    joint_step = ts._Integrator.joint_step
+
+    def failing_once(self, st, h):
+        if st.t > 2.0 and not failed:
+            failed.append(st.t)
+            raise ts.StepFailure("a jump of the joint residual (test)")
+        return joint_step(self, st, h)
+
+    monkeypatch.setattr(ts._Integrator, "joint_step", failing_once)
+    res = _run(monkeypatch, True)
+    assert failed and res.counters["rejected"] >= 1
+    h = np.diff(res.t)[:-1]
+    k = np.array([_rung(x, 0.5) for x in h])
+    off = np.abs(k - np.round(k)) > 1e-9
+    first = int(np.flatnonzero(res.t[:-1] >= failed[0])[0])
+    assert off[first:first + ts._OFF_LADDER_STEPS].any()          # asked-for steps ...
+    assert not off[first + ts._OFF_LADDER_STEPS + 1:].any()       # ... then the ladder again
+    assert not off[2:first].any()
