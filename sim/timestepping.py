@@ -83,7 +83,7 @@ _LADDER_RATIO = 2.0 ** 0.5
 """Above ``_MODAL_MIN_N`` elements adaptive step sizes are taken from the ladder h_max r^-k,
 k = 0, 1, ..., with this ratio r (:func:`step_size`): a step size repeats whenever the error
 control asks for about the same step again, so ``StepOperator``'s cached W (an n x n modal
-product or inverse per step size, about 1 s at n = 2500) and the friction LCP's block
+product or inverse per step size, about 0.45 s at n = 2500) and the friction LCP's block
 factorisations of that W are reused instead of rebuilt at nearly every step (Hairer and
 Wanner's RADAU5 keeps h while the new step would be within a factor of the old one for the
 same reason; a discrete set makes the reuse exact).  Smaller systems take the step the
@@ -553,6 +553,8 @@ class _State:
     impulse: NDArray[np.float64]
     h_last: float
     h_next: float = 0.0
+    off_ladder: int = 0
+    """Accepted steps still to be taken off the step ladder (``_OFF_LADDER_STEPS``)."""
     pressure_rate: NDArray[np.float64] | None = None
     rate: NDArray[np.float64] | None = None
     """(vector at t - vector at t - h_last) / h_last of the accepted step that ended here."""
@@ -849,7 +851,8 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
         velocity scales, which resolves nucleation from rest
     h0, h_min, h_max : initial, smallest and largest step (h_max default (t1 - t0) / 10); from
         ``_MODAL_MIN_N`` elements on, the adaptive steps after h0 lie on the ladder
-        h_max 2^(-k/2) (``step_size``: the step operator of each step size is built once)
+        h_max 2^(-k/2) (``step_size``: the step operator of each step size is built once),
+        except for ``_OFF_LADDER_STEPS`` accepted steps after a failed joint step
     theta : 1 = implicit Euler (L-stable, default), 1/2 = Siconos's choice (energy-exact)
     fixed_step : h for fixed steps (no error control), the Siconos setting
     t_eval : times to save (linear interpolation between accepted steps, modes of the step
@@ -902,7 +905,6 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
         raise ValueError(f"fixed_step: expected a positive step, got {fixed_step}")
     h_max = (t_end - t_start) / 10.0 if h_max is None else float(h_max)
     ladder = n >= _MODAL_MIN_N
-    off_ladder = 0          # accepted steps left off the ladder after a failed joint step
     counters = empty_counters()
     counters.update(newton_iterations=0, forced_steps=0, stress_clamped=0, frozen_thresholds=0)
     if exact_slip is None:
@@ -948,6 +950,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
               (h0 if h0 is not None else min(h_max, 1e-3 * (t_end - t_start))))
     if resume is not None and fixed_step is None and st.h_next > 0:
         h = st.h_next
+    off_ladder = int(st.off_ladder)     # accepted steps off the ladder after a failed step
     if fixed_step is not None:
         n_fixed = round((t_end - t_start) / fixed_step)
         k_fixed = round((st.t - t_start) / fixed_step)
@@ -1017,6 +1020,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
                 counters["steps"] += 1
                 if fixed_step is None:
                     h = st.h_next = h_next
+                    st.off_ladder = off_ladder
                 if bar is not None:
                     bar.update(st.t - t_start - bar.n)
                 if writer is not None:

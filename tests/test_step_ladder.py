@@ -10,6 +10,7 @@ import pytest
 
 import sim.timestepping as ts
 from passivity_cert import Coulomb
+from sim.checkpoint import CheckpointPolicy
 from sim.system import FrictionSystem
 from sim.timestepping import _LADDER_RATIO, _MODAL_MIN_N, integrate, step_size
 
@@ -78,19 +79,25 @@ def test_steps_on_the_ladder_reuse_w_and_keep_the_accuracy(monkeypatch) -> None:
     np.testing.assert_allclose(on.slip[-1], off.slip[-1], atol=1e-3 * scale)
 
 
-def test_a_failed_joint_step_leaves_the_ladder_for_a_while(monkeypatch) -> None:
-    """After a StepFailure the asked-for steps are taken (the ladder can miss the end of step
-    that gets past a jump of the joint residual) for ``_OFF_LADDER_STEPS`` accepted steps."""
-    failed = []
+def _fail_once(monkeypatch: pytest.MonkeyPatch, after: float) -> list[float]:
+    """Make the first joint step from t > ``after`` raise StepFailure; the list gets its t."""
+    failed: list[float] = []
     joint_step = ts._Integrator.joint_step
 
     def failing_once(self, st, h):
-        if st.t > 2.0 and not failed:
+        if st.t > after and not failed:
             failed.append(st.t)
             raise ts.StepFailure("a jump of the joint residual (test)")
         return joint_step(self, st, h)
 
     monkeypatch.setattr(ts._Integrator, "joint_step", failing_once)
+    return failed
+
+
+def test_a_failed_joint_step_leaves_the_ladder_for_a_while(monkeypatch) -> None:
+    """After a StepFailure the asked-for steps are taken (the ladder can miss the end of step
+    that gets past a jump of the joint residual) for ``_OFF_LADDER_STEPS`` accepted steps."""
+    failed = _fail_once(monkeypatch, 2.0)
     res = _run(monkeypatch, True)
     assert failed and res.counters["rejected"] >= 1
     h = np.diff(res.t)[:-1]
@@ -100,3 +107,24 @@ def test_a_failed_joint_step_leaves_the_ladder_for_a_while(monkeypatch) -> None:
     assert off[first:first + ts._OFF_LADDER_STEPS].any()          # asked-for steps ...
     assert not off[first + ts._OFF_LADDER_STEPS + 1:].any()       # ... then the ladder again
     assert not off[2:first].any()
+
+
+def test_resume_inside_the_off_ladder_window_reproduces_the_run(monkeypatch, tmp_path) -> None:
+    """The steps left off the ladder are integrator state: a run resumed from a checkpoint
+    written inside that window takes the same steps as the uninterrupted run."""
+    n = _MODAL_MIN_N
+    x0 = (np.zeros(n), np.zeros(n), np.zeros(n))
+    kw = dict(rtol=1e-3, atol=1e-6, h0=1e-3, h_max=0.5)
+    failed = _fail_once(monkeypatch, 2.0)
+    full = integrate(_coupled_blocks(n), (0.0, 8.0), x0, **kw)
+    first = int(np.flatnonzero(full.t >= failed[0])[0])
+    path = tmp_path / "ck"
+    _fail_once(monkeypatch, 2.0)
+    part = integrate(_coupled_blocks(n), (0.0, 8.0), x0, max_steps=first + 10,
+                     checkpoint=CheckpointPolicy(path, every_s=None, every_steps=1), **kw)
+    assert part.status == "failed"
+    monkeypatch.undo()
+    resumed = integrate(_coupled_blocks(n), (0.0, 8.0), x0, resume=path, **kw)
+    assert resumed.status == "success"
+    np.testing.assert_array_equal(resumed.t, full.t)
+    np.testing.assert_allclose(resumed.slip, full.slip, rtol=0, atol=1e-12)
