@@ -152,10 +152,7 @@ def asymmetric_parameters(params: ParameterSet, size: float, seed: int) -> Param
         anti = 0.5 * (draw - draw[mirror])
         fields.append(anti / np.max(np.abs(anti)))
     d_c = np.broadcast_to(np.asarray(params.friction.d_c, dtype=float), (params.n,))
-    base = {k: dict(v) if isinstance(v, dict) else v for k, v in params.raw.items()}
-    if params.sensors:      # C_m was built from [[observer.sensors]]: not also a written output
-        base["observer"].pop("output", None)
-    raw = apply_overrides(base, {
+    raw = apply_overrides(params.raw, {
         "friction.normal_stress": (params.normal_stress * (1.0 + size * fields[0])).tolist(),
         "friction.d_c": (d_c * (1.0 + size * fields[1])).tolist(),
         "name": f"{params.name}+asymmetry{size:g}/seed{seed}"})

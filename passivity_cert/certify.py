@@ -18,6 +18,7 @@ from passivity_cert.checks import (
     structural,
 )
 from passivity_cert.model.parameters import ParameterSet
+from passivity_cert.plausibility import plausibility_notes
 from passivity_cert.results import Certificate, Check
 from passivity_cert.verify.rigorous import shared_verifications
 
@@ -130,7 +131,9 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None) 
     -------
     Certificate
         One :class:`~passivity_cert.results.Check` per id; ``timing_s`` maps each id (and
-        ``"total"``) to its wall time in seconds.  ``certified`` only when every check passes.
+        ``"total"``) to its wall time in seconds.  ``certified`` only when every check passes;
+        ``notes`` are the plausibility notes of :mod:`passivity_cert.plausibility`, which no
+        verdict depends on.
         Floating-point overflow raises no warning: an inf or NaN margin never passes, and the
         check's detail says what overflowed.
 
@@ -170,4 +173,4 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None) 
             timing[check_id] = time.perf_counter() - t0
     timing["total"] = time.perf_counter() - start
     return Certificate(name=params.name, checks=tuple(results), timing_s=timing,
-                       source=params.source)
+                       source=params.source, notes=plausibility_notes(params))

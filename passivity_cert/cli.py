@@ -34,8 +34,7 @@ from passivity_cert.model.parameters import (
     read_parameter_text,
 )
 from passivity_cert.outpaths import OutputPathError, output_file
-from passivity_cert.plausibility import plausibility_notes
-from passivity_cert.report import render_certificate, to_toml
+from passivity_cert.report import render_certificate, render_notes, to_toml
 
 __all__ = ["add_version_option", "main", "package_version"]
 
@@ -102,11 +101,11 @@ def _cmd_check(args: argparse.Namespace) -> int:
                    overrides=parse_assignments(args.param, "--param"))
     if args.out:
         _write(args.out, cert.to_json() + "\n")
-    sys.stdout.write(cert.to_json() + "\n" if args.json else
-                     render_certificate(cert, params.source))
-    for note in plausibility_notes(params):        # stdout stays one JSON document
-        print(f"note: {note.message} (the verdict does not depend on this note)",
-              file=sys.stderr if args.json else sys.stdout)
+    if args.json:           # stdout stays one JSON document; the notes are in it, and on stderr
+        sys.stdout.write(cert.to_json() + "\n")
+        sys.stderr.write(render_notes(cert))
+    else:
+        sys.stdout.write(render_certificate(cert, params.source))
     return EXIT_PASS if cert.certified else EXIT_FAIL
 
 

@@ -3,18 +3,19 @@
 A parameter set can be valid and certified and still describe a fault that is not the one
 meant, because a number was written in the wrong unit (a slip in mm written as m, a stress in
 MPa written as Pa).  :func:`plausibility_notes` compares a few numbers with the scales of the
-run and of the crust and returns a note for each one far outside them; ``passivity-cert check``
-prints them after the verdict, which they never change.
+run and of the crust and returns a note for each one far outside them;
+:func:`passivity_cert.certify.certify` puts them in the certificate (``Certificate.notes``, the
+``notes`` list of its JSON) and ``passivity-cert check`` prints them after the verdict, which
+they never change.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
 from passivity_cert.model.parameters import ParameterSet
 from passivity_cert.report import format_number
+from passivity_cert.results import PlausibilityNote
 
 __all__ = ["CRUST_EFFECTIVE_STRESS_PA", "SLIP_SCALE_FACTOR", "PlausibilityNote",
            "plausibility_notes"]
@@ -26,16 +27,6 @@ whole operation, eq. ref) is noted: over the run the friction then hardly weaken
 CRUST_EFFECTIVE_STRESS_PA = (1e4, 1e9)
 """Range of the effective normal stress sigma' on a fault in the crust (Pa): 0.01 MPa (a few
 metres of rock) to 1 GPa (far below the seismogenic depths)."""
-
-
-@dataclass(frozen=True)
-class PlausibilityNote:
-    """A number far outside its expected scale: the key, its value, the scale, the text."""
-
-    key: str
-    value: float
-    expected: str
-    message: str
 
 
 def plausibility_notes(params: ParameterSet) -> tuple[PlausibilityNote, ...]:

@@ -10,7 +10,7 @@ import numpy as np
 
 from passivity_cert.results import Certificate, Check
 
-__all__ = ["format_number", "render_certificate", "to_toml"]
+__all__ = ["format_number", "render_certificate", "render_notes", "to_toml"]
 
 
 def format_number(value: float | None, digits: int = 4) -> str:
@@ -96,7 +96,13 @@ def render_certificate(cert: Certificate, source: str | None = None) -> str:
     lines.append(f"{verdict}: {passed}/{len(cert.checks)} checks pass, each proved"
                  + (f" (failed: {failed})" if failed else "")
                  + f"; total {cert.timing_s.get('total', float('nan')):.3f} s")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + render_notes(cert)
+
+
+def render_notes(cert: Certificate) -> str:
+    """One ``note:`` line per plausibility note of ``cert`` (empty without notes)."""
+    return "".join(f"note: {note.message} (the verdict does not depend on this note)\n"
+                   for note in cert.notes)
 
 
 def _toml_value(value: Any) -> str:

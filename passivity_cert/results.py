@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Certificate", "Check", "Margin", "Status", "jsonable"]
+__all__ = ["Certificate", "Check", "Margin", "PlausibilityNote", "Status", "jsonable"]
 
 
 class Status(enum.StrEnum):
@@ -115,11 +115,27 @@ class Check:
 
 
 @dataclass(frozen=True)
+class PlausibilityNote:
+    """A number far outside its expected scale (:mod:`passivity_cert.plausibility`): the
+    parameter-file key, its value, the scale, the text.  Never part of a verdict."""
+
+    key: str
+    value: float
+    expected: str
+    message: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"field": self.key, "value": jsonable(self.value), "expected": self.expected,
+                "message": self.message, "affects_verdict": False}
+
+
+@dataclass(frozen=True)
 class Certificate:
     """All checks of one parameter set; ``certified`` only when every check passes.
 
-    ``source`` is where the parameters came from (the file, or the embedded set's name) and
-    ``overrides`` the entries replaced on top of it (``--param SECTION.KEY=VALUE``).
+    ``source`` is where the parameters came from (the file, or the embedded set's name),
+    ``overrides`` the entries replaced on top of it (``--param SECTION.KEY=VALUE``) and
+    ``notes`` the plausibility notes on its numbers, which no verdict depends on.
     """
 
     name: str
@@ -127,6 +143,7 @@ class Certificate:
     timing_s: dict[str, float]
     source: str | None = None
     overrides: Mapping[str, Any] = field(default_factory=dict)
+    notes: tuple[PlausibilityNote, ...] = ()
 
     @property
     def certified(self) -> bool:
@@ -150,6 +167,7 @@ class Certificate:
             "certified": self.certified,
             "checks": [check.to_dict() for check in self.checks],
             "timing_s": jsonable(self.timing_s),
+            "notes": [note.to_dict() for note in self.notes],
         }
 
     def to_json(self, indent: int | None = 2) -> str:

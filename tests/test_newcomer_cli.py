@@ -129,3 +129,36 @@ def test_plausibility_notes_flag_unit_mistakes_without_changing_the_verdict(caps
     assert main(["check", valid, "--json", "--param", "friction.d_c=50"]) == 0
     captured = capsys.readouterr()
     assert "note:" not in captured.out and "note: friction.d_c" in captured.err
+
+
+def test_plausibility_notes_are_in_the_json_certificate(capsys, tmp_path):
+    import json
+
+    from passivity_cert.certify import certify
+    from passivity_cert.cli import main
+    from passivity_cert.model.parameters import load_parameters
+
+    valid = str(Path(__file__).parent / "data" / "valid_two_block.toml")
+    out = tmp_path / "cert.json"
+    assert main(["check", valid, "--json", "--out", str(out), "--param",
+                 "friction.d_c=50"]) == 0
+    printed = json.loads(capsys.readouterr().out)          # stdout: one JSON document
+    assert printed["certified"] is True
+    (note,) = printed["notes"]
+    assert note["field"] == "friction.d_c" and note["value"] == 50.0
+    assert note["affects_verdict"] is False and "100 times reference.d_max" in note["message"]
+    assert json.loads(out.read_text())["notes"] == printed["notes"]
+    assert main(["check", valid, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["notes"] == []
+    assert certify(load_parameters(), checks="A2_mass_spd").to_dict()["notes"] == []
+
+
+def test_box_certificate_json_carries_the_notes_of_its_reference_corner(capsys):
+    import json
+
+    from passivity_cert.cli import main
+
+    valid = str(Path(__file__).parent / "data" / "valid_two_block.toml")
+    assert main(["check", valid, "--box", "friction.d_c=6:8", "--json"]) in (0, 1)
+    (note,) = json.loads(capsys.readouterr().out)["notes"]
+    assert note["field"] == "friction.d_c" and note["value"] == 6.0

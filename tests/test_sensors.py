@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
-from passivity_cert import load_parameters
+from passivity_cert import load_parameters, parameters_from_dict
 from passivity_cert.cli import main
 from passivity_cert.model.errors import ParameterError
+from passivity_cert.model.export import export_npz, parameters_from_npz
+from passivity_cert.model.parameters import apply_overrides, read_parameter_text
 from passivity_cert.model.sensors import DEFAULT_NOISE, FaultGeometry, Sensor, sensor_rows
 
 PAPER = FaultGeometry(10, 10, 3000.0, 3000.0, 0.25)
@@ -126,9 +128,57 @@ def test_station_beside_the_trace_and_borehole_off_the_fault_are_accepted():
     assert p.output.shape == (3, 100)
 
 
-def test_output_and_sensors_together_are_rejected():
-    with pytest.raises(ParameterError, match=r"either observer\.output"):
-        sensors_set({"kind": "fault_average"}, **{"observer.output": "mean"})
+@pytest.mark.parametrize("output", ["mean", {"blocks": [2, 2]}])
+def test_output_and_sensors_together_are_rejected(output):
+    with pytest.raises(ParameterError) as info:
+        sensors_set({"kind": "fault_average"}, **{"observer.output": output})
+    assert str(info.value).startswith("observer.output: ")
+    assert "[[observer.sensors]]: give one of them" in str(info.value)
+
+
+def test_cli_exit_2_on_output_and_sensors_together(capsys, tmp_path):
+    path = tmp_path / "both.toml"
+    path.write_text(read_parameter_text("paper_fault_boreholes.toml")[0]
+                    .replace("[observer]\n", '[observer]\noutput = "mean"\n', 1))
+    assert main(["check", str(path)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "Traceback" not in err
+    assert "observer.output: C_m is given twice" in err and "observer.sensors" in err
+
+
+@pytest.fixture(scope="module")
+def boreholes():
+    return load_parameters("paper_fault_boreholes.toml")
+
+
+def same_observer(a, b):
+    """C_m, its noise and the sensors of two parameter sets agree bitwise."""
+    assert a.sensors == b.sensors
+    np.testing.assert_array_equal(a.output, b.output, strict=True)
+    np.testing.assert_array_equal(a.output_noise, b.output_noise, strict=True)
+
+
+def test_raw_of_a_sensors_set_parses_to_the_same_c_m(boreholes):
+    assert len(boreholes.sensors) == 7 and "output" not in boreholes.raw["observer"]
+    again = parameters_from_dict(boreholes.raw, boreholes.source)
+    same_observer(again, boreholes)
+    same_observer(parameters_from_dict(again.raw), boreholes)
+
+
+def test_export_of_a_sensors_set_parses_to_the_same_c_m(boreholes, tmp_path):
+    back = parameters_from_npz(export_npz(boreholes, tmp_path / "b.npz"))
+    np.testing.assert_array_equal(back.output, boreholes.output, strict=True)
+    np.testing.assert_array_equal(back.L1, boreholes.L1, strict=True)
+
+
+def test_override_on_a_sensors_set_keeps_its_c_m(boreholes):
+    changed = load_parameters("paper_fault_boreholes.toml",
+                              overrides={"observer.epsilon": 0.2, "friction.d_c": 0.2})
+    assert changed.epsilon == 0.2 and float(changed.friction.d_c) == 0.2
+    same_observer(changed, boreholes)
+    again = parameters_from_dict(apply_overrides(boreholes.raw, {"reference.d_max": 0.05}))
+    assert again.d_max == 0.05
+    same_observer(again, boreholes)
 
 
 def test_point_sensors_need_a_fault_section():
@@ -141,8 +191,6 @@ def test_point_sensors_need_a_fault_section():
 
 
 def test_cli_exit_2_names_the_sensor(capsys, tmp_path):
-    from passivity_cert.model.parameters import read_parameter_text
-
     path = tmp_path / "bad.toml"
     path.write_text(read_parameter_text(None)[0]
                     + '\n[[observer.sensors]]\nkind = "fault_average"\n'

@@ -38,6 +38,7 @@ from passivity_cert.box import observer as box_observer
 from passivity_cert.box.keys import BoxModel, ParameterBox, VertexSets
 from passivity_cert.certify import CHECK_IDS, certify
 from passivity_cert.checks.feasibility import check_pressure_feasibility_box
+from passivity_cert.plausibility import plausibility_notes
 from passivity_cert.report import render_certificate
 from passivity_cert.results import Certificate, Check, Margin, Status, jsonable
 
@@ -112,7 +113,8 @@ class BoxCertificate:
     Attributes
     ----------
     certificate : Certificate
-        One check per id, each decided over the whole box (``proofs`` says how).
+        One check per id, each decided over the whole box (``proofs`` says how); its
+        ``notes`` are the plausibility notes of the reference corner.
     box : ParameterBox
     reference : dict
         The reference corner (where the independent checks were evaluated).
@@ -218,7 +220,8 @@ class _Prover:
             timing[check_id] = time.perf_counter() - t0
         timing["total"] = time.perf_counter() - start
         checks = tuple(results[c] for c in CHECK_IDS if c in results)
-        return Certificate(name=model.reference.name, checks=checks, timing_s=timing), proofs
+        return Certificate(name=model.reference.name, checks=checks, timing_s=timing,
+                           notes=plausibility_notes(model.reference)), proofs
 
     def _proved(self, model: BoxModel, check_id: str, method: Callable[[BoxModel], Check]
                 ) -> Check:

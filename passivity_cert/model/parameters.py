@@ -251,8 +251,6 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
 
 def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> ParameterSet:
     """Validate a parameter set given as nested mappings (the parsed TOML structure)."""
-    written = raw.get("observer", {})
-    output_written = isinstance(written, Mapping) and "output" in written
     raw = _expand_generators(raw)
     unknown = set(raw) - set(SECTIONS) - {"name", "fault"}
     if unknown:
@@ -312,10 +310,10 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
     sensors: tuple[Sensor, ...] = ()
     output_noise = None
     if "sensors" in sec["observer"]:
-        if output_written:
-            raise ParameterError("observer.sensors", "give either observer.output (a matrix "
-                                                     "or a named layout) or observer.sensors, "
-                                                     "not both")
+        if "output" in sec["observer"]:
+            raise ParameterError("observer.output", "C_m is given twice, by observer.output "
+                                                    "(a matrix or a named layout) and by "
+                                                    "[[observer.sensors]]: give one of them")
         fault = _fault_geometry(raw)
         sensors = parse_sensors(sec["observer"]["sensors"], "observer.sensors", fault)
         built = sensor_rows(sensors, fault, geometry["element_x"], geometry["element_z"], n=n)
@@ -436,7 +434,9 @@ def _gain_matrix(sec: Mapping[str, Mapping[str, Any]], key: str, n: int, m: int
 def _expand_generators(raw: Mapping[str, Any]) -> dict[str, Any]:
     """Replace a ``[fault]`` generator section by the sections it generates.
 
-    Keys written explicitly in the file override generated ones, key by key.
+    Keys written explicitly in the file override generated ones, key by key; a generated key
+    whose alternative the file writes (:data:`_WRITTEN_INSTEAD`) is left out, so that the
+    expanded mapping (``ParameterSet.raw``) parses again to the same set.
     """
     out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in raw.items()}
     if "fault" not in out:
@@ -445,10 +445,19 @@ def _expand_generators(raw: Mapping[str, Any]) -> dict[str, Any]:
         raise ParameterError("fault", "expected a table of fault-generator keys")
     generated = expand_fault_section(out["fault"])
     for section, values in generated.items():
-        merged = dict(values)
-        merged.update(out.get(section, {}))
+        written = out.get(section, {})
+        if not isinstance(written, Mapping):
+            continue            # not a table: _section names it
+        merged = {key: value for key, value in values.items()
+                  if _WRITTEN_INSTEAD.get((section, key)) not in written}
+        merged.update(written)
         out[section] = merged
     return out
+
+
+_WRITTEN_INSTEAD = {("observer", "output"): "sensors"}
+"""Generated key -> the written key that replaces it: ``[[observer.sensors]]`` build C_m, so
+the generator's ``observer.output`` (the fault-average sensor) is not added next to them."""
 
 
 def _section(raw: Mapping[str, Any], name: str) -> Mapping[str, Any]:
