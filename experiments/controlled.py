@@ -171,7 +171,14 @@ def simulate(params: ParameterSet, opts: dict[str, Any], context: RunContext):
 
 
 def controller_series(params: ParameterSet, res, observer: bool = True) -> dict[str, Any]:
-    """Split the controller state and rebuild r, p_inf, p_bar at every saved point."""
+    """Split the controller state and rebuild r, p_inf, p_bar at every saved point.
+
+    ``p_inf`` is the well pressure the pumps delivered over the step ending at each point
+    (from the actuator state p), ``p_inf_law`` the law's sampled-data command of eq.
+    (pinfnom) + (pinf) rebuilt from the estimate: the two agree to rounding unless the pumps
+    saturated (``actuation.saturate``).  NaN at the first point and where the step is too
+    short for I - expm(-C_h h) to be inverted.
+    """
     from sim.closed_loop import Actuator
     from sim.controllers import ControlGains, filippov_sign, reference
 
@@ -200,9 +207,16 @@ def controller_series(params: ParameterSet, res, observer: bool = True) -> dict[
         xh1, xh2, xh3 = x1, x2, x3
     p_bar = np.array([gains.tracking(t, a, b, c, filippov_sign(b, sel))
                       for t, a, b, c, sel in zip(res.t, xh1, xh3, xi, selection, strict=True)])
+    p_inf_law = np.full_like(p, np.nan)
+    for k in np.flatnonzero(np.isfinite(p_inf[:, 0])):
+        sign3 = filippov_sign(xh3[k], selection[k])     # held at its end value over the step
+        p_bar0 = gains.tracking(res.t[k - 1], xh1[k - 1], xh3[k - 1], xi[k - 1], sign3)
+        p_inf_law[k] = gains.sampled_command(res.t[k] - res.t[k - 1], p[k - 1], p_bar0,
+                                             p_bar[k], xh3[k])
     sigma_eff = params.normal_stress[None, :] - p @ params.relation_matrix.T
     return {"x1": x1, "x2": x2, "x3": x3, "xhat1": xh1, "xhat2": xh2, "xhat3": xh3,
-            "xi": xi, "p": p, "p_inf": p_inf, "p_bar": p_bar, "r": ref[:, 0],
+            "xi": xi, "p": p, "p_inf": p_inf, "p_inf_law": p_inf_law, "p_bar": p_bar,
+            "r": ref[:, 0],
             "rdot": ref[:, 1], "c_t": gains.integral.output_matrix,
             "sigma_eff_unclamped": sigma_eff}
 
@@ -229,6 +243,12 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
         unobservable = {"antisymmetric_max": float(anti.max()),
                         "antisymmetric_final": float(anti[-1]),
                         "symmetric_max": float(sym.max()), "symmetric_final": float(sym[-1])}
+    observer = (observer_verdict(params, res.t, obs, s, opts, extras, r_scale)
+                if opts["observer"] else None)
+    envelope = observer["slip_rate_envelope"] if observer else None
+    peaking = (verdicts.envelope_transient_end(envelope["initial"], envelope["certified_rate"],
+                                               envelope["transient_gain"], envelope["floor"])
+               if envelope else 0.0)
     diffusion_time = 1.0 / np.min(np.linalg.eigvalsh(0.5 * (params.diffusion
                                                             + params.diffusion.T)))
     return {
@@ -255,8 +275,7 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
         "p_minus_p_bar_final_Pa": ptilde[-1],
         "steps": res.counters.get("steps"), "rejected": res.counters.get("rejected"),
         "verdicts": {
-            **({"observer_error": observer_verdict(params, res.t, obs, s, opts, extras,
-                                                   r_scale)} if opts["observer"] else {}),
+            **({"observer_error": observer} if observer else {}),
             "aseismic": verdicts.verdict(
                 bool(speed.max() < ASEISMIC_RATE),
                 f"every element's slip rate stays below {ASEISMIC_RATE:g} m/s",
@@ -270,7 +289,7 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
                 "r)"),
             "pressure_error": _pressure_error(res.t, ptilde, p_scale, s, opts["observer"]),
             **{f"assumption_{name}": v for name, v in monitors.assumption_monitors(
-                params, res, s, observer=opts["observer"]).items()},
+                params, res, s, observer=opts["observer"], peaking_window_s=peaking).items()},
         },
         "highlights": {
             "final mean slip / r [m]": f"{mean_slip[-1]:.4g} / {s['r'][-1]:.4g}",

@@ -10,7 +10,9 @@ assumed or predicted before it:
 * ``friction_positive``: the friction mu(delta) A (sigma' - C_p p) of every element stays
   positive (eq. Coulomb with a closed fault; A4 is stated for it);
 * ``well_pressure_bounds``: the well pressures p_inf the law commands stay within
-  ``actuation.well_pressure_min`` / ``max`` (when given);
+  ``actuation.well_pressure_min`` / ``max`` (when given); with saturating pumps
+  (``actuation.saturate``) the law's command may exceed them only during the high-gain
+  observer's peaking transient (the time its certified error envelope is above its floor);
 * ``forward_motion``: no element (and, with the observer, no estimate) slides backward: the
   sign(x3) of eqs. (pt), (pinfnom) stays constant, the domain where Theorems 2-3 and the
   derivation of eq. (pinfnom) hold;
@@ -111,8 +113,55 @@ def _first_violation(t: NDArray[np.float64], bad: NDArray[np.bool_],
             f"first_violation_{where}": i, "first_violation_value": float(values[k, i])}
 
 
+def _outside_bounds(params: ParameterSet, p_inf: NDArray[np.float64]) -> NDArray[np.bool_] | None:
+    """(points, wells) mask of well pressures beyond ``well_pressure_min`` / ``max`` (None
+    without bounds; NaN rows are inside)."""
+    masks = [sign * (p_inf - key[None, :]) > 0
+             for key, sign in ((params.well_pressure_min, -1.0), (params.well_pressure_max, 1.0))
+             if key is not None]
+    return np.logical_or.reduce(masks) if masks else None
+
+
+def _well_pressure_bounds(params: ParameterSet, t: NDArray[np.float64],
+                          series: dict[str, Any], peaking_window_s: float
+                          ) -> dict[str, Any] | None:
+    """The ``well_pressure_bounds`` monitor on the steps ending at ``t`` (module docstring).
+
+    Unsaturated pumps: the delivered p_inf (the law's) within the bounds at every step.
+    Saturating pumps (``actuation.saturate``): the law's own command within them after the
+    peaking window (the delivered p_inf is clipped to them by construction; rebuilt from the
+    actuator state it carries the rounding of (I - E)^-1): saturation is admitted
+    only while the observer's certified error envelope is above its floor, the condition under
+    which it protects the loop from the high-gain observer's peaking (Khalil, Nonlinear
+    Systems, Sec. 14.5); later it would change the law the certificate is about.
+    """
+    p_inf = series["p_inf"][1:]
+    delivered = _outside_bounds(params, p_inf)
+    if delivered is None:
+        return None
+    numbers = {"min_Pa": float(np.nanmin(p_inf)), "max_Pa": float(np.nanmax(p_inf))}
+    if not params.saturate:
+        return verdict(not bool(delivered.any()),
+                       "the well pressures p_inf the law commands stay within the pumps' bounds",
+                       **numbers, **_first_violation(t, delivered, p_inf, "well"))
+    law = series["p_inf_law"][1:]
+    saturated = _outside_bounds(params, law)
+    late = saturated & (t > peaking_window_s)[:, None]
+    rows = np.flatnonzero(saturated.any(axis=1))
+    return verdict(
+        not bool(late.any()),
+        "the pumps saturate at their bounds: the law's command p_inf stays within them after "
+        f"the observer's peaking transient (t > {peaking_window_s:.3g} s, while the certified "
+        "error envelope is above its floor)",
+        **numbers, peaking_window_s=peaking_window_s, saturated_steps=int(rows.size),
+        last_saturated_s=float(t[rows[-1]]) if rows.size else None,
+        law_min_Pa=float(np.nanmin(law)), law_max_Pa=float(np.nanmax(law)),
+        **_first_violation(t, late, law, "well"))
+
+
 def assumption_monitors(params: ParameterSet, res: Any, series: dict[str, Any], *,
-                        observer: bool) -> dict[str, dict[str, Any]]:
+                        observer: bool, peaking_window_s: float = 0.0
+                        ) -> dict[str, dict[str, Any]]:
     """The monitor verdicts of one controlled run (module docstring).
 
     Parameters
@@ -125,6 +174,10 @@ def assumption_monitors(params: ParameterSet, res: Any, series: dict[str, Any], 
     observer : bool
         Whether the law was fed by the observer (adds the estimate to ``forward_motion`` and
         the ``sliding_observer_domain`` monitor).
+    peaking_window_s : float
+        With saturating pumps, the time (s) during which the law's command may exceed the
+        bounds: the certified observer error envelope's transient
+        (``experiments.verdicts.envelope_transient_end``).
     """
     t = res.t
     stress = series["sigma_eff_unclamped"]
@@ -143,18 +196,9 @@ def assumption_monitors(params: ParameterSet, res: Any, series: dict[str, Any], 
             "every element's friction mu A (sigma' - C_p p) stays positive",
             **_first_violation(t, stress <= 0, mu_a * stress, "element")),
     }
-    p_inf = series["p_inf"][1:]
-    bounds = []
-    for key, sign in ((params.well_pressure_min, -1.0), (params.well_pressure_max, 1.0)):
-        if key is not None:
-            bounds.append(sign * (p_inf - key[None, :]) > 0)
-    if bounds:
-        outside = np.logical_or.reduce(bounds)
-        out["well_pressure_bounds"] = verdict(
-            not bool(outside.any()),
-            "the well pressures p_inf the law commands stay within the pumps' bounds",
-            min_Pa=float(np.nanmin(p_inf)), max_Pa=float(np.nanmax(p_inf)),
-            **_first_violation(t[1:], outside, p_inf, "well"))
+    well = _well_pressure_bounds(params, t[1:], series, peaking_window_s)
+    if well is not None:
+        out["well_pressure_bounds"] = well
     r3_max = float(np.max(np.abs(series["rdot"]))) or 1.0
     tol = BACKWARD_FRACTION * r3_max
     rates = [("element", series["x3"])]

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["decay_envelope", "domain_reached", "non_increasing", "nonnegative", "ramp_tracking",
-           "tracking", "verdict"]
+__all__ = ["decay_envelope", "domain_reached", "envelope_transient_end", "non_increasing",
+           "nonnegative", "ramp_tracking", "tracking", "verdict"]
 
 
 def verdict(ok: bool, claim: str, **numbers: Any) -> dict[str, Any]:
@@ -122,6 +122,18 @@ def decay_envelope(t: NDArray[np.float64], error: NDArray[np.float64], initial: 
                    worst_ratio_to_envelope=float(ratio[k]), worst_ratio_time_s=float(t[k]),
                    first_exceeds_time_s=float(t[above[0]]) if above.size else None,
                    fitted_decay_rate=fitted, final_error=float(error[-1]), **numbers)
+
+
+def envelope_transient_end(initial: float, rate: float, gain: float, floor: float) -> float:
+    """The time (s from the start) at which ``gain initial exp(-rate t)`` falls to ``floor``.
+
+    The end of the transient of :func:`decay_envelope`'s envelope: ``ln(gain initial /
+    floor) / rate``; 0 when the transient starts at or below the floor or no decay is
+    certified (``rate`` <= 0: no end is claimed).
+    """
+    if rate <= 0 or floor <= 0 or gain * initial <= floor:
+        return 0.0
+    return float(np.log(gain * initial / floor) / rate)
 
 
 def ramp_tracking(t: NDArray[np.float64], mean_slip: NDArray[np.float64],

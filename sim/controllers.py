@@ -119,6 +119,8 @@ class ControlGains:
     mu_min: float
     d_max: float
     t_op: float
+    pump_bounds: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+    """(well_pressure_min, well_pressure_max) when the pumps saturate (``actuation.saturate``)."""
 
     @classmethod
     def from_parameters(cls, params: ParameterSet) -> ControlGains:
@@ -129,7 +131,9 @@ class ControlGains:
                    integral=IntegralAction.from_relation_matrix(params.relation_matrix),
                    actuator=Actuator(params.diffusion), lambda_delta=params.lambda_delta,
                    lambda_v=params.lambda_v, lambda_xi=params.lambda_xi, mu_min=mu_min,
-                   d_max=params.d_max, t_op=params.t_op)
+                   d_max=params.d_max, t_op=params.t_op,
+                   pump_bounds=((params.well_pressure_min, params.well_pressure_max)
+                                if params.saturate else None))
 
     def r3(self, t: float) -> tuple[float, float]:
         """(rdot, rddot): every component of r3 and of dr3/dt."""
@@ -177,6 +181,18 @@ class ControlGains:
                      + np.linalg.solve(ch, rate))
         return p_bar_inf - self.mu_min * (cp.T @ abs3)
 
+    def pumped(self, p_inf: NDArray) -> NDArray:
+        """The well pressure the pumps deliver for the law's command ``p_inf``.
+
+        Clipped to [well_pressure_min, well_pressure_max] when the pumps saturate
+        (``actuation.saturate``): the standard protection of an output feedback against the
+        peaking of a high-gain observer (Khalil, Nonlinear Systems, 3rd ed., Sec. 14.5); else
+        ``p_inf`` unchanged (the paper's law).
+        """
+        if self.pump_bounds is None:
+            return p_inf
+        return np.clip(p_inf, *self.pump_bounds)
+
     def sampled_well_pressure(self, h: float, p_bar0: NDArray, p_bar1: NDArray,
                               x3: NDArray) -> NDArray:
         """eq. (pinfnom) + (pinf) for a well pressure held over a step of h (sampled data).
@@ -195,6 +211,20 @@ class ControlGains:
         cp = self.relation_matrix
         return (self.actuator.held_input(p_bar0, p_bar1, h)
                 - self.mu_min * (cp.T @ np.abs(x3)))
+
+    def sampled_command(self, h: float, p0: NDArray, p_bar0: NDArray, p_bar1: NDArray,
+                        x3: NDArray) -> NDArray:
+        """The law's well pressure over a step of h, before the pumps (:meth:`pumped`).
+
+        Unsaturated pumps: :meth:`sampled_well_pressure` from p_bar0 (eq. pinfnom + pinf).
+        Saturating pumps (``pump_bounds``): the same from the actuator's own state ``p0``
+        instead of p_bar0, an anti-windup: while the pumps sit at a bound p lags p_bar, and
+        this command brings p back onto p_bar at the end of the first step that does not
+        saturate (deadbeat on p - p_bar; identical to eq. pinfnom once p = p_bar), where eq.
+        (pinfnom) alone would let the lag decay at the actuator's 40-day rate.
+        """
+        start = p_bar0 if self.pump_bounds is None else p0
+        return self.sampled_well_pressure(h, start, p_bar1, x3)
 
 
 class HighGainObserver:
@@ -405,7 +435,7 @@ class PassivityController:
             return g.regulation(x1, x3, abs3=abs3)
         if self.law == "tracking":
             return g.tracking(t, x1, x3, xi, sign3, sign_e=sign_e)
-        return g.well_pressure(t, x1, x3, xi, dx3, sign3, sign_e=sign_e, abs3=abs3)
+        return g.pumped(g.well_pressure(t, x1, x3, xi, dx3, sign3, sign_e=sign_e, abs3=abs3))
 
     # ----------------------------------------------------- switching surfaces
     @property
@@ -565,7 +595,7 @@ class PassivityController:
         # sign(x3) held at its end-of-step value: eq. (pinfnom) omits its derivative
         p_bar0 = g.tracking(t0, x1_0, x3_0, xi0, sign3)
         p_bar1 = g.tracking(t1, x1, x3, xi1, sign3)
-        p1 = g.actuator.step(p0, g.sampled_well_pressure(h, p_bar0, p_bar1, x3), h)
+        p1 = g.actuator.step(p0, g.pumped(g.sampled_command(h, p0, p_bar0, p_bar1, x3)), h)
         parts += [p1, sign3]
         return np.concatenate(parts), p1
 

@@ -48,7 +48,7 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "friction": ("law", "area", "normal_stress", "initial_slip", "allow_strengthening",
                  *sorted({k for keys in LAW_KEYS.values() for k in keys})),
     "actuation": ("relation_matrix", "diffusion", "well_pressure_min", "well_pressure_max",
-                  "effective_stress_margin"),
+                  "effective_stress_margin", "saturate"),
     "control": ("lambda_delta", "lambda_v", "lambda_xi", "mu_min", "l_delta", "l_v",
                 "storage_weight"),
     "reference": ("d_max", "t_op"),
@@ -76,6 +76,9 @@ class ParameterSet:
     ``well_pressure_min`` / ``well_pressure_max`` (q,) bound the well pressure p_inf (Pa, change
     from the ambient pore pressure; None: unbounded) and ``effective_stress_margin`` (Pa) is the
     least effective normal stress sigma' - C_p p the fault must keep (it stays closed).
+    ``saturate`` says the pumps deliver their bound when the law commands a well pressure
+    beyond it (the remedy for the high-gain observer's peaking, docs/experiments.md); False
+    (the default) applies the paper's law unsaturated.
     ``sensors`` are the ``[[observer.sensors]]`` instruments C_m was built from (empty when
     ``output`` was written as a matrix or a named layout) and ``output_noise`` (m,) the noise
     standard deviation of each row of C_m in its units (None without sensors).
@@ -108,6 +111,7 @@ class ParameterSet:
     well_pressure_min: NDArray[np.float64] | None = None
     well_pressure_max: NDArray[np.float64] | None = None
     effective_stress_margin: float = 0.0
+    saturate: bool = False
     mu_min: float | None = None
     l_delta: float | None = None
     l_v: float | None = None
@@ -300,6 +304,12 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
             and not np.all(bounds["well_pressure_min"] < bounds["well_pressure_max"])):
         raise ParameterError("actuation.well_pressure_min",
                              "expected well_pressure_min < well_pressure_max for every well")
+    saturate = sec["actuation"].get("saturate", False)
+    if not isinstance(saturate, bool):
+        raise ParameterError("actuation.saturate", f"expected true or false, got {saturate!r}")
+    if saturate and (bounds["well_pressure_min"] is None or bounds["well_pressure_max"] is None):
+        raise ParameterError("actuation.saturate", "the pumps saturate at their bounds: give "
+                                                   "well_pressure_min and well_pressure_max")
     margin = _scalar(sec, "actuation", "effective_stress_margin", default=0.0)
     if not margin >= 0:
         raise ParameterError("actuation.effective_stress_margin",
@@ -346,6 +356,7 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
         L1=gains["L1"], L2=gains["L2"],
         well_pressure_min=bounds["well_pressure_min"],
         well_pressure_max=bounds["well_pressure_max"], effective_stress_margin=margin,
+        saturate=saturate,
         epsilon=_scalar(sec, "observer", "epsilon", positive=True),
         nominal_mass=mass if nominal["mass"] is None else nominal["mass"],
         nominal_stiffness=stiffness if nominal["stiffness"] is None else nominal["stiffness"],
