@@ -1,5 +1,7 @@
 """Command line: ``python -m experiments NAME [--out DIR] [--quick] [--params FILE]
-[--param SECTION.KEY=VALUE] [--set KEY=VALUE] [--progress | --no-progress]``, and ``python -m
+[--param SECTION.KEY=VALUE] [--set KEY=VALUE] [--progress | --no-progress]`` (``--set
+operator=auto|dense|fft|hmatrix`` chooses how the parameter set's K_s is built, for every
+experiment), and ``python -m
 experiments sweep SPEC.toml --out DIR [--scheduler ADDRESS] [--workers N]`` (parameter studies
 on Dask, docs/sweeps.md).
 
@@ -24,6 +26,7 @@ from pathlib import Path
 
 from experiments.registry import NAMES, get
 from experiments.runner import (
+    OPERATOR_OPTION,
     ExperimentError,
     add_progress_option,
     human_summary,
@@ -32,6 +35,7 @@ from experiments.runner import (
 )
 from passivity_cert.cli import add_version_option
 from passivity_cert.model.errors import ParameterError
+from passivity_cert.model.operators import AUTO, DENSE_LIMIT
 from passivity_cert.model.parameters import parse_assignments
 from passivity_cert.outpaths import OutputPathError
 
@@ -60,6 +64,12 @@ def option_table(name: str) -> str:
         if quick.get(key) != full.get(key):
             line += f"  (--quick: {json.dumps(quick.get(key))})"
         lines.append(line)
+    kinds = ", ".join(json.dumps(k) for k in (AUTO, *experiment.operators))
+    lines += [f"  {OPERATOR_OPTION} = {json.dumps(AUTO)}  (how the parameter set's K_s is built: "
+              f"{kinds};",
+              f"      auto: dense for n <= {DENSE_LIMIT}; a set without [fault] or with a "
+              f"stored kernel file:",
+              "      \"auto\" or \"dense\" only; docs/operators.md)"]
     return "\n".join(lines)
 
 

@@ -178,5 +178,5 @@ EXPERIMENT = Experiment(
     description="paper's vs certified observer from the same perturbed start: does the "
                 "certificate predict the run?",
     options=options, simulate=simulate, summarize=summarize, figures=figures,
-    main_result=_key(UNCERTIFIED), finished=("success", "stopped"),
+    main_result=_key(UNCERTIFIED), finished=("success", "stopped"), operators=("dense",),
 )

@@ -21,13 +21,16 @@ from typing import Any, TextIO
 import numpy as np
 
 from experiments import cache
+from passivity_cert.model.errors import ParameterError
+from passivity_cert.model.operator_base import DENSE, FFT, HMATRIX
 from passivity_cert.model.parameters import ParameterSet, load_parameters
 from passivity_cert.outpaths import output_directory
 from passivity_cert.report import format_number
 from passivity_cert.results import jsonable as _jsonable
 
-__all__ = ["Experiment", "ExperimentError", "RunContext", "RunOutput", "add_progress_option",
-           "default_out", "integrate", "jsonable", "override_options", "run", "show_progress"]
+__all__ = ["OPERATOR_OPTION", "Experiment", "ExperimentError", "RunContext", "RunOutput",
+           "add_progress_option", "default_out", "integrate", "jsonable", "override_options",
+           "run", "show_progress"]
 
 Results = dict[str, Any]
 
@@ -127,6 +130,9 @@ class Experiment:
     finished : tuple of str
         The simulation statuses that count as a finished simulation (``"stopped"`` too for an
         experiment whose terminal monitor ending a run is an outcome it predicts).
+    operators : tuple of str
+        The operator kinds of K_s the experiment can run on (``--set operator``): every kind,
+        or only ``"dense"`` for one that simulates parameter sets of its own (stored kernels).
     """
 
     name: str
@@ -139,6 +145,7 @@ class Experiment:
     main_result: str
     default_parameters: Path | None = None
     finished: tuple[str, ...] = ("success",)
+    operators: tuple[str, ...] = (DENSE, FFT, HMATRIX)
 
 
 @dataclass(frozen=True)
@@ -188,15 +195,33 @@ def integrate(system: Any, t_span: tuple[float, float], x0: Any, *, method: str,
     return integrator(system, t_span, x0, controller=controller, **opts)
 
 
+OPERATOR_OPTION = "operator"
+"""The ``--set`` key of every experiment that chooses how the parameter set's K_s is built
+(``fault.operator``, docs/operators.md); not an option of the experiment's own table."""
+
+
 def _load_params(experiment: Experiment, params: ParameterSet | str | Path | None,
-                 overrides: Mapping[str, Any] | None) -> ParameterSet:
+                 overrides: Mapping[str, Any] | None, operator: Any = None) -> ParameterSet:
     if isinstance(params, ParameterSet):
-        if overrides:
-            raise ExperimentError("param_overrides: expected a parameter file, not a loaded "
-                                  "ParameterSet, to apply them to")
-        return params
-    path = params if params is not None else experiment.default_parameters
-    return load_parameters(path, overrides)
+        if overrides or operator is not None:
+            what = "param_overrides" if overrides else f"--set {OPERATOR_OPTION}"
+            raise ExperimentError(f"{what}: expected a parameter file, not a loaded "
+                                  f"ParameterSet, to apply them to")
+        p = params
+    else:
+        path = params if params is not None else experiment.default_parameters
+        try:
+            p = load_parameters(path, overrides, operator=operator)
+        except ParameterError as exc:
+            if exc.key != OPERATOR_OPTION:
+                raise
+            raise ExperimentError(f"--set {exc}") from None
+    if p.operator not in experiment.operators:
+        raise ExperimentError(f"--set {OPERATOR_OPTION}: {experiment.name} runs only on "
+                              f"{', '.join(map(repr, experiment.operators))} parameter sets "
+                              f"(it simulates its own embedded sets, stored kernels), got "
+                              f"{p.operator_choice.statement}")
+    return p
 
 
 def default_out(experiment: Experiment, quick: bool,
@@ -334,7 +359,10 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
         Also draw the experiment's figures into ``out``.
     overrides : mapping or None
         Replace some of the experiment's options (:func:`override_options`); they are part
-        of the cache key and of the summary.
+        of the cache key and of the summary.  ``operator`` (:data:`OPERATOR_OPTION`) is not
+        one of them: it sets how the parameter set's K_s is built
+        (:func:`passivity_cert.model.parameters.request_operator`), which the summary's
+        ``operator`` states.
     param_overrides : mapping or None
         ``{"section.key": value}`` replacing entries of the parameter file (``--param``).
 
@@ -347,10 +375,11 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
     passivity_cert.outpaths.OutputPathError
         When ``out`` cannot be used as the output directory.
     ExperimentError
-        For an invalid option (nothing is created).
+        For an invalid option, ``--set operator`` included (nothing is created).
     """
-    p = _load_params(experiment, params, param_overrides)
-    options = override_options(experiment.options(quick), overrides or {})
+    overrides = dict(overrides or {})
+    p = _load_params(experiment, params, param_overrides, overrides.pop(OPERATOR_OPTION, None))
+    options = override_options(experiment.options(quick), overrides)
     out_dir = output_directory(default_out(experiment, quick, params) if out is None else out,
                                default=out is None)
     key = cache.content_key(experiment.name, p, options)
@@ -387,6 +416,7 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
         "compile_s": float(sum(r.compile_s for r in results.values())),
         "runner_wall_s": elapsed,
         "out_dir": str(out_dir),
+        "operator": p.operator_choice.to_dict(),
         **common_fields(main),
     }
     summary.update(experiment.summarize(p, results, extras, options))
@@ -416,6 +446,8 @@ def human_summary(summary: Mapping[str, Any]) -> str:
         f"{summary['max_slip_rate']:.3e} m/s at t = {summary['max_slip_rate_time_s']:.4g} s, "
         f"final mean slip {summary['final_mean_slip']:.4g} m",
     ]
+    if "operator" in summary:
+        lines.append(f"  operator: {summary['operator']['statement']}")
     for key, value in summary.get("highlights", {}).items():
         lines.append(f"  {key}: {value}")
     for name, v in summary.get("verdicts", {}).items():

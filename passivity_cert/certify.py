@@ -131,7 +131,8 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None) 
     -------
     Certificate
         One :class:`~passivity_cert.results.Check` per id; ``timing_s`` maps each id (and
-        ``"total"``) to its wall time in seconds.  ``certified`` only when every check passes;
+        ``"total"``) to its wall time in seconds; ``operator`` states how K_s was built
+        (``params.operator_choice``).  ``certified`` only when every check passes;
         ``notes`` are the plausibility notes of :mod:`passivity_cert.plausibility`, which no
         verdict depends on.
         Floating-point overflow raises no warning: an inf or NaN margin never passes, and the
@@ -173,4 +174,5 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None) 
             timing[check_id] = time.perf_counter() - t0
     timing["total"] = time.perf_counter() - start
     return Certificate(name=params.name, checks=tuple(results), timing_s=timing,
-                       source=params.source, notes=plausibility_notes(params))
+                       source=params.source, notes=plausibility_notes(params),
+                       operator=params.operator_choice.to_dict())

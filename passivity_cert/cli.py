@@ -203,6 +203,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     _write(args.out, to_toml(document, header))
     sys.stdout.write(f"wrote {args.out}: L1, L2 ({params.n}x{params.m}) of the designed "
                      f"observer ({how})\n")
+    sys.stdout.write(f"operator: {params.operator_choice.statement}\n")
     for check in checks:
         verdict = "certified" if check.passed else "NOT certified"
         sys.stdout.write(f"{check.id}: {verdict}: {check.detail}\n")
@@ -228,6 +229,7 @@ def _cmd_place(args: argparse.Namespace) -> int:
                         f"({verdict}); check it with `{PROG} check` on this file."])
     _write(args.out, to_toml(result.document, header))
     draw_layout(result, params, plot)
+    sys.stdout.write(f"operator: {params.operator_choice.statement}\n")
     sys.stdout.write("sensors  margin of K0 + W0 on ker C_m (Pa/m; floating point, the selection "
                      "rule: the proof is the certificate below)\n")
     for step in result.steps:

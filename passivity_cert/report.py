@@ -69,6 +69,8 @@ def render_certificate(cert: Certificate, source: str | None = None) -> str:
         Where the parameters came from (printed in the header).
     """
     header = f"passivity certificate: {cert.name}" + (f"  ({source})" if source else "")
+    if cert.operator is not None:
+        header += f"\noperator: {cert.operator['statement']}"
     rows = [("check", "status", "margin", "units", "relative", "time")]
     for check in cert.checks:
         t = cert.timing_s.get(check.id)

@@ -134,8 +134,11 @@ class Certificate:
     """All checks of one parameter set; ``certified`` only when every check passes.
 
     ``source`` is where the parameters came from (the file, or the embedded set's name),
-    ``overrides`` the entries replaced on top of it (``--param SECTION.KEY=VALUE``) and
-    ``notes`` the plausibility notes on its numbers, which no verdict depends on.
+    ``overrides`` the entries replaced on top of it (``--param SECTION.KEY=VALUE``),
+    ``notes`` the plausibility notes on its numbers, which no verdict depends on, and
+    ``operator`` the operator K_s was built with, why and how accurately
+    (``OperatorChoice.to_dict()`` of :mod:`passivity_cert.model.operator_base`; None when
+    not known).
     """
 
     name: str
@@ -144,6 +147,7 @@ class Certificate:
     source: str | None = None
     overrides: Mapping[str, Any] = field(default_factory=dict)
     notes: tuple[PlausibilityNote, ...] = ()
+    operator: Mapping[str, Any] | None = None
 
     @property
     def certified(self) -> bool:
@@ -164,6 +168,7 @@ class Certificate:
             "name": self.name,
             "source": self.source,
             "overrides": jsonable(dict(self.overrides)),
+            "operator": jsonable(self.operator),
             "certified": self.certified,
             "checks": [check.to_dict() for check in self.checks],
             "timing_s": jsonable(self.timing_s),

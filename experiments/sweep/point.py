@@ -90,6 +90,7 @@ def compute_row(task: dict[str, Any], partial: Path | None = None) -> dict[str, 
     try:
         params = load_parameters(task["base"], {**task["fixed"], **task["values"]})
         cert = certify(params, checks=spec["checks"])
+        row["operator"] = params.operator_choice.statement
         row["certified"] = cert.certified
         row["checks_failed"] = ",".join(c.id for c in cert.failed)
         row["certify_s"] = cert.timing_s.get("total")

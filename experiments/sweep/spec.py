@@ -283,7 +283,7 @@ def _flatten(table: Mapping[str, Any], where: str) -> dict[str, Any]:
 
 def _experiments(items: Any) -> tuple[ExperimentRun, ...]:
     from experiments.registry import NAMES, get
-    from experiments.runner import ExperimentError, override_options
+    from experiments.runner import OPERATOR_OPTION, ExperimentError, override_options
 
     if not isinstance(items, list):
         raise _fail("run.experiments", "expected a list of tables {name = ..., quick = ...}")
@@ -303,6 +303,11 @@ def _experiments(items: Any) -> tuple[ExperimentRun, ...]:
         if not isinstance(quick, bool):
             raise _fail(f"{where}.quick", f"expected true or false, got {quick!r}")
         options = item.get("set", {})
+        if isinstance(options, Mapping) and OPERATOR_OPTION in options:
+            raise _fail(f"{where}.set.{OPERATOR_OPTION}",
+                        "the operator of K_s belongs to the point's parameter set, which its "
+                        "certificate and experiments share: set \"fault.operator\" in [fixed] "
+                        "or [axes] (auto, dense, fft, hmatrix)")
         known = get(name).options(quick)
         if not isinstance(options, Mapping) or set(options) - set(known):
             bad = sorted(set(options) - set(known)) if isinstance(options, Mapping) else []

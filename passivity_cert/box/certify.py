@@ -221,7 +221,8 @@ class _Prover:
         timing["total"] = time.perf_counter() - start
         checks = tuple(results[c] for c in CHECK_IDS if c in results)
         return Certificate(name=model.reference.name, checks=checks, timing_s=timing,
-                           notes=plausibility_notes(model.reference)), proofs
+                           notes=plausibility_notes(model.reference),
+                           operator=model.reference.operator_choice.to_dict()), proofs
 
     def _proved(self, model: BoxModel, check_id: str, method: Callable[[BoxModel], Check]
                 ) -> Check:

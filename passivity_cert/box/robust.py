@@ -123,6 +123,7 @@ class RobustMargin:
 
     def to_dict(self) -> dict[str, Any]:
         return {"unit_box": self.unit_box.to_dict(), "nominal": self.nominal,
+                "operator": self.unit.certificate.operator,
                 "certified_at_unit_scale": self.certified, "lower_scale": self.lower,
                 "upper_scale": self.upper, "gap": self.gap,
                 "worst_case_parameter": self.failing_point,
@@ -225,6 +226,7 @@ def render_robust(result: RobustMargin) -> str:
     unit = result.unit_box.label()
     lines = [f"robust certificate: unit box {unit} around "
              + ", ".join(f"{k} = {v:g}" for k, v in result.nominal.items()),
+             f"operator: {(result.unit.certificate.operator or {}).get('statement', '-')}",
              f"unit box (scale 1): {'CERTIFIED' if result.certified else 'NOT CERTIFIED'}"
              + ("" if result.certified else " (failed: "
                 + ", ".join(c.id for c in result.unit.certificate.failed) + ")")]

@@ -33,7 +33,7 @@ from passivity_cert.checks.feasibility import check_pressure_feasibility
 from passivity_cert.model.errors import ParameterError
 from passivity_cert.model.fault import FaultSpec, relation_matrix_blocks
 from passivity_cert.model.kernel import element_centres
-from passivity_cert.model.parameters import parameters_from_dict
+from passivity_cert.model.parameters import ParameterSet, parameters_from_dict
 from passivity_cert.results import Check
 
 __all__ = ["CANDIDATES", "TARGET", "WELL_GRADIENT", "LayoutResult", "ReferenceDesign",
@@ -98,9 +98,14 @@ def layout_document(document: Mapping[str, Any], wells_x: int, wells_z: int, *,
     return out
 
 
+def _layout_set(document: Mapping[str, Any], wells_x: int, wells_z: int,
+                d_max: float) -> ParameterSet:
+    return parameters_from_dict(layout_document(document, wells_x, wells_z, d_max=d_max),
+                                "<layout>")
+
+
 def _check(document: Mapping[str, Any], wells_x: int, wells_z: int, d_max: float) -> Check:
-    return check_pressure_feasibility(parameters_from_dict(
-        layout_document(document, wells_x, wells_z, d_max=d_max), "<layout>"))
+    return check_pressure_feasibility(_layout_set(document, wells_x, wells_z, d_max))
 
 
 def _reach(check: Check) -> float:
@@ -176,6 +181,8 @@ class ReferenceDesign:
     tried: tuple[LayoutResult, ...]
     chosen: LayoutResult | None
     document: dict[str, Any]
+    operator: str
+    """How K_s was built (``OperatorChoice.statement``; the same for every layout)."""
 
     @property
     def reached(self) -> bool:
@@ -204,7 +211,8 @@ class ReferenceDesign:
         """The closing lines of the command."""
         wx, wz, d_max = self.written
         own = self.own
-        lines = [f"this file's layout ({own.wells_x} x {own.wells_z}): largest proved d_max "
+        lines = [f"operator: {self.operator}",
+                 f"this file's layout ({own.wells_x} x {own.wells_z}): largest proved d_max "
                  + (f"{own.largest:.4g} m (margin {own.largest_check.margin.absolute:.4g} Pa)"
                     if own.largest is not None and own.largest_check is not None else
                     "none (not proved at any d_max tried)")]
@@ -248,8 +256,10 @@ def design_reference(document: Mapping[str, Any], *, target: float = TARGET,
     say = progress or (lambda line: None)
     spec = _fault(document)
     own_x, own_z = spec.wells_x, spec.wells_z
-    own = largest_feasible_d_max(document, own_x, own_z, _check(document, own_x, own_z,
-                                                                target), target)
+    own_set = _layout_set(document, own_x, own_z, target)
+    operator = own_set.operator_choice.statement
+    own = largest_feasible_d_max(document, own_x, own_z, check_pressure_feasibility(own_set),
+                                 target)
     say("this file's layout: " + own.line(target))
     tried: list[LayoutResult] = []
     chosen = None
@@ -264,7 +274,7 @@ def design_reference(document: Mapping[str, Any], *, target: float = TARGET,
     if chosen is not None:
         return ReferenceDesign(target, own, tuple(tried), chosen,
                                layout_document(document, chosen.wells_x, chosen.wells_z,
-                                               d_max=target))
+                                               d_max=target), operator)
     best = max(tried, key=lambda r: _reach(r.at_target))
     if (best.wells_x, best.wells_z) != (own_x, own_z):
         best = largest_feasible_d_max(document, best.wells_x, best.wells_z, best.at_target,
@@ -276,4 +286,5 @@ def design_reference(document: Mapping[str, Any], *, target: float = TARGET,
         best = own
     d_max = best.largest if best.largest is not None else target
     return ReferenceDesign(target, own, tuple(tried), None,
-                           layout_document(document, best.wells_x, best.wells_z, d_max=d_max))
+                           layout_document(document, best.wells_x, best.wells_z, d_max=d_max),
+                           operator)

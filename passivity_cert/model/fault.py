@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -44,7 +44,6 @@ __all__ = [
     "effective_normal_stress",
     "expand_fault_section",
     "generate_fault",
-    "operator_kind",
     "relation_matrix_blocks",
     "stiffness_matrices",
     "stress_drop_factor",
@@ -126,11 +125,17 @@ class FaultSpec:
     operator: str = _operators.AUTO
 
     @property
+    def operator_choice(self) -> _operators.OperatorChoice:
+        """The resolved operator and why (its accuracy: :attr:`FaultModel.operator`)."""
+        if self.kernel != CUTDE:
+            return _operators.OperatorChoice(_operators.DENSE, self.operator,
+                                             f"stored kernel file {self.kernel}")
+        return _operators.resolve_operator(self.n, uniform=True, requested=self.operator)
+
+    @property
     def operator_kind(self) -> str:
         """The resolved operator: ``"dense"``, ``"fft"`` or ``"hmatrix"``."""
-        if self.kernel != CUTDE:
-            return _operators.DENSE
-        return _operators.choose_operator(self.n, uniform=True, requested=self.operator)
+        return self.operator_choice.kind
 
     @property
     def n(self) -> int:
@@ -157,7 +162,8 @@ class FaultSpec:
         if spec.kernel != CUTDE and spec.operator not in (_operators.AUTO, _operators.DENSE):
             raise ParameterError("fault.operator", f"expected \"auto\" or \"dense\" with a "
                                                    f"stored kernel file (\"{spec.operator}\" "
-                                                   f"builds the kernel with cutde)")
+                                                   f"builds the kernel with cutde: set "
+                                                   f"fault.kernel = \"cutde\")")
         _operators.require_memory(spec.operator_kind, spec.nx, spec.nz,
                                   refine=spec.kernel_refine)
         if spec.n > MAX_ELEMENTS:
@@ -280,6 +286,8 @@ class FaultModel:
     nominal_mass: NDArray[np.float64]
     nominal_stiffness: NDArray[np.float64]
     nominal_viscosity: NDArray[np.float64]
+    operator: _operators.OperatorChoice
+    """The operator K_s was built with, the reason and the built operator's accuracy."""
 
     def sections(self) -> dict[str, dict[str, Any]]:
         """The parameter-file sections this fault generates."""
@@ -356,17 +364,20 @@ def relation_matrix_blocks(nx: int, nz: int, wells_x: int, wells_z: int) -> NDAr
     return cp
 
 
-def _load_kernel(spec: FaultSpec) -> NDArray[np.float64]:
+def _load_kernel(spec: FaultSpec) -> tuple[NDArray[np.float64], _operators.Accuracy]:
+    """K_s (1/m) and the accuracy of the operator that built it."""
     if spec.kernel == CUTDE and spec.operator_kind != _operators.DENSE:
-        kernel = _operators.fault_kernel_operator(
+        built = _operators.fault_kernel_operator(
             spec.operator_kind, spec.nx, spec.nz, spec.length, spec.depth,
-            poisson=spec.poisson, refine=spec.kernel_refine).to_dense()
+            poisson=spec.poisson, refine=spec.kernel_refine)
+        kernel = built.to_dense()
         kernel.setflags(write=False)
-        return kernel
+        return kernel, built.accuracy
     if spec.kernel == CUTDE:
         try:
             return _kernel.interaction_matrix(spec.nx, spec.nz, spec.length, spec.depth,
-                                              poisson=spec.poisson, refine=spec.kernel_refine)
+                                              poisson=spec.poisson,
+                                              refine=spec.kernel_refine), _operators.EXACT
         except RuntimeError as exc:
             raise ParameterError("fault.kernel", f"the cutde kernel of this grid is unusable: "
                                                  f"{exc}") from None
@@ -378,7 +389,7 @@ def _load_kernel(spec: FaultSpec) -> NDArray[np.float64]:
                                                  f"file; {spec.kernel!r} not found")
         path = Path(str(shipped))
     try:
-        return _kernel.load_kernel(path, spec.n, scale=spec.kernel_scale)
+        return _kernel.load_kernel(path, spec.n, scale=spec.kernel_scale), _operators.EXACT
     except ValueError as exc:
         raise ParameterError("fault.kernel", str(exc)) from None
 
@@ -392,7 +403,7 @@ def generate_fault(spec: FaultSpec) -> FaultModel:
         raise ParameterError("fault.stress_cap", f"expected a cap that leaves a positive "
                                                  f"effective normal stress sigma' at every "
                                                  f"element, got min sigma' = {sigma.min():g} Pa")
-    ks = _load_kernel(spec)
+    ks, accuracy = _load_kernel(spec)
     try:
         mass, stiffness, viscosity, factor = stiffness_matrices(
             ks, sigma, shear_modulus=spec.shear_modulus, density=spec.density,
@@ -413,12 +424,8 @@ def generate_fault(spec: FaultSpec) -> FaultModel:
         output=np.full((1, n), 1.0 / n),
         nominal_mass=nominal_mass, nominal_stiffness=nominal_stiffness,
         nominal_viscosity=nominal_viscosity,
+        operator=replace(spec.operator_choice, accuracy=accuracy),
     )
-
-
-def operator_kind(section: Mapping[str, Any]) -> str:
-    """The operator kind a ``[fault]`` table resolves to (validated like the table)."""
-    return FaultSpec.from_mapping(section).operator_kind
 
 
 def expand_fault_section(section: Mapping[str, Any]) -> dict[str, dict[str, Any]]:

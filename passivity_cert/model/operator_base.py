@@ -1,15 +1,17 @@
 """What every operator of the fault's K_s shares: the kinds, the accuracy statement, the
-memory guard (:mod:`passivity_cert.model.operators` builds and chooses the operators)."""
+statement of the choice made (:class:`OperatorChoice`), the memory guard
+(:mod:`passivity_cert.model.operators` builds and chooses the operators)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from passivity_cert.model.errors import ParameterError
 
 __all__ = ["AUTO", "DENSE", "EXACT", "FFT", "HMATRIX", "OPERATOR_CHOICES", "UNIT_ROUNDOFF",
-           "Accuracy", "available_memory", "format_bytes", "require_memory_bytes"]
+           "Accuracy", "OperatorChoice", "available_memory", "format_bytes", "require_memory_bytes"]
 
 DENSE, FFT, HMATRIX, AUTO = "dense", "fft", "hmatrix", "auto"
 OPERATOR_CHOICES = (AUTO, DENSE, FFT, HMATRIX)
@@ -44,6 +46,52 @@ class Accuracy:
 
 
 EXACT = Accuracy("exact", 0.0, 0.0, "exact entries; products to floating-point rounding")
+
+
+@dataclass(frozen=True)
+class OperatorChoice:
+    """The operator K_s of a parameter set was built with, why, and how accurate it is.
+
+    Every summary and certificate states it (:attr:`statement`, :meth:`to_dict`;
+    ``docs/operators.md``).
+
+    Attributes
+    ----------
+    kind : str
+        ``"dense"``, ``"fft"`` or ``"hmatrix"``: how K^or = G f K_s (eq. Fe) was built.
+    requested : str
+        What was asked (``fault.operator`` or ``--set operator``): a kind or ``"auto"``.
+    reason : str
+        Why this kind, e.g. ``"auto: n = 100 <= 2500"`` or ``"explicit plant.stiffness"``.
+    accuracy : Accuracy
+        The built operator's accuracy (:data:`EXACT` for dense and block Toeplitz).
+    """
+
+    kind: str
+    requested: str
+    reason: str
+    accuracy: Accuracy = EXACT
+
+    @property
+    def exact(self) -> bool:
+        """Whether K_s has the exact entries of the collocation matrix (not an ACA)."""
+        return self.accuracy.method == EXACT.method
+
+    @property
+    def statement(self) -> str:
+        """``kind (reason)``, then the accuracy statement when the operator is not exact."""
+        text = f"{self.kind} ({self.reason})"
+        return text if self.exact else f"{text}; {self.accuracy.statement}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form: kind, requested, reason, exact, accuracy, statement."""
+        return {"kind": self.kind, "requested": self.requested, "reason": self.reason,
+                "exact": self.exact,
+                "accuracy": {"method": self.accuracy.method,
+                             "tolerance": self.accuracy.tolerance,
+                             "probe_error": self.accuracy.probe_error,
+                             "statement": self.accuracy.statement},
+                "statement": self.statement}
 
 
 def available_memory(meminfo: str | Path = "/proc/meminfo") -> int | None:

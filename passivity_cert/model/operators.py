@@ -46,6 +46,7 @@ from passivity_cert.model.operator_base import (
     OPERATOR_CHOICES,
     UNIT_ROUNDOFF,
     Accuracy,
+    OperatorChoice,
     available_memory,
     format_bytes,
     require_memory_bytes,
@@ -62,11 +63,13 @@ __all__ = [
     "BlockToeplitzOperator",
     "DenseOperator",
     "KernelOperator",
+    "OperatorChoice",
     "available_memory",
     "choose_operator",
     "fault_kernel_operator",
     "memory_estimate",
     "require_memory",
+    "resolve_operator",
     "toeplitz_blocks",
 ]
 
@@ -300,11 +303,19 @@ def fault_kernel_operator(kind: str, nx: int, nz: int, length: float, depth: flo
 
 def choose_operator(n: int, *, uniform: bool, requested: str = AUTO,
                     dense_limit: int = DENSE_LIMIT) -> str:
-    """The operator kind for a grid of ``n`` elements.
+    """The operator kind for a grid of ``n`` elements (:func:`resolve_operator`'s kind)."""
+    return resolve_operator(n, uniform=uniform, requested=requested,
+                            dense_limit=dense_limit).kind
+
+
+def resolve_operator(n: int, *, uniform: bool, requested: str = AUTO,
+                     dense_limit: int = DENSE_LIMIT) -> OperatorChoice:
+    """The operator kind for a grid of ``n`` elements, with the reason for it.
 
     ``"auto"``: dense up to ``dense_limit`` elements (today's path, unchanged), above it the
     block Toeplitz FFT operator on a uniform planar grid, else the H-matrix.  Any other
     ``requested`` kind is returned as is, except ``"fft"`` on a grid that is not uniform.
+    The accuracy is left :data:`EXACT`; the H-matrix's is known once it is built.
 
     Raises
     ------
@@ -317,10 +328,12 @@ def choose_operator(n: int, *, uniform: bool, requested: str = AUTO,
     if requested == FFT and not uniform:
         raise ValueError("'fft' needs a uniform planar grid (a block Toeplitz K_s)")
     if requested != AUTO:
-        return requested
+        return OperatorChoice(requested, requested, f"requested: operator = {requested!r}")
     if n <= dense_limit:
-        return DENSE
-    return FFT if uniform else HMATRIX
+        return OperatorChoice(DENSE, AUTO, f"auto: n = {n} <= {dense_limit}")
+    if uniform:
+        return OperatorChoice(FFT, AUTO, f"auto: uniform planar grid, n = {n} > {dense_limit}")
+    return OperatorChoice(HMATRIX, AUTO, f"auto: grid not uniform, n = {n} > {dense_limit}")
 
 
 def memory_estimate(kind: str, nx: int, nz: int, *, refine: int = 1) -> int:

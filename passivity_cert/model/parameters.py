@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -19,8 +19,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from passivity_cert.model.errors import ParameterError
-from passivity_cert.model.fault import FaultSpec, expand_fault_section, operator_kind
+from passivity_cert.model.fault import FaultSpec, generate_fault
 from passivity_cert.model.friction import LAWS, FrictionLaw, FrictionLawError
+from passivity_cert.model.operator_base import AUTO, DENSE, OPERATOR_CHOICES, OperatorChoice
 from passivity_cert.model.sensors import (
     FaultGeometry,
     Sensor,
@@ -31,7 +32,7 @@ from passivity_cert.model.sensors import (
 
 __all__ = ["DEFAULT_PARAMETERS", "ParameterSet", "apply_overrides",
            "embedded_sets", "load_parameters", "parameters_from_dict", "parse_assignments",
-           "read_parameter_text"]
+           "read_parameter_text", "request_operator"]
 
 DEFAULT_PARAMETERS = "paper_fault.toml"
 
@@ -58,6 +59,10 @@ SECTIONS: dict[str, tuple[str, ...]] = {
 }
 
 
+STORED_MATRICES = OperatorChoice(DENSE, AUTO, "stored matrices: no [fault] section")
+"""The operator statement of a parameter set that writes its matrices (no generator)."""
+
+
 def _frozen(arr: NDArray[np.float64]) -> NDArray[np.float64]:
     arr = np.array(arr, dtype=float)
     arr.setflags(write=False)
@@ -82,8 +87,10 @@ class ParameterSet:
     ``sensors`` are the ``[[observer.sensors]]`` instruments C_m was built from (empty when
     ``output`` was written as a matrix or a named layout) and ``output_noise`` (m,) the noise
     standard deviation of each row of C_m in its units (None without sensors).
-    ``operator`` is the kind K_s was built with (``fault.operator`` resolved, "dense" without
-    a [fault] section; :mod:`passivity_cert.model.operators`); the matrices here are dense.
+    ``operator_choice`` is the operator K_s was built with, why and how accurately
+    (``fault.operator`` resolved; :data:`STORED_MATRICES` without a [fault] section; "dense
+    (explicit plant.stiffness)" when the file gives K^or itself); ``operator`` is its kind.
+    The matrices here are dense whatever the kind (:mod:`passivity_cert.model.operators`).
     """
 
     name: str
@@ -120,9 +127,14 @@ class ParameterSet:
     element_z: NDArray[np.float64] | None = None
     sensors: tuple[Sensor, ...] = ()
     output_noise: NDArray[np.float64] | None = None
-    operator: str = "dense"
+    operator_choice: OperatorChoice = STORED_MATRICES
     source: str = "<dict>"
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def operator(self) -> str:
+        """The kind K_s was built with: ``"dense"``, ``"fft"`` or ``"hmatrix"``."""
+        return self.operator_choice.kind
 
     @property
     def n(self) -> int:
@@ -146,7 +158,8 @@ class ParameterSet:
 
 
 def load_parameters(path: str | Path | None = None,
-                    overrides: Mapping[str, Any] | None = None) -> ParameterSet:
+                    overrides: Mapping[str, Any] | None = None, *,
+                    operator: str | None = None) -> ParameterSet:
     """Load and validate a parameter set from a TOML file.
 
     Parameters
@@ -158,6 +171,9 @@ def load_parameters(path: str | Path | None = None,
     overrides : mapping or None
         ``{"section.key": value}`` replacing entries of the file before validation (e.g.
         ``{"observer.epsilon": 0.1}``); see :func:`apply_overrides`.
+    operator : str or None
+        How K_s is built (``--set operator`` of the experiments): ``fault.operator`` of a
+        ``[fault]`` section (:func:`request_operator`).
 
     Returns
     -------
@@ -176,7 +192,43 @@ def load_parameters(path: str | Path | None = None,
     if overrides:
         raw = apply_overrides(raw, overrides)
         source += " with " + ", ".join(f"{k} = {v!r}" for k, v in overrides.items())
+    if operator is not None:
+        raw = request_operator(raw, operator)
+        source += (" with" if " with " not in source else ",") + f" operator = {operator!r}"
     return parameters_from_dict(raw, source=source)
+
+
+def request_operator(raw: Mapping[str, Any], operator: Any) -> dict[str, Any]:
+    """A copy of the parsed TOML ``raw`` whose K_s is built with ``operator``.
+
+    With a ``[fault]`` section it sets ``fault.operator`` (validated there: a stored kernel
+    file accepts only ``"auto"`` and ``"dense"``); without one, the matrices are written in
+    the file and only ``"auto"`` and ``"dense"`` (which leave them as they are) are accepted.
+
+    Raises
+    ------
+    ParameterError
+        ``operator``: not one of :data:`~passivity_cert.model.operator_base.OPERATOR_CHOICES`,
+        another kind than a ``fault.operator`` already given, or a structured kind for a set
+        without ``[fault]``.
+    """
+    choices = ", ".join(map(repr, OPERATOR_CHOICES))
+    if operator not in OPERATOR_CHOICES:
+        raise ParameterError("operator", f"expected one of {choices} (how K_s is built, "
+                                         f"docs/operators.md), got {operator!r}")
+    if "fault" not in raw:
+        if operator not in (AUTO, DENSE):
+            raise ParameterError("operator", f"expected {AUTO!r} or {DENSE!r} for a parameter "
+                                             f"set without a [fault] section (its matrices "
+                                             f"are stored in the file, K_s is not built), got "
+                                             f"{operator!r}")
+        return dict(raw)
+    given = raw["fault"].get("operator", operator) if isinstance(raw["fault"], Mapping) \
+        else operator
+    if given != operator:
+        raise ParameterError("operator", f"{operator!r} contradicts fault.operator = "
+                                         f"{given!r}; give one of them")
+    return apply_overrides(raw, {"fault.operator": operator})
 
 
 CANDIDATES_SUFFIX = "_candidates.toml"
@@ -255,7 +307,7 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
 
 def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> ParameterSet:
     """Validate a parameter set given as nested mappings (the parsed TOML structure)."""
-    raw = _expand_generators(raw)
+    raw, operator = _expand_generators(raw)
     unknown = set(raw) - set(SECTIONS) - {"name", "fault"}
     if unknown:
         key = sorted(unknown)[0]
@@ -363,7 +415,7 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
         nominal_viscosity=viscosity if nominal["viscosity"] is None else nominal["viscosity"],
         element_x=geometry["element_x"], element_z=geometry["element_z"],
         sensors=sensors, output_noise=output_noise,
-        operator=operator_kind(raw["fault"]) if "fault" in raw else "dense",
+        operator_choice=operator,
         source=source,
         raw=raw,
     )
@@ -442,20 +494,31 @@ def _gain_matrix(sec: Mapping[str, Mapping[str, Any]], key: str, n: int, m: int
     return _frozen(arr)
 
 
-def _expand_generators(raw: Mapping[str, Any]) -> dict[str, Any]:
-    """Replace a ``[fault]`` generator section by the sections it generates.
+def _expand_generators(raw: Mapping[str, Any]) -> tuple[dict[str, Any], OperatorChoice]:
+    """Replace a ``[fault]`` generator section by the sections it generates, and say which
+    operator built K^or.
 
     Keys written explicitly in the file override generated ones, key by key; a generated key
     whose alternative the file writes (:data:`_WRITTEN_INSTEAD`) is left out, so that the
-    expanded mapping (``ParameterSet.raw``) parses again to the same set.
+    expanded mapping (``ParameterSet.raw``) parses again to the same set.  A
+    ``plant.stiffness`` written in the file (and not equal to the generated one, which a
+    parameter set rebuilt from its own expanded ``raw`` carries) makes the statement "dense
+    (explicit plant.stiffness)".
     """
     out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in raw.items()}
     if "fault" not in out:
-        return out
+        return out, STORED_MATRICES
     if not isinstance(out["fault"], Mapping):
         raise ParameterError("fault", "expected a table of fault-generator keys")
-    generated = expand_fault_section(out["fault"])
-    for section, values in generated.items():
+    fault = generate_fault(FaultSpec.from_mapping(out["fault"]))
+    operator = fault.operator
+    plant = out.get("plant", {})
+    if isinstance(plant, Mapping) and "stiffness" in plant and not _same_matrix(
+            plant["stiffness"], fault.stiffness):
+        also = "" if operator.kind == DENSE else (f"; [fault] builds the rest with "
+                                                  f"{operator.kind}")
+        operator = replace(operator, kind=DENSE, reason=f"explicit plant.stiffness{also}")
+    for section, values in fault.sections().items():
         written = out.get(section, {})
         if not isinstance(written, Mapping):
             continue            # not a table: _section names it
@@ -463,7 +526,15 @@ def _expand_generators(raw: Mapping[str, Any]) -> dict[str, Any]:
                   if _WRITTEN_INSTEAD.get((section, key)) not in written}
         merged.update(written)
         out[section] = merged
-    return out
+    return out, operator
+
+
+def _same_matrix(value: Any, matrix: NDArray[np.float64]) -> bool:
+    """Whether a written value is exactly ``matrix`` (False for anything not numeric)."""
+    try:
+        return bool(np.array_equal(np.asarray(value, dtype=float), matrix))
+    except (TypeError, ValueError):
+        return False
 
 
 _WRITTEN_INSTEAD = {("observer", "output"): "sensors"}
