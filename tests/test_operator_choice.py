@@ -212,5 +212,5 @@ def test_sweep_sets_the_operator_through_fault_operator(tmp_path):
     assert row["status"] == "ok" and row["operator"] == FFT
     path.write_text(spec_text + 'experiments = [{name = "uncontrolled", set = {operator = '
                                 '"fft"}}]\n')
-    with pytest.raises(SweepSpecError, match="set.operator: .*\"fault.operator\" in \\[fixed\\]"):
+    with pytest.raises(SweepSpecError, match=r'set\.operator: .*"fault\.operator" in \[fixed\]'):
         load_spec(path)
