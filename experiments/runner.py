@@ -219,7 +219,7 @@ def _load_params(experiment: Experiment, params: ParameterSet | str | Path | Non
     if p.operator not in experiment.operators:
         raise ExperimentError(f"--set {OPERATOR_OPTION}: {experiment.name} runs only on "
                               f"{', '.join(map(repr, experiment.operators))} parameter sets "
-                              f"(it simulates its own embedded sets, stored kernels), got "
+                              f"(it simulates parameter sets of its own), got "
                               f"{p.operator_choice.statement}")
     return p
 

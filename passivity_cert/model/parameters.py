@@ -189,12 +189,14 @@ def load_parameters(path: str | Path | None = None,
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError("file", f"not valid TOML ({exc})") from None
+    described = [f"{k} = {v!r}" for k, v in (overrides or {}).items()]
     if overrides:
         raw = apply_overrides(raw, overrides)
-        source += " with " + ", ".join(f"{k} = {v!r}" for k, v in overrides.items())
     if operator is not None:
         raw = request_operator(raw, operator)
-        source += (" with" if " with " not in source else ",") + f" operator = {operator!r}"
+        described.append(f"operator = {operator!r}")
+    if described:
+        source += " with " + ", ".join(described)
     return parameters_from_dict(raw, source=source)
 
 
