@@ -12,9 +12,11 @@ Cases:
 
 * ``kernel NX NZ``: the cutde interaction matrix and the generated fault (cold kernel cache);
 * ``certify NX NZ``: ``passivity_cert.certify.certify`` on the generated fault;
-* ``quake NX NZ [T] [RTOL]``: the uncontrolled earthquake from u(0) = (1 + 1e-5) u*, T s
-  (60), event-driven at rtol RTOL, atol 1e-3 RTOL (default 1e-8: the ``uncontrolled``
-  experiment's tolerances);
+* ``quake NX NZ [T] [RTOL] [mirror|full]``: the uncontrolled earthquake from u(0) =
+  (1 + 1e-5) u*, T s (60), event-driven at rtol RTOL, atol 1e-3 RTOL (default 1e-8: the
+  ``uncontrolled`` experiment's tolerances), folded onto one element of each along-strike
+  mirror pair where the fault is mirror symmetric (``mirror``, the experiment's default,
+  ``sim.mirror``) or on every element (``full``);
 * ``loop NX NZ [DAYS] [observer|full]``: the actuated closed loop of the ``controlled``
   experiment (its options: rtol 1e-3, per-block atol, h_max 2e4 s), DAYS days (360).
 
@@ -124,9 +126,12 @@ def _peak(res: Any) -> tuple[float, float]:
 
 
 def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0,
-               rtol: float | str = 1e-8) -> dict[str, Any]:
+               rtol: float | str = 1e-8, mode: str = "mirror") -> dict[str, Any]:
     import sim
     from sim.system import shifted_origin
+
+    if mode not in ("mirror", "full"):
+        raise SystemExit(f"quake: expected mirror or full after RTOL, got {mode!r}")
 
     params = fault_parameters(nx, nz)
     system = sim.FrictionSystem.from_parameters(params)
@@ -135,11 +140,22 @@ def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0,
     compile_s = _first_run(lambda: sim.simulate(system, (0.0, 1e-3), x0, method="events"))
     t, cpu = time.perf_counter(), time.process_time()
     rtol = float(rtol)
-    res = sim.simulate(system, (0.0, t_end), x0, method="events", rtol=rtol, atol=1e-3 * rtol)
+    if mode == "mirror":
+        from sim.mirror import mirror_partner, simulate_mirrored
+
+        res, reduction = simulate_mirrored(system, (0.0, t_end), x0,
+                                           mirror_partner(params.element_x, params.element_z),
+                                           rtol=rtol, atol=1e-3 * rtol)
+        mirror = "not used" if reduction is None else reduction.status
+    else:
+        res = sim.simulate(system, (0.0, t_end), x0, method="events", rtol=rtol,
+                           atol=1e-3 * rtol)
+        mirror = "not used"
     wall, cpu = time.perf_counter() - t, time.process_time() - cpu
     value, when = _peak(res)
     return {"wall_s": wall, "cpu_s": cpu, "compile_s": compile_s, "n": params.n,
-            "status": res.status, "events": len(res.events), "steps": res.counters["steps"],
+            "mirror": mirror, "status": res.status, "events": len(res.events),
+            "steps": res.counters["steps"],
             "final_mean_slip": float(np.mean(res.slip[-1] - delta0)),
             "peak_rate": value, "peak_time": when}
 

@@ -2,9 +2,12 @@
 
 The paper fault (embedded default parameter set) is released from the verge of slip, u(0) =
 (1 + 1e-5) u* (exactly at u* nothing moves), with no control, and integrated for 60 s (30 s in
-the quick variant) by the event-driven simulator.  The summary reports the event's window,
-duration, mean and per-element slip, peak slip rates, released elastic energy, seismic moment
-and magnitude, and the nucleation growth rate against the linearised prediction.
+the quick variant) by the event-driven simulator, on one element of each along-strike mirror
+pair when the fault and the start are mirror symmetric (``sim.mirror``: the same earthquake at
+1/4 of the cost per product; ``--set mirror=false`` runs every element).  The summary reports
+whether it was folded, the event's window, duration, mean and per-element slip, peak slip
+rates, released elastic energy, seismic moment and magnitude, and the nucleation growth rate
+against the linearised prediction.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from experiments.figures import plot_states, save
 from experiments.runner import Experiment, RunContext, integrate
 from passivity_cert.model.parameters import ParameterSet
 from passivity_cert.report import format_number
+from sim.mirror import mirror_partner, simulate_mirrored
 from sim.system import FrictionSystem
 
 PERTURBATION = 1e-5
@@ -32,18 +36,28 @@ def options(quick: bool) -> dict[str, Any]:
     """Time span, tolerances and integrator; the quick variant is shorter and looser."""
     if quick:
         return {"t_end": 30.0, "rtol": 1e-6, "atol": 1e-9, "method": "events",
-                "perturbation": PERTURBATION}
+                "perturbation": PERTURBATION, "mirror": True}
     return {"t_end": 60.0, "rtol": 1e-8, "atol": 1e-11, "method": "events",
-            "perturbation": PERTURBATION}
+            "perturbation": PERTURBATION, "mirror": True}
 
 
 def simulate(params: ParameterSet, opts: dict[str, Any], context: RunContext):
-    """Integrate the uncontrolled fault from the perturbed verge of slip."""
+    """Integrate the uncontrolled fault from the perturbed verge of slip (mirror folded when
+    ``opts["mirror"]`` and the fault and start are mirror symmetric, event-driven only)."""
     system = FrictionSystem.from_parameters(params)
     x0 = analysis.released_state(params, opts["perturbation"])
-    res = integrate(system, (0.0, opts["t_end"]), x0, method=opts["method"],
-                    rtol=opts["rtol"], atol=opts["atol"])
-    return {"earthquake": res}, {}
+    t_span = (0.0, opts["t_end"])
+    partner = mirror_partner(params.element_x, params.element_z)
+    if not (opts.get("mirror", True) and opts["method"] == "events" and partner is not None):
+        res = integrate(system, t_span, x0, method=opts["method"], rtol=opts["rtol"],
+                        atol=opts["atol"])
+        return {"earthquake": res}, {"mirror": {"status": "not used"}}
+    res, reduction = simulate_mirrored(system, t_span, x0, partner, rtol=opts["rtol"],
+                                       atol=opts["atol"])
+    return {"earthquake": res}, {"mirror": {
+        "status": reduction.status, "reason": reduction.reason,
+        "pairs": int(reduction.representatives.size), "asymmetry": reduction.asymmetry,
+        "tolerance": reduction.tolerance, "method": reduction.method}}
 
 
 def growth_rate(t: np.ndarray, velocity: np.ndarray,
@@ -80,6 +94,7 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
     stuck_at_end = bool(np.all(res.modes[-1] == 0))
     seismic = window.onset_s is not None
     return {
+        "mirror": extras.get("mirror", {"status": "not used"}),
         "event": {
             "onset_s": window.onset_s, "end_s": window.end_s, "duration_s": window.duration_s,
             "seismic_rate_threshold": window.rate,

@@ -148,8 +148,13 @@ class FaultSpec:
         return self.length if self.out_of_plane_length is None else self.out_of_plane_length
 
     @classmethod
-    def from_mapping(cls, section: Mapping[str, Any]) -> FaultSpec:
-        """Validate a ``[fault]`` table; errors name the key as ``fault.<key>``."""
+    def from_mapping(cls, section: Mapping[str, Any], *, dense: bool = True) -> FaultSpec:
+        """Validate a ``[fault]`` table; errors name the key as ``fault.<key>``.
+
+        ``dense=False`` (the mirror-folded plant, :mod:`passivity_cert.model.folded`, which
+        checks its own memory estimate) skips the dense limit ``MAX_ELEMENTS`` and the
+        operator's memory guard.
+        """
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(section) - known)
         if unknown:
@@ -164,9 +169,10 @@ class FaultSpec:
                                                    f"stored kernel file (\"{spec.operator}\" "
                                                    f"builds the kernel with cutde: set "
                                                    f"fault.kernel = \"cutde\")")
-        _operators.require_memory(spec.operator_kind, spec.nx, spec.nz,
-                                  refine=spec.kernel_refine)
-        if spec.n > MAX_ELEMENTS:
+        if dense:
+            _operators.require_memory(spec.operator_kind, spec.nx, spec.nz,
+                                      refine=spec.kernel_refine)
+        if dense and spec.n > MAX_ELEMENTS:
             raise ParameterError("fault.nx" if spec.nx >= spec.nz else "fault.nz",
                                  f"expected nx * nz <= {MAX_ELEMENTS} (the matrices are dense "
                                  f"n x n), got {spec.nx} x {spec.nz}; K_s alone at this size: "
