@@ -281,6 +281,10 @@ class ModeDynamics:
             self.coupling = mass[np.ix_(T, S)] @ self.minv_ss
         self.all_stuck = S.size == 0
         self._stress_s: NDArray | None = None
+        # the last K_SS u_S + H_SS v_S and its (u_S, v_S): Radau's right-hand side at the
+        # end of a step is evaluated at the state whose applied force the integrator asks
+        # for next (``applied``), which then reuses the product instead of repeating it
+        self._last_load: tuple[NDArray, NDArray, NDArray] | None = None
         self.rhs_evals = 0
         self.uses_direction = accepts_direction(controller)
         self.direction = np.where(self.modes != STUCK, self.sign, 1.0)
@@ -379,10 +383,19 @@ class ModeDynamics:
     def _slipping_applied(self, t: float, u_s: NDArray, v_s: NDArray) -> NDArray:
         """The applied force f_S = -K_ST u_T - K_SS u_S - H_SS v_S + f_ext,S(t) (ns,)."""
         self._check_layout()
-        f = self.layout.frozen[:self.ns] - self.layout.slipping_load(u_s, v_s)
+        f = self.layout.frozen[:self.ns] - self._slipping_load(u_s, v_s)
         if self.system.external_force is not None:
             f = f + self.system.external(t)[self.slipping]
         return f
+
+    def _slipping_load(self, u_s: NDArray, v_s: NDArray) -> NDArray:
+        """``ModeLayout.slipping_load``, reused when (u_S, v_S) equal the last call's."""
+        last = self._last_load
+        if last is not None and np.array_equal(last[0], u_s) and np.array_equal(last[1], v_s):
+            return last[2]
+        load = self.layout.slipping_load(u_s, v_s)
+        self._last_load = (np.array(u_s), np.array(v_s), load)
+        return load
 
     def slipping_force(self, t: float, y: NDArray) -> tuple[NDArray, NDArray | None]:
         """(f_S - F_S, p): net force on the slipping elements at a full state."""
@@ -436,7 +449,7 @@ class ModeDynamics:
         f = np.empty((Y.shape[0], n))
         f[:, self.stuck] = (self.layout.frozen[ns:] - u_s @ k_s[ns:].T - v_s @ h_s[ns:].T)
         if Y.shape[0] == 1:
-            f[0, S] = self.layout.frozen[:ns] - self.layout.slipping_load(u_s[0], v_s[0])
+            f[0, S] = self.layout.frozen[:ns] - self._slipping_load(u_s[0], v_s[0])
         else:
             f[:, S] = self.layout.frozen[:ns] - u_s @ k_s[:ns].T - v_s @ h_s[:ns].T
         if self.system.external_force is not None:
