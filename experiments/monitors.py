@@ -19,9 +19,14 @@ assumed or predicted before it:
 * ``friction_bound_A4``: mu(delta) A >= mu_min on the trajectory (assumption A4);
 * ``sliding_observer_frozen`` (observer-fed runs): the observer error linearised at the
   trajectory's own weakening, ``W = diag(mu'(delta) A (sigma' - C_p p))`` element by element
-  (``passivity_cert.checks.sliding_observer``), is Hurwitz at every sampled point (numerical
-  eigenvalues, at most ``FROZEN_SAMPLES`` points): the certificate covers proportional
-  weakening W = s W0 of a uniform slip, the run has its own slips and pressures.
+  (``passivity_cert.checks.sliding_observer``), is Hurwitz at every sampled point: the
+  certificate covers proportional weakening W = s W0 of a uniform slip, the run has its own
+  slips and pressures.  Up to ``DENSE_SPECTRUM_LIMIT`` error states by the numerical
+  eigenvalues of the 2n x 2n matrix B(W) at ``FROZEN_SAMPLES`` points; above it, with L1 = 0,
+  by the equivalent energy criterion of ``observer_sliding_hurwitz``'s large-system route
+  (:func:`_frozen_by_energy`: B(W) is Hurwitz exactly when the n x n stiffness K0^or + W is
+  positive definite), proved for every saved point at once by Rump's test on the smallest W
+  of the run, and sample by sample only when that fails.
 
 :func:`estimate_error_stop` is a terminal monitor (``sim.timestepping.integrate``'s ``stop``):
 it ends a run once the estimate's slip error passes a threshold, so that a run whose observer
@@ -51,14 +56,20 @@ FROZEN_SAMPLES = 60
 def _frozen_sliding_error(params: ParameterSet, t: NDArray[np.float64],
                           slip: NDArray[np.float64], stress: NDArray[np.float64]
                           ) -> dict[str, Any]:
-    """Spectral abscissa of the sliding observer error at the run's own weakening."""
+    """Spectral abscissa of the sliding observer error at the run's own weakening (or, above
+    ``DENSE_SPECTRUM_LIMIT`` error states, :func:`_frozen_by_energy`)."""
+    from passivity_cert.checks.observer import DENSE_SPECTRUM_LIMIT
     from passivity_cert.checks.sliding_observer import sliding_error_enclosure
 
     picks = np.unique(np.linspace(0, t.size - 1, min(FROZEN_SAMPLES, t.size)).astype(int))
+    if 2 * params.n > DENSE_SPECTRUM_LIMIT:
+        energy = _frozen_by_energy(params, t, slip, stress, picks)
+        if energy is not None:
+            return energy
     abscissa = np.empty(picks.size)
     for j, k in enumerate(picks):
-        w = params.friction.slope(slip[k]) * params.area * np.maximum(stress[k], 0.0)
-        B = sliding_error_enclosure(params, 0.0, weakening=w).value
+        B = sliding_error_enclosure(params, 0.0, weakening=_weakening(params, slip[k],
+                                                                      stress[k])).value
         abscissa[j] = float(np.max(np.linalg.eigvals(B).real))
     bad = np.flatnonzero(abscissa >= 0)
     first = ({"first_violation_day": float(t[picks[bad[0]]] / DAY),
@@ -68,6 +79,79 @@ def _frozen_sliding_error(params: ParameterSet, t: NDArray[np.float64],
                    "sliding) is Hurwitz at every sampled point",
                    max_abscissa=float(np.max(abscissa)), samples=int(picks.size),
                    unstable_samples=int(bad.size), **first)
+
+
+def _weakening(params: ParameterSet, slip: NDArray[np.float64], stress: NDArray[np.float64]
+               ) -> NDArray[np.float64]:
+    """The diagonal of W = mu'(delta) A (sigma' - C_p p)^+ at saved points (rows)."""
+    return params.friction.slope(slip) * params.area * np.maximum(stress, 0.0)
+
+
+def _frozen_by_energy(params: ParameterSet, t: NDArray[np.float64], slip: NDArray[np.float64],
+                      stress: NDArray[np.float64], picks: NDArray[np.int64]
+                      ) -> dict[str, Any] | None:
+    """``sliding_observer_frozen`` by the error energy, in n x n matrices (L1 = 0).
+
+    With L1 = 0 the sliding error is ``f' = S x~3``, ``M0 x~3' = -f - D x~3`` with ``S = K0^or +
+    W`` symmetric and ``D = H0^or + M0 G2 C_m``.  Once ``sym(D) > 0`` (proved once, Rump's test),
+    B(W) is Hurwitz exactly when ``S > 0``: if S > 0, ``V = f^T S^-1 f / 2 + x~3^T M0 x~3 / 2``
+    decays by ``-x~3^T D x~3`` (LaSalle); if S is singular, so is B; if S has a negative
+    direction, V < 0 is reached and never left, so the error cannot decay.  ``S(W)`` grows with
+    W in the Loewner order, so Rump's test on S at the elementwise smallest W over ALL saved
+    points proves every one of them; when that fails, each of the sampled points is tested
+    (a floating-point Cholesky failure counts as unstable, a success must pass Rump's test).
+    None when the structure is absent (L1 != 0, K0^or not exactly symmetric, sym(D) not
+    proved): the eigenvalue route then decides.
+    """
+    from passivity_cert.checks.observer import estimate_mechanics
+    from passivity_cert.verify.rigorous import (
+        UNIT_ROUNDOFF,
+        inflate,
+        lambda_min_estimate,
+        verify_positive_definite,
+    )
+
+    K = np.asarray(params.nominal_stiffness, dtype=float)
+    if np.any(np.asarray(params.L1) != 0) or not np.array_equal(K, K.T):
+        return None
+    _, damping = estimate_mechanics(params)
+    if not verify_positive_definite(damping.value, radius=damping.radius,
+                                    symmetrize=True, refine=False).passed:
+        return None
+    weakening = _weakening(params, slip, stress)
+    u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+
+    def stiffness(w: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        S = K + np.diag(w)       # only the diagonal sums are rounded
+        return S, np.diag(inflate(u * np.abs(np.diag(S))))
+
+    claim = ("the observer error linearised at the run's own slips and pressures (both "
+             "sliding) is Hurwitz at every {} (L1 = 0: exactly when the error's stiffness "
+             "K0^or + W is positive definite, sym(D) > 0 proved)")
+    route = "error energy (n x n stiffness K0^or + W, Rump's test)"
+    S, radius = stiffness(np.min(weakening, axis=0))
+    whole = verify_positive_definite(S, radius=radius)
+    if whole.passed:
+        return verdict(True, claim.format("saved point"), route=route, samples=int(t.size),
+                       unstable_samples=0,
+                       min_stiffness_lower_bound_Pa_m=float(whole.lower_bound))
+    bad = []
+    for k in picks:
+        S, radius = stiffness(weakening[k])
+        try:
+            np.linalg.cholesky(S)
+        except np.linalg.LinAlgError:
+            bad.append(int(k))
+            continue
+        if not verify_positive_definite(S, radius=radius, refine=False).passed:
+            bad.append(int(k))
+    first = {}
+    if bad:
+        S, _ = stiffness(weakening[bad[0]])
+        first = {"first_violation_day": float(t[bad[0]] / DAY),
+                 "first_violation_stiffness_Pa_m": float(lambda_min_estimate(S))}
+    return verdict(not bad, claim.format("sampled point"), route=route,
+                   samples=int(picks.size), unstable_samples=len(bad), **first)
 
 
 def estimate_error_stop(params: ParameterSet, threshold_m: float

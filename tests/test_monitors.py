@@ -98,3 +98,69 @@ def test_pressure_error_names_the_reversal_that_moved_p_away_from_p_bar():
     assert plain["explanation"].endswith("unexplained")
     assert _pressure_error(t, ptilde * 1e-9, 1e7, {"x3": x3}, observer=False)["verdict"] == \
         "confirmed"
+
+
+def _frozen_run(p, slips, pressure=0.0):
+    """Saved points one day apart with uniform slips and a constant pressure."""
+    slips = np.asarray(slips, dtype=float)
+    t = np.arange(slips.shape[0]) * DAY
+    slip = p.initial_slip[None, :] + (slips if slips.ndim == 2 else slips[:, None])
+    stress = np.broadcast_to(p.normal_stress - pressure, slip.shape).copy()
+    return t, slip, stress
+
+
+def test_frozen_energy_route_classifies_every_point_as_the_eigenvalues_do():
+    # B(W) Hurwitz <=> K0 + W > 0 (L1 = 0): the two routes agree point by point, on random
+    # slips either side of the onset's instability (K0 = 2e6, W down to -3e6 Pa/m)
+    from experiments.monitors import _frozen_by_energy, _frozen_sliding_error
+
+    p = params()
+    rng = np.random.default_rng(3)
+    verdicts = []
+    for slips in rng.uniform(0.0, 0.3, size=(40, 2)):
+        t, slip, stress = _frozen_run(p, slips[None, :])
+        w = p.friction.slope(slip[0]) * p.area * stress[0]
+        if np.min(np.abs(2e6 + w)) < 1e3:
+            continue                                  # too close to the boundary to compare
+        eig = _frozen_sliding_error(p, t, slip, stress)
+        energy = _frozen_by_energy(p, t, slip, stress, np.array([0]))
+        assert "max_abscissa" in eig and energy["route"].startswith("error energy")
+        assert energy["verdict"] == eig["verdict"], slips
+        verdicts.append(eig["verdict"])
+    assert {"confirmed", "not confirmed"} <= set(verdicts)
+
+
+def test_frozen_energy_route_proves_every_saved_point_or_names_the_first_violation():
+    from experiments.monitors import _frozen_by_energy, _frozen_sliding_error
+
+    p = params()
+    # weakened from the start (slip >= 0.2 m): the whole run at once, every saved point
+    t, slip, stress = _frozen_run(p, np.linspace(0.2, 0.5, 90))
+    out = _frozen_by_energy(p, t, slip, stress, np.array([0, 45, 89]))
+    assert out["verdict"] == "confirmed" and out["samples"] == 90
+    assert out["min_stiffness_lower_bound_Pa_m"] > 0
+    # from the onset (slip 0: K0 + W0 = diag(1e6, -1e6)) to weakened: not confirmed, with the
+    # same unstable samples and first violation as the eigenvalues
+    t, slip, stress = _frozen_run(p, np.linspace(0.0, 0.5, 90))
+    picks = np.unique(np.linspace(0, 89, 60).astype(int))
+    out = _frozen_by_energy(p, t, slip, stress, picks)
+    eig = _frozen_sliding_error(p, t, slip, stress)
+    assert out["verdict"] == eig["verdict"] == "not confirmed"
+    assert out["unstable_samples"] == eig["unstable_samples"] > 0
+    assert out["first_violation_day"] == eig["first_violation_day"] == 0.0
+    assert out["first_violation_stiffness_Pa_m"] == pytest.approx(-1e6, rel=1e-9)
+
+
+def test_frozen_monitor_takes_the_energy_route_above_the_dense_limit(monkeypatch):
+    from experiments.monitors import _frozen_sliding_error
+    from passivity_cert.checks import observer
+
+    p = params()
+    t, slip, stress = _frozen_run(p, np.linspace(0.0, 0.5, 10))
+    monkeypatch.setattr(observer, "DENSE_SPECTRUM_LIMIT", 2)
+    out = _frozen_sliding_error(p, t, slip, stress)
+    assert out["verdict"] == "not confirmed" and "route" in out
+    # a position injection (L1 != 0) breaks the structure: back to the eigenvalues
+    q = params()
+    object.__setattr__(q, "L1", np.ones((2, 1)))
+    assert "max_abscissa" in _frozen_sliding_error(q, t, slip, stress)
