@@ -269,6 +269,18 @@ def _store(entry: Path, results: Results, extras: dict[str, Any]) -> None:
     tmp.rename(entry)
 
 
+def _write_result(res: Any, entry: Path | None, out_dir: Path, name: str) -> None:
+    """``name.npz`` / ``name.json`` of a result into ``out_dir``: copied from the cache entry
+    when it holds them (the same bytes, without compressing a large trajectory twice), else
+    written by ``SimulationResult.save``."""
+    stored = [] if entry is None else [entry / f"{name}{suffix}" for suffix in (".npz", ".json")]
+    if not stored or not all(path.exists() for path in stored):
+        res.save(out_dir / f"{name}.npz")
+        return
+    for path in stored:
+        shutil.copyfile(path, out_dir / path.name)
+
+
 POSITIVE_OPTIONS = frozenset({"t_end", "t_end_days", "duration_s", "rtol", "atol", "h0",
                               "h_max_s"})
 """Options of any experiment that are time spans, tolerances or step sizes: a value given for
@@ -425,7 +437,7 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
         all(r.status in experiment.finished for r in results.values())
         and all(v.get("verdict") == "confirmed" for v in verdicts.values()))
     for name, res in results.items():
-        res.save(out_dir / f"{name}.npz")
+        _write_result(res, entry if use_cache else None, out_dir, name)
     figures: list[Path] = []
     if write_figures:
         figures = experiment.figures(p, results, summary, out_dir)

@@ -190,12 +190,27 @@ def test_uncontrolled_quick_earthquake(quick, paper):
     assert (out.out_dir / "earthquake.npz").exists()
 
 
-def test_uncontrolled_cache_is_reused(quick, shared_cache, tmp_path):
+def test_uncontrolled_cache_is_reused(quick, shared_cache, tmp_path, monkeypatch):
+    from sim.result import SimulationResult
+
     first = quick("uncontrolled")
+    saved = []
+    save = SimulationResult.save
+    monkeypatch.setattr(SimulationResult, "save",
+                        lambda self, path: saved.append(path) or save(self, path))
     again = run(registry.get("uncontrolled"), quick=True, out=tmp_path, cache_root=shared_cache,
                 write_figures=False)
     assert again.cached
     np.testing.assert_array_equal(again.results["earthquake"].slip,
+                                  first.results["earthquake"].slip)
+    # the output's result files are the cache entry's, copied (a large trajectory is not
+    # compressed a second time), and they load
+    assert saved == []
+    entry = cache.cache_dir_for(again.summary["cache_key"], shared_cache)
+    for suffix in (".npz", ".json"):
+        assert ((tmp_path / f"earthquake{suffix}").read_bytes()
+                == (entry / f"earthquake{suffix}").read_bytes())
+    np.testing.assert_array_equal(SimulationResult.load(tmp_path / "earthquake.npz").slip,
                                   first.results["earthquake"].slip)
 
 
