@@ -336,11 +336,19 @@ def _time_axis(t: NDArray[np.float64], unit: str) -> tuple[NDArray[np.float64], 
     return t, "t [s]"
 
 
+RASTER_VERTICES = 1_000_000
+"""Vertices of one panel's curves above which :func:`plot_series` rasterises them in vector
+output (a 50 x 50 fault's 2500 curves of ~2000 points made a 33 MB PDF panel that took longer
+to write than to draw; the axes, labels and text stay vector)."""
+
+
 def plot_series(ax: plt.Axes, t: NDArray[np.float64], values: NDArray[np.float64],
                 colours: NDArray[np.float64] | Sequence[str], lw: float = 0.8) -> None:
-    """One curve per column of ``values`` (time along rows), deepest drawn first."""
+    """One curve per column of ``values`` (time along rows), deepest drawn first; rasterised
+    in vector output above ``RASTER_VERTICES`` vertices."""
+    raster = values.size > RASTER_VERTICES
     for i in range(values.shape[1] - 1, -1, -1):
-        ax.plot(t, values[:, i], color=colours[i], lw=lw)
+        ax.plot(t, values[:, i], color=colours[i], lw=lw, rasterized=raster)
 
 
 def plot_states(params: ParameterSet, res, out_dir: Path, stem: str, *, unit: str = "s",

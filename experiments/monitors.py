@@ -21,7 +21,7 @@ assumed or predicted before it:
   trajectory's own weakening, ``W = diag(mu'(delta) A (sigma' - C_p p))`` element by element
   (``passivity_cert.checks.sliding_observer``), is Hurwitz at every sampled point: the
   certificate covers proportional weakening W = s W0 of a uniform slip, the run has its own
-  slips and pressures.  Up to ``DENSE_SPECTRUM_LIMIT`` error states by the numerical
+  slips and pressures.  Up to ``FROZEN_EIGENVALUE_LIMIT`` error states by the numerical
   eigenvalues of the 2n x 2n matrix B(W) at ``FROZEN_SAMPLES`` points; above it, with L1 = 0,
   by the equivalent energy criterion of ``observer_sliding_hurwitz``'s large-system route
   (:func:`_frozen_by_energy`: B(W) is Hurwitz exactly when the n x n stiffness K0^or + W is
@@ -51,18 +51,22 @@ BACKWARD_FRACTION = 1e-6
 """A slip rate below -BACKWARD_FRACTION x max r3 counts as backward motion."""
 FROZEN_SAMPLES = 60
 """Saved points (evenly spread) at which the frozen sliding observer error is checked."""
+FROZEN_EIGENVALUE_LIMIT = 400
+"""Error states (2n) up to which ``sliding_observer_frozen`` takes the numerical eigenvalues of
+B(W) at the samples (the paper's 10 x 10 fault); above, the energy route when it applies
+(:func:`_frozen_by_energy`: a Cholesky of n x n instead of an eigenvalue problem of 2n x 2n
+per sample, and one test for the whole run when it passes)."""
 
 
 def _frozen_sliding_error(params: ParameterSet, t: NDArray[np.float64],
                           slip: NDArray[np.float64], stress: NDArray[np.float64]
                           ) -> dict[str, Any]:
     """Spectral abscissa of the sliding observer error at the run's own weakening (or, above
-    ``DENSE_SPECTRUM_LIMIT`` error states, :func:`_frozen_by_energy`)."""
-    from passivity_cert.checks.observer import DENSE_SPECTRUM_LIMIT
+    ``FROZEN_EIGENVALUE_LIMIT`` error states, :func:`_frozen_by_energy`)."""
     from passivity_cert.checks.sliding_observer import sliding_error_enclosure
 
     picks = np.unique(np.linspace(0, t.size - 1, min(FROZEN_SAMPLES, t.size)).astype(int))
-    if 2 * params.n > DENSE_SPECTRUM_LIMIT:
+    if 2 * params.n > FROZEN_EIGENVALUE_LIMIT:
         energy = _frozen_by_energy(params, t, slip, stress, picks)
         if energy is not None:
             return energy

@@ -152,12 +152,13 @@ def test_frozen_energy_route_proves_every_saved_point_or_names_the_first_violati
 
 
 def test_frozen_monitor_takes_the_energy_route_above_the_dense_limit(monkeypatch):
+    from experiments import monitors
     from experiments.monitors import _frozen_sliding_error
-    from passivity_cert.checks import observer
 
     p = params()
     t, slip, stress = _frozen_run(p, np.linspace(0.0, 0.5, 10))
-    monkeypatch.setattr(observer, "DENSE_SPECTRUM_LIMIT", 2)
+    assert "max_abscissa" in _frozen_sliding_error(p, t, slip, stress)
+    monkeypatch.setattr(monitors, "FROZEN_EIGENVALUE_LIMIT", 2)
     out = _frozen_sliding_error(p, t, slip, stress)
     assert out["verdict"] == "not confirmed" and "route" in out
     # a position injection (L1 != 0) breaks the structure: back to the eigenvalues

@@ -140,3 +140,16 @@ def test_quick_run_captions_give_the_quick_span():
     assert "Quick run" not in caption("x", 360 * DAY, quick=False)
     assert "run over 2 days" in caption("patch_sensors", 2 * DAY, quick=True)
     assert caption("Fr", None, quick=True).startswith("Fig. Fr")
+
+
+def test_many_curves_are_rasterised_in_vector_output_few_stay_vector(tmp_path, monkeypatch):
+    fig, (small, large) = plt.subplots(1, 2)
+    values = np.arange(12.0).reshape(4, 3)
+    figures.plot_series(small, np.arange(4.0), values, ["k"] * 3)
+    monkeypatch.setattr(figures, "RASTER_VERTICES", values.size - 1)
+    figures.plot_series(large, np.arange(4.0), values, ["k"] * 3)
+    assert len(small.lines) == len(large.lines) == 3
+    assert not any(line.get_rasterized() for line in small.lines)
+    assert all(line.get_rasterized() for line in large.lines)
+    fig.savefig(tmp_path / "mixed.pdf")
+    plt.close(fig)
