@@ -129,31 +129,31 @@ def _frozen_by_energy(params: ParameterSet, t: NDArray[np.float64], slip: NDArra
         S = K + np.diag(w)       # only the diagonal sums are rounded
         return S, np.diag(inflate(u * np.abs(np.diag(S))))
 
+    def proved(w: NDArray[np.float64], refine: bool) -> Any:
+        """Rump's test on S(w), None at once when a floating-point Cholesky fails."""
+        S, radius = stiffness(w)
+        try:
+            np.linalg.cholesky(S)
+        except np.linalg.LinAlgError:
+            return None
+        test = verify_positive_definite(S, radius=radius, refine=refine)
+        return test if test.passed else None
+
     claim = ("the observer error linearised at the run's own slips and pressures (both "
              "sliding) is Hurwitz at every {} (L1 = 0: exactly when the error's stiffness "
              "K0^or + W is positive definite, sym(D) > 0 proved)")
     route = "error energy (n x n stiffness K0^or + W, Rump's test)"
-    S, radius = stiffness(np.min(weakening, axis=0))
-    whole = verify_positive_definite(S, radius=radius)
-    if whole.passed:
+    whole = proved(np.min(weakening, axis=0), refine=True)
+    if whole is not None:
         return verdict(True, claim.format("saved point"), route=route, samples=int(t.size),
                        unstable_samples=0,
                        min_stiffness_lower_bound_Pa_m=float(whole.lower_bound))
-    bad = []
-    for k in picks:
-        S, radius = stiffness(weakening[k])
-        try:
-            np.linalg.cholesky(S)
-        except np.linalg.LinAlgError:
-            bad.append(int(k))
-            continue
-        if not verify_positive_definite(S, radius=radius, refine=False).passed:
-            bad.append(int(k))
+    bad = [int(k) for k in picks if proved(weakening[k], refine=False) is None]
     first = {}
     if bad:
-        S, _ = stiffness(weakening[bad[0]])
         first = {"first_violation_day": float(t[bad[0]] / DAY),
-                 "first_violation_stiffness_Pa_m": float(lambda_min_estimate(S))}
+                 "first_violation_stiffness_Pa_m": float(lambda_min_estimate(
+                     stiffness(weakening[bad[0]])[0]))}
     return verdict(not bad, claim.format("sampled point"), route=route,
                    samples=int(picks.size), unstable_samples=len(bad), **first)
 
