@@ -192,15 +192,15 @@ def test_roots_from_another_branch_break_the_chain():
     eq = feasibility._equilibrium(p)
     continuation = feasibility._guides(p)
 
-    def uniform(z, s_from, s_to):
+    def uniform(z, s_from, s_to, precondition):
         """The continuation up to r = 0.014 m, then the earlier grid's root from the
         uniform-slip guess: on the second branch, 4-6 cm of slip away, past its birth."""
         _, (r,), _ = reference_path(p, np.array([s_to]))
         if r < 0.014:
-            return continuation(z, s_from, s_to)
+            return continuation(z, s_from, s_to, precondition)
         root, _ = feasibility._solve(eq, feasibility._uniform_guess(p, eq.ct, float(r)),
                                      float(r))
-        return continuation(z, s_from, s_to) if root is None else root
+        return continuation(z, s_from, s_to, precondition) if root is None else root
 
     with np.errstate(over="ignore", invalid="ignore"):
         path = enclose_path(data, np.linspace(0.0, 1.0, 201), uniform,

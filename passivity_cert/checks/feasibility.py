@@ -24,6 +24,7 @@ simulated trajectory (``experiments.monitors``).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -161,7 +162,9 @@ def _direction(eq: _Equilibrium, z: NDArray[np.float64], r: float, rhs: NDArray[
     """``J(z)^-1 rhs``, the LU factors used (None when J(z) is singular) and whether they are
     fresh (of J(z) itself).
 
-    Above ``CHORD_SIZE`` unknowns with the factors ``lu`` of an earlier Jacobian: GMRES on
+    ``lu``: the LU factors of an earlier Jacobian, or any approximate inverse as a function
+    ``v -> ~J^-1 v`` (the validated continuation's preconditioner Y).  Above ``CHORD_SIZE``
+    unknowns with such an ``lu``: GMRES on
     ``J(z)`` (products in O(n^2), J never formed) preconditioned by them, to a relative
     residual ``KRYLOV_TOL`` within ``KRYLOV_ITERATIONS`` steps (Newton directions; tangents
     are always solved fresh, :func:`_tangent`); otherwise (or when GMRES does not get there)
@@ -182,9 +185,9 @@ def _direction(eq: _Equilibrium, z: NDArray[np.float64], r: float, rhs: NDArray[
             return np.concatenate([eq.stiffness(x) + slope * x - mu_a * (cp @ p), ct @ x])
 
         jac = scipy.sparse.linalg.LinearOperator((size, size), matvec=product, dtype=float)
-        pre = scipy.sparse.linalg.LinearOperator(
-            (size, size), matvec=lambda v: scipy.linalg.lu_solve(lu, v, check_finite=False),
-            dtype=float)
+        solve = lu if callable(lu) else functools.partial(scipy.linalg.lu_solve, lu,
+                                                          check_finite=False)
+        pre = scipy.sparse.linalg.LinearOperator((size, size), matvec=solve, dtype=float)
         # scipy reports |lu^-1 (rhs - J d)| / |rhs| (the preconditioned residual over the
         # unpreconditioned right-hand side: units of z over units of the residual); the test
         # is on |lu^-1 (rhs - J d)| / |lu^-1 rhs|, the one its own inner iteration stops at
@@ -261,9 +264,10 @@ def _march(eq: _Equilibrium, z: NDArray[np.float64], dz: NDArray[np.float64], r0
     for k in range(max_halvings + 1):
         zk, dzk = z, dz
         step = (r1 - r0) / 2**k
-        for r_sub in np.linspace(r0, r1, 2**k + 1)[1:]:
+        subs = np.linspace(r0, r1, 2**k + 1)[1:]
+        for j, r_sub in enumerate(subs):
             zk, lu = _solve(eq, zk + dzk * step, float(r_sub), lu)
-            if zk is None:
+            if zk is None or j + 1 == subs.size:
                 break
             tangent, lu = _tangent(eq, zk, float(r_sub))
             if tangent is None:
@@ -357,20 +361,27 @@ def quasi_static_path(params: ParameterSet, points: int = PATH_POINTS) -> QuasiS
                            converged=not message, message=message)
 
 
-def _guides(params: ParameterSet) -> Callable[[NDArray[np.float64], float, float],
-                                              NDArray[np.float64] | None]:
-    """Floating-point roots along the branch: continuation (tangent predictor, damped Newton,
-    halved steps near a fold, :func:`_march`) from a root at s_from to s_to."""
-    eq = _equilibrium(params)
+Guide = Callable[[NDArray[np.float64], float, float, Any], NDArray[np.float64] | None]
 
-    def guide(z: NDArray[np.float64], s_from: float, s_to: float
+
+def _guides(params: ParameterSet) -> Guide:
+    """Floating-point roots along the branch: continuation (tangent predictor, damped Newton,
+    halved steps near a fold, :func:`_march`) from a root at s_from to s_to.
+
+    ``precondition`` (v -> ~J^-1 v, or None) preconditions the GMRES solves of the tangent
+    and of Newton's directions above ``CHORD_SIZE`` unknowns (fresh LU factors when GMRES does
+    not converge with it); the roots are only guides, the enclosure proves what it uses."""
+    eq = _equilibrium(params)
+    rhs = np.concatenate([np.zeros(params.n), -np.ones(params.q)])
+
+    def guide(z: NDArray[np.float64], s_from: float, s_to: float, precondition: Any = None
               ) -> NDArray[np.float64] | None:
         _, (r0, r1), _ = reference_path(params, np.array([s_from, s_to]))
         with np.errstate(over="ignore", invalid="ignore"):
-            tangent, _ = _tangent(eq, z, float(r0))
+            tangent, lu, _ = _direction(eq, z, float(r0), rhs, precondition)
             if tangent is None:
                 return None
-            return _march(eq, z, -tangent, float(r0), float(r1))[0]
+            return _march(eq, z, -tangent, float(r0), float(r1), lu)[0]
 
     return guide
 

@@ -50,10 +50,19 @@ import numpy as np
 from flint import arb, arb_mat
 from numpy.typing import NDArray
 
+from passivity_cert.checks.feasibility_linear import (
+    IterationMatrix,
+    Preconditioner,
+    StructuredJacobian,
+    elementwise,
+    interval_product,
+    product,
+    rounded,
+)
 from passivity_cert.model.friction import FrictionLaw
 from passivity_cert.model.parameters import LAW_KEYS, ParameterSet
 from passivity_cert.verify.enclosure import lower, point, precision, upper
-from passivity_cert.verify.rigorous import UNIT_ROUNDOFF, gamma_bound, inflate
+from passivity_cert.verify.rigorous import UNIT_ROUNDOFF, inflate
 
 __all__ = ["MAX_BISECTIONS", "EquilibriumData", "PathEnclosure", "SegmentBounds",
            "enclose_path", "equilibrium_data", "reference_slip"]
@@ -61,6 +70,8 @@ __all__ = ["MAX_BISECTIONS", "EquilibriumData", "PathEnclosure", "SegmentBounds"
 Vector = NDArray[np.float64]
 # Halvings of a grid segment before it is reported "not proved".
 MAX_BISECTIONS = 8
+# Segments proved at one depth of bisection before the walk tries one level shallower.
+COARSEN_AFTER = 4
 # Epsilon-inflation rounds (Rump) on one segment before it is bisected.
 INFLATION_ROUNDS = 6
 INFLATION = 0.1
@@ -99,6 +110,11 @@ class EquilibriumData:
     @property
     def n(self) -> int:
         return self.stiffness.shape[0]
+
+    @functools.cached_property
+    def abs_stiffness(self) -> Vector:
+        """|K^or|."""
+        return np.abs(self.stiffness)
 
     @functools.cached_property
     def area_mid_rad(self) -> tuple[Vector, Vector]:
@@ -229,32 +245,6 @@ ball ``delta`` (the range of mu' where mu is smooth)."""
 
 
 # ------------------------------------------------------------------ mid-rad arithmetic
-def _product(a: Vector, b_mid: Vector, b_rad: Vector | None = None
-             ) -> tuple[Vector, Vector]:
-    """A b for a float matrix ``a`` and b in [b_mid -+ b_rad]: (mid, rad), rounding bounded:
-    |A b - fl(A b_mid)| <= |A| (b_rad + gamma_k |b_mid|) (exactly), computed upwards."""
-    k = a.shape[-1]
-    g = gamma_bound(k + 2)
-    spread = g * np.abs(b_mid) if b_rad is None else b_rad + g * np.abs(b_mid)
-    mid = a @ b_mid
-    rad = inflate((np.abs(a) @ spread) * (1.0 + 2.0 * g))
-    return mid, rad
-
-
-def _interval_product(a_mid: Vector, a_rad: Vector, b_mid: Vector, b_rad: Vector
-                      ) -> tuple[Vector, Vector]:
-    """[A] [b] for interval matrix and vector (mid-rad): |a_rad| (|b_mid| + b_rad) added."""
-    mid, rad = _product(a_mid, b_mid, b_rad)
-    extra = a_rad @ (np.abs(b_mid) + b_rad)
-    g = gamma_bound(a_mid.shape[-1] + 2)
-    return mid, rad + inflate(extra * (1.0 + 2.0 * g))
-
-
-def _rounded(mid: Vector, rad: Vector) -> Vector:
-    """The radius of a sum or difference just rounded to ``mid`` (one rounding each)."""
-    return inflate(rad + UNIT_ROUNDOFF * np.abs(mid))
-
-
 def _ends(mid: Vector, rad: Vector) -> tuple[Vector, Vector]:
     """Float ends below and above [mid - rad, mid + rad]."""
     return np.nextafter(mid - rad, -np.inf), np.nextafter(mid + rad, np.inf)
@@ -278,59 +268,42 @@ def _element_terms(data: EquilibriumData, x_lo: Vector, x_hi: Vector, s_mid: Vec
         mus = [enclose(prm, d) for prm, d in zip(data.prm, deltas, strict=True)]
         slopes = [slope(prm, d) for prm, d in zip(data.prm, deltas, strict=True)]
     area = data.area_mid_rad
-    a_mid, a_rad = _mul(*_ball_mid_rad(mus), *area)
-    d_mid, d_rad = _mul(*_mul(*_ball_mid_rad(slopes), *area), s_mid, s_rad)
+    a_mid, a_rad = elementwise(*_ball_mid_rad(mus), *area)
+    d_mid, d_rad = elementwise(*elementwise(*_ball_mid_rad(slopes), *area), s_mid, s_rad)
     return a_mid, a_rad, d_mid, d_rad
 
 
-def _float_jacobian(data: EquilibriumData, z: Vector) -> Vector:
+def _float_jacobian(data: EquilibriumData, z: Vector) -> StructuredJacobian:
     """The Jacobian at z in floating point (the guide's law), for the preconditioner Y."""
     n = data.n
     law, guide = data.guide.friction, data.guide
     slip = guide.initial_slip + z[:n]
     stress = guide.normal_stress - data.relation @ z[n:]
-    jac = np.zeros((n + data.q, n + data.q))
-    jac[:n, :n] = data.stiffness
-    jac[np.arange(n), np.arange(n)] += law.slope(slip) * guide.area * stress
-    jac[:n, n:] = -(law.mu(slip) * guide.area)[:, None] * data.relation
-    jac[n:, :n] = data.ct[0]
-    return jac
+    block = -(law.mu(slip) * guide.area)[:, None] * data.relation
+    return StructuredJacobian(data.stiffness, data.abs_stiffness,
+                              (law.slope(slip) * guide.area * stress, np.zeros(n)),
+                              (block, np.zeros_like(block)), data.ct)
 
 
 def _stress_interval(data: EquilibriumData, p_mid: Vector, p_rad: Vector
                      ) -> tuple[Vector, Vector]:
     """sigma' - C_p p over p in [p_mid -+ p_rad] (mid, rad)."""
-    cpp_mid, cpp_rad = _product(data.relation, p_mid, p_rad)
+    cpp_mid, cpp_rad = product(data.relation, p_mid, p_rad)
     sig_mid, sig_rad = data.stress_mid_rad
     mid = sig_mid - cpp_mid
-    return mid, _rounded(mid, sig_rad + cpp_rad)
+    return mid, rounded(mid, sig_rad + cpp_rad)
 
 
-def _jacobian(data: EquilibriumData, lo: Vector, hi: Vector) -> tuple[Vector, Vector]:
-    """An interval matrix (mid, rad) containing the Jacobian of (F1, F2) at every z in X."""
-    n, q = data.n, data.q
+def _jacobian(data: EquilibriumData, lo: Vector, hi: Vector) -> StructuredJacobian:
+    """An interval matrix containing the Jacobian of (F1, F2) at every z in X."""
+    n = data.n
     p_mid, p_rad = _mid_rad(lo[n:], hi[n:])
     s_mid, s_rad = _stress_interval(data, p_mid, p_rad)
     a_mid, a_rad, d_mid, d_rad = _element_terms(data, lo[:n], hi[:n], s_mid, s_rad)
-    j_mid = np.zeros((n + q, n + q))
-    j_rad = np.zeros((n + q, n + q))
-    j_mid[:n, :n] = data.stiffness
-    diag = np.arange(n)
-    j_mid[diag, diag] += d_mid
-    j_rad[diag, diag] = _rounded(j_mid[diag, diag], d_rad)
     block = -a_mid[:, None] * data.relation
-    j_mid[:n, n:] = block
-    j_rad[:n, n:] = _rounded(block, a_rad[:, None] * np.abs(data.relation))
-    j_mid[n:, :n], j_rad[n:, :n] = data.ct
-    return j_mid, j_rad
-
-
-def _mul(a_mid: Vector, a_rad: Vector, b_mid: Vector, b_rad: Vector
-         ) -> tuple[Vector, Vector]:
-    """Elementwise product of interval vectors (mid, rad)."""
-    mid = a_mid * b_mid
-    rad = np.abs(a_mid) * b_rad + a_rad * (np.abs(b_mid) + b_rad)
-    return mid, _rounded(mid, inflate(rad))
+    return StructuredJacobian(data.stiffness, data.abs_stiffness, (d_mid, d_rad),
+                              (block, rounded(block, a_rad[:, None] * np.abs(data.relation))),
+                              data.ct)
 
 
 def _residual(data: EquilibriumData, z: Vector, r: arb) -> tuple[Vector, Vector]:
@@ -343,8 +316,8 @@ def _residual(data: EquilibriumData, z: Vector, r: arb) -> tuple[Vector, Vector]
     """
     n = data.n
     x, p = z[:n], z[n:]
-    kx_mid, kx_rad = _product(data.stiffness, x)
-    cpp_mid, cpp_rad = _product(data.relation, p)
+    kx_mid, kx_rad = product(data.stiffness, x, abs_a=data.abs_stiffness)
+    cpp_mid, cpp_rad = product(data.relation, p)
     law = data.law
     with precision(BITS):
         slips = [arb(v) for v in x.tolist()]
@@ -352,17 +325,17 @@ def _residual(data: EquilibriumData, z: Vector, r: arb) -> tuple[Vector, Vector]
                for prm, d0, v, a in zip(data.prm, data.delta0, slips, data.area, strict=True)]
         drops = [law.drop_enclosure(prm, d0, v) * a * sig for prm, d0, v, a, sig
                  in zip(data.prm, data.delta0, slips, data.area, data.stress, strict=True)]
-    mp_mid, mp_rad = _mul(*_ball_mid_rad(mus), cpp_mid, cpp_rad)
+    mp_mid, mp_rad = elementwise(*_ball_mid_rad(mus), cpp_mid, cpp_rad)
     dr_mid, dr_rad = _ball_mid_rad(drops)
     f1 = kx_mid - dr_mid
-    f1_rad = _rounded(f1, kx_rad + dr_rad)
+    f1_rad = rounded(f1, kx_rad + dr_rad)
     f1_mid = f1 - mp_mid
-    f1_rad = _rounded(f1_mid, f1_rad + mp_rad)
+    f1_rad = rounded(f1_mid, f1_rad + mp_rad)
     ct_mid, ct_rad = data.ct
-    cx_mid, cx_rad = _interval_product(ct_mid, ct_rad, x, np.zeros_like(x))
+    cx_mid, cx_rad = interval_product(ct_mid, ct_rad, x, np.zeros_like(x))
     (r_mid,), (r_rad,) = _ball_mid_rad([r])
     f2_mid = cx_mid - r_mid
-    f2_rad = _rounded(f2_mid, cx_rad + r_rad)
+    f2_rad = rounded(f2_mid, cx_rad + r_rad)
     return np.concatenate([f1_mid, f2_mid]), np.concatenate([f1_rad, f2_rad])
 
 
@@ -374,7 +347,7 @@ def _unit(size: int, q: int) -> Vector:
 
 
 def _box_ends(centre: Vector, spread: Vector) -> tuple[Vector, Vector]:
-    return _ends(centre, _rounded(centre, spread))
+    return _ends(centre, rounded(centre, spread))
 
 
 @dataclass(frozen=True)
@@ -401,12 +374,62 @@ class _Tube:
 
     def hull(self) -> tuple[Vector, Vector]:
         """(mid, rad) of the root enclosure over the whole segment."""
-        return self.centre, _rounded(self.centre, self.root
+        return self.centre, rounded(self.centre, self.root
                                      + inflate(np.abs(self.tangent) * self.rho))
 
 
+class _Preconditioners:
+    """The preconditioner Y of the tubes: the last one made, reused while it proves segments,
+    made afresh at a segment's centre when the test fails with one made elsewhere."""
+
+    def __init__(self) -> None:
+        self.current: Preconditioner | None = None
+        self.made = 0
+
+    def at(self, data: EquilibriumData, centre: Vector) -> Preconditioner | str:
+        """A fresh Y at ``centre`` (it becomes the current one), or why there is none."""
+        self.current = None
+        try:
+            pre = Preconditioner(_float_jacobian(data, centre), centre)
+        except np.linalg.LinAlgError:
+            return "the Jacobian at the segment's midpoint is singular"
+        self.current, self.made = pre, self.made + 1
+        return pre
+
+
 def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
-          need: tuple[arb, Vector, Vector] | None, floor: Vector) -> _Tube | str:
+          need: tuple[arb, Vector, Vector] | None, floor: Vector,
+          preconditioners: _Preconditioners) -> _Tube | str:
+    """The Krawczyk test on the tube around ``centre`` (:func:`_krawczyk`) with the current
+    preconditioner, and with a fresh one at ``centre`` when that fails and was made elsewhere.
+    Returns the tube, or what failed."""
+    pre = preconditioners.current
+    if pre is not None:
+        tube = _krawczyk(data, pre, centre, r_c, rho, need, floor)
+        if not isinstance(tube, str) or pre.made_at(centre):
+            return tube
+    pre = preconditioners.at(data, centre)
+    if isinstance(pre, str):
+        return pre
+    return _krawczyk(data, pre, centre, r_c, rho, need, floor)
+
+
+def _tangent(data: EquilibriumData, pre: Preconditioner, centre: Vector, unit: Vector
+             ) -> Vector:
+    """The predictor's direction t ~ J(centre)^-1 e: Y e, refined by two steps
+    t + Y (e - J t) with the Jacobian at ``centre`` when Y was made elsewhere (any t is valid;
+    a good one keeps the tube thin)."""
+    tangent = pre.solve(unit)
+    if not pre.made_at(centre):
+        jac = _float_jacobian(data, centre)
+        for _ in range(2):
+            tangent = tangent + pre.solve(unit - jac.times(tangent)[0])
+    return tangent
+
+
+def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: float,
+              rho: float, need: tuple[arb, Vector, Vector] | None, floor: Vector
+              ) -> _Tube | str:
     """The Krawczyk test on the tube around the linear predictor ``centre + t (r - r_c)``.
 
     With w = z - centre - t (r - r_c), G(w, r) = F(centre + t (r - r_c) + w, r) and for every
@@ -419,41 +442,33 @@ def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
     size, q = centre.size, data.q
     unit = _unit(size, q)
     radius = floor.copy()
-    with np.errstate(over="ignore", invalid="ignore"):
-        try:
-            y = np.linalg.inv(_float_jacobian(data, centre))
-        except np.linalg.LinAlgError:
-            return "the Jacobian at the segment's midpoint is singular"
-    if not np.all(np.isfinite(y)):
+    tangent = _tangent(data, pre, centre, unit)
+    if not np.all(np.isfinite(tangent)):
         return "the Jacobian at the segment's midpoint is singular"
-    tangent = y @ unit
     f_mid, f_rad = _residual(data, centre, point(r_c))
     worst, previous = -1, math.inf
     for _ in range(INFLATION_ROUNDS):
         lo, hi = _box_ends(centre, radius + inflate(np.abs(tangent) * rho))
-        j_mid, j_rad = _jacobian(data, lo, hi)
-        yj_mid, yj_rad = _product(y, j_mid, j_rad)
-        m_mid = np.eye(size) - yj_mid
-        m_rad = _rounded(m_mid, yj_rad)
-        jt_mid, jt_rad = _interval_product(j_mid, j_rad, tangent, np.zeros(size))
+        jac = _jacobian(data, lo, hi)
+        jt_mid, jt_rad = jac.times(tangent)
         drift = jt_mid - unit
-        g_rad = _rounded(f_mid, f_rad + inflate((np.abs(drift) + _rounded(drift, jt_rad))
-                                                * rho))
-        yg_mid, yg_rad = _product(y, f_mid, g_rad)
-        _, me_rad = _interval_product(m_mid, m_rad, np.zeros(size), radius)
-        image = _rounded(yg_mid, np.abs(yg_mid) + yg_rad + me_rad)
+        g_rad = rounded(f_mid, f_rad + inflate((np.abs(drift) + rounded(drift, jt_rad))
+                                               * rho))
+        yg_mid, yg_rad = pre.apply(f_mid, g_rad)
+        iteration = pre.iteration(jac)
+        image = rounded(yg_mid, np.abs(yg_mid) + yg_rad + iteration.abs_times(radius))
         offset = np.zeros(size)
         if need is not None:
             r_need, n_lo, n_hi = need
             (d_mid,), (d_rad,) = _ball_mid_rad([r_need - point(r_c)])
             pred = centre + tangent * d_mid
-            offset = _rounded(pred, np.maximum(n_hi - pred, pred - n_lo)
-                              + inflate(np.abs(tangent) * d_rad
-                                        + UNIT_ROUNDOFF * np.abs(pred)))
+            offset = rounded(pred, np.maximum(n_hi - pred, pred - n_lo)
+                             + inflate(np.abs(tangent) * d_rad
+                                       + UNIT_ROUNDOFF * np.abs(pred)))
         if not (np.all(np.isfinite(image)) and np.all(np.isfinite(offset))):
             return "the Krawczyk image is not finite"
         if np.all(image < radius) and np.all(offset < radius):
-            slope = _slope_enclosure(y, unit, tangent, m_mid, m_rad, floor)
+            slope = _slope_enclosure(pre, iteration, jt_mid, jt_rad, unit, floor)
             if slope is None:
                 return "the tangent dz/dr is not enclosed (J(X) badly conditioned)"
             return _Tube(centre, tangent, r_c, rho, radius, image, slope)
@@ -468,19 +483,17 @@ def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
     return f"the Krawczyk image is not inside the box ({where})"
 
 
-def _slope_enclosure(y: Vector, unit: Vector, tangent: Vector, m_mid: Vector, m_rad: Vector,
-                     floor: Vector) -> Vector | None:
+def _slope_enclosure(pre: Preconditioner, iteration: IterationMatrix, jt_mid: Vector,
+                     jt_rad: Vector, unit: Vector, floor: Vector) -> Vector | None:
     """A bound w of |dz/dr - t| for dz/dr = J^-1 e, J in J(Z): W = [-w, w] with
-    (Y e - t) + M t + M W inside its interior (the linear Krawczyk test)."""
-    ye_mid, ye_rad = _product(y, unit)
-    mt_mid, mt_rad = _interval_product(m_mid, m_rad, tangent, np.zeros_like(tangent))
-    gap = ye_mid - tangent
-    base = inflate(np.abs(gap) + UNIT_ROUNDOFF * np.abs(gap) + ye_rad + np.abs(mt_mid)
-                   + mt_rad)
+    Y (e - J(Z) t) + M W inside its interior (the linear Krawczyk test: J (t + v) = e iff
+    v = Y (e - J t) + (I - Y J) v), ``jt`` = J(Z) t enclosed."""
+    rest = unit - jt_mid
+    y_mid, y_rad = pre.apply(rest, rounded(rest, jt_rad))
+    base = inflate(np.abs(y_mid) + y_rad)
     w = 2.0 * base + floor
     for _ in range(INFLATION_ROUNDS):
-        _, mw_rad = _interval_product(m_mid, m_rad, np.zeros_like(w), w)
-        image = _rounded(base, base + mw_rad)
+        image = rounded(base, base + iteration.abs_times(w))
         if np.all(image < w):
             return image
         w = (1.0 + INFLATION) * np.maximum(image, w) + floor
@@ -547,9 +560,9 @@ def _bounds(data: EquilibriumData, tube: _Tube, s_lo: float, s_hi: float, r: arb
                  for m, w in zip(tube.tangent[n:], tube.slope[n:], strict=True)]
     dt_mid, dt_rad = _ball_mid_rad(rates)
     ci_mid, ci_rad = data.ch_inv
-    w_mid, w_rad = _interval_product(ci_mid, ci_rad, dt_mid, dt_rad)
+    w_mid, w_rad = interval_product(ci_mid, ci_rad, dt_mid, dt_rad)
     well_mid = z_mid[n:] + w_mid
-    well_lo, well_hi = _ends(well_mid, _rounded(well_mid, z_rad[n:] + w_rad))
+    well_lo, well_hi = _ends(well_mid, rounded(well_mid, z_rad[n:] + w_rad))
     return SegmentBounds(s_lo=s_lo, s_hi=s_hi, r_lo=lower(r), r_hi=upper(r),
                          stress_lo=stress_lo, stress_hi=stress_hi, well_lo=well_lo,
                          well_hi=well_hi, slip_lo=_ends(z_mid[:n], z_rad[:n])[0])
@@ -572,8 +585,7 @@ def _centre(r: arb) -> tuple[float, float]:
 class _Walker:
     """Segment-by-segment proof along s (module docstring)."""
 
-    def __init__(self, data: EquilibriumData, guides: Callable[[Vector, float, float],
-                                                              Vector | None],
+    def __init__(self, data: EquilibriumData, guides: Callable[..., Vector | None],
                  violated: Callable[[SegmentBounds], dict[str, Any] | None],
                  undecided: Callable[[SegmentBounds], dict[str, Any] | None]) -> None:
         self.data = data
@@ -584,6 +596,24 @@ class _Walker:
         self.segments: list[SegmentBounds] = []
         self.bisections = 0
         self.unsure: dict[str, Any] | None = None
+        self.preconditioners = _Preconditioners()
+        # the depth that proved the last segments: shallower ones are split without a test
+        # (they failed just before); one level shallower again after ``coarsen_after``
+        # proofs at that depth, twice as many after each such try that failed
+        self.depth_hint, self.proved_at_hint = 0, 0
+        self.coarsen_after, self.coarsened = COARSEN_AFTER, False
+
+    def _learn(self, depth: int, proved: bool) -> None:
+        """Update the step-size memory after a test at ``depth``."""
+        if not proved:
+            if self.coarsened:
+                self.coarsen_after *= 2
+            self.depth_hint, self.proved_at_hint, self.coarsened = depth + 1, 0, False
+            return
+        self.proved_at_hint = self.proved_at_hint + 1 if depth == self.depth_hint else 1
+        self.depth_hint, self.coarsened = depth, False
+        if self.proved_at_hint >= self.coarsen_after and depth > 0:
+            self.depth_hint, self.proved_at_hint, self.coarsened = depth - 1, 0, True
 
     def segment(self, s_a: float, s_b: float, guide: tuple[Vector, float],
                 end: tuple[arb, Vector, Vector], depth: int
@@ -591,21 +621,25 @@ class _Walker:
         """Prove [s_a, s_b] from the root enclosure ``end`` = (r(s_a), lo, hi), which must lie
         in this segment's uniqueness box; ``guide`` = (a float root, its s) to continue the
         segment's centre from.  Returns the segment's centre (root, s) and the root enclosure
-        at s_b, or a failure (after bisection)."""
+        at s_b, or a failure (after bisection).  A segment shallower than ``depth_hint`` is
+        split untested (the walk's step-size memory: it decides only which segments are
+        tested, never what a test proves)."""
         data = self.data
         r = reference_slip(data, s_a).union(reference_slip(data, s_b))
         s_m = 0.5 * (s_a + s_b)
-        z_m = self.solve(guide[0], guide[1], s_m)
+        final = depth >= MAX_BISECTIONS or s_b - s_a <= 4 * math.ulp(s_b)
         what = "no floating-point root found by continuation (a fold of the branch?)"
-        if z_m is not None:
-            final = depth >= MAX_BISECTIONS or s_b - s_a <= 4 * math.ulp(s_b)
-            result = self._prove(s_a, s_b, z_m, end, r, final)
+        if depth >= self.depth_hint or final:
+            pre = self.preconditioners.current
+            z_m = self.solve(guide[0], guide[1], s_m, None if pre is None else pre.solve)
+            result = None if z_m is None else self._prove(s_a, s_b, z_m, end, r, final)
+            self._learn(depth, result is not None and not isinstance(result, str))
             if isinstance(result, dict):
                 return result
-            if not isinstance(result, str):
+            if result is not None and not isinstance(result, str):
                 return (z_m, s_m), result
-            what = result
-        if depth < MAX_BISECTIONS and s_b - s_a > 4 * math.ulp(s_b):
+            what = what if result is None else result
+        if not final:
             self.bisections += 1
             left = self.segment(s_a, s_m, guide, end, depth + 1)
             if isinstance(left, dict):
@@ -621,7 +655,7 @@ class _Walker:
         condition the bounds do not decide is recorded and the walk goes on."""
         data = self.data
         r_c, rho = _centre(r)
-        tube = _tube(data, z_m, r_c, rho, end, self.floor)
+        tube = _tube(data, z_m, r_c, rho, end, self.floor, self.preconditioners)
         if isinstance(tube, str):
             return tube
         bounds = _bounds(data, tube, s_a, s_b, r)
@@ -646,7 +680,7 @@ class _Walker:
 
 
 def enclose_path(data: EquilibriumData, s_grid: Vector,
-                 guides: Callable[[Vector, float, float], Vector | None],
+                 guides: Callable[..., Vector | None],
                  violated: Callable[[SegmentBounds], dict[str, Any] | None],
                  undecided: Callable[[SegmentBounds], dict[str, Any] | None],
                  start: Vector) -> PathEnclosure:
@@ -658,8 +692,9 @@ def enclose_path(data: EquilibriumData, s_grid: Vector,
     s_grid : ndarray
         Increasing points of s = t / t_op from 0 to 1 (the segments before bisection).
     guides : callable
-        ``guides(z, s_from, s_to)``: a floating-point root at s_to continued from the root z
-        at s_from, or None.
+        ``guides(z, s_from, s_to, precondition)``: a floating-point root at s_to continued
+        from the root z at s_from, or None; ``precondition`` is the tubes' current
+        preconditioner Y as a function v -> Y v (None before the first).
     violated, undecided : callable
         On a proved segment's bounds: a witness when a condition fails for every r of the
         segment (a proved violation: the walk stops), or when it is not decided (the segment

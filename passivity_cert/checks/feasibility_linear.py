@@ -1,0 +1,208 @@
+"""Mid-rad arithmetic and the linear algebra of the Krawczyk test of ``pressure_feasibility``.
+
+The Jacobian of the equilibrium (:mod:`passivity_cert.checks.feasibility_enclosure`) has the
+structure
+
+    J(z) = [[K^or + diag(d(z)), B(z)], [C_t, 0]],   d = mu'(delta_0 + x) A (sigma' - C_p p),
+                                                      B = -diag(mu(delta_0 + x) A) C_p,
+
+so an interval matrix J(Z) over a box Z differs from a floating-point Jacobian J_ref only in
+its diagonal (n entries), its n x q block B and the radius of C_t:
+``Delta = J(Z) - J_ref`` is sparse.  With a preconditioner Y ~ J_ref^-1 and C = fl(I - fl(Y
+J_ref)), formed once,
+
+    I - Y J(Z) = (I - Y J_ref) - Y Delta
+
+is enclosed without any further matrix product: every quantity of the Krawczyk test is a
+product of an interval matrix with a vector (``|M| v`` and ``M t``), which reduces to products
+of ``Y``, ``|Y|``, ``C``, ``|C|`` and ``|J_ref|`` with vectors and of Y with the q columns of
+Delta's block.  One (n + q)^3 inverse and one product per preconditioner, instead of two
+products per Krawczyk iteration; the preconditioner can serve many segments (any Y gives a
+valid Krawczyk operator; a poor one only fails to contract).
+
+Rounding: a product in floating point is bounded a priori, ``|fl(A B) - A B| <= gamma_k |A|
+|B|`` (any order, FMA or not), a sum or difference by ``u |fl(a - b)|``, and every bound
+computed from nonnegative terms is rounded up (:func:`passivity_cert.verify.rigorous.inflate`
+after the relative factor ``1 + 2 gamma_k`` of its own sum), as in ``passivity_cert/verify/``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from passivity_cert.verify.rigorous import UNDERFLOW_FLOOR, UNIT_ROUNDOFF, gamma_bound, inflate
+
+__all__ = ["IterationMatrix", "Preconditioner", "StructuredJacobian", "elementwise",
+           "interval_product", "product", "rounded", "upper_product"]
+
+Vector = NDArray[np.float64]
+
+
+def rounded(mid: Vector, rad: Vector) -> Vector:
+    """The radius of a sum or difference just rounded to ``mid`` (one rounding each)."""
+    return inflate(rad + UNIT_ROUNDOFF * np.abs(mid))
+
+
+def upper_product(abs_a: Vector, b: Vector) -> Vector:
+    """An upper bound of |A| b for the exact |A| = ``abs_a`` and b >= 0 (a floating-point
+    product of nonnegative terms: relative error gamma_k, underflow at most k eta per entry,
+    below the floor of :func:`~passivity_cert.verify.rigorous.inflate`)."""
+    g = gamma_bound(abs_a.shape[-1] + 2)
+    return inflate((abs_a @ b) * (1.0 + 2.0 * g))
+
+
+def product(a: Vector, b_mid: Vector, b_rad: Vector | None = None,
+            abs_a: Vector | None = None) -> tuple[Vector, Vector]:
+    """A b for a float matrix ``a`` and b in [b_mid -+ b_rad]: (mid, rad), rounding bounded:
+    |A b - fl(A b_mid)| <= |A| (b_rad + gamma_k |b_mid|) (exactly), computed upwards.
+    ``abs_a``: |a| when it is at hand (a dense pass saved)."""
+    g = gamma_bound(a.shape[-1] + 2)
+    spread = g * np.abs(b_mid) if b_rad is None else b_rad + g * np.abs(b_mid)
+    return a @ b_mid, upper_product(np.abs(a) if abs_a is None else abs_a, spread)
+
+
+def interval_product(a_mid: Vector, a_rad: Vector, b_mid: Vector, b_rad: Vector
+                     ) -> tuple[Vector, Vector]:
+    """[A] [b] for interval matrix and vector (mid-rad): |a_rad| (|b_mid| + b_rad) added."""
+    mid, rad = product(a_mid, b_mid, b_rad)
+    return mid, rad + upper_product(a_rad, np.abs(b_mid) + b_rad)
+
+
+def elementwise(a_mid: Vector, a_rad: Vector, b_mid: Vector, b_rad: Vector
+                ) -> tuple[Vector, Vector]:
+    """Elementwise product of interval vectors (mid, rad)."""
+    mid = a_mid * b_mid
+    rad = np.abs(a_mid) * b_rad + a_rad * (np.abs(b_mid) + b_rad)
+    return mid, rounded(mid, inflate(rad))
+
+
+@dataclass(frozen=True)
+class StructuredJacobian:
+    """An interval matrix [[K + diag(d), B], [C_t, 0]] (module docstring) in parts: ``K`` the
+    exact float stiffness (``abs_k`` = |K|), d, B and C_t as (mid, rad)."""
+
+    k: Vector
+    abs_k: Vector
+    d: tuple[Vector, Vector]
+    b: tuple[Vector, Vector]
+    ct: tuple[Vector, Vector]
+
+    @property
+    def n(self) -> int:
+        return self.k.shape[0]
+
+    def times(self, v: Vector) -> tuple[Vector, Vector]:
+        """J v enclosed for every J of the interval matrix and the float vector v."""
+        n = self.n
+        x, p = v[:n], v[n:]
+        kx_mid, kx_rad = product(self.k, x, abs_a=self.abs_k)
+        dx_mid, dx_rad = elementwise(*self.d, x, np.zeros_like(x))
+        bp_mid, bp_rad = interval_product(*self.b, p, np.zeros_like(p))
+        top = kx_mid + dx_mid
+        top_rad = rounded(top, kx_rad + dx_rad)
+        top_mid = top + bp_mid
+        top_rad = rounded(top_mid, top_rad + bp_rad)
+        cx_mid, cx_rad = interval_product(*self.ct, x, np.zeros_like(x))
+        return np.concatenate([top_mid, cx_mid]), np.concatenate([top_rad, cx_rad])
+
+    def dense(self) -> Vector:
+        """The midpoint matrix (floating point; the preconditioner's J_ref)."""
+        n, q = self.n, self.b[0].shape[1]
+        jac = np.zeros((n + q, n + q))
+        jac[:n, :n] = self.k
+        jac[np.arange(n), np.arange(n)] += self.d[0]
+        jac[:n, n:] = self.b[0]
+        jac[n:, :n] = self.ct[0]
+        return jac
+
+
+class Preconditioner:
+    """Y ~ J_ref^-1 for a floating-point Jacobian J_ref (a :class:`StructuredJacobian` with
+    zero radii, at the point ``at``) and C = fl(I - fl(Y J_ref)), with |Y|, |C| and |J_ref|.
+
+    Raises ``numpy.linalg.LinAlgError`` when J_ref is singular to working precision.
+    """
+
+    def __init__(self, ref: StructuredJacobian, at: Vector) -> None:
+        jac = ref.dense()
+        with np.errstate(over="ignore", invalid="ignore"):
+            y = np.linalg.inv(jac)
+            if not np.all(np.isfinite(y)):
+                raise np.linalg.LinAlgError("the Jacobian is singular to working precision")
+            c = np.eye(jac.shape[0]) - y @ jac
+        if not np.all(np.isfinite(c)):
+            raise np.linalg.LinAlgError("the Jacobian is singular to working precision")
+        self.ref, self.at = ref, at
+        self.ref_diag = np.diag(jac)[:ref.n].copy()
+        self.y, self.abs_y = y, np.abs(y)
+        self.c, self.abs_c = c, np.abs(c)
+        self.abs_ref = np.abs(jac)
+        self.gamma = gamma_bound(jac.shape[0] + 2)
+
+    def made_at(self, z: Vector) -> bool:
+        """Whether this Y was made at the point z."""
+        return bool(np.array_equal(self.at, z))
+
+    def apply(self, mid: Vector, rad: Vector | None = None) -> tuple[Vector, Vector]:
+        """Y [mid -+ rad] enclosed."""
+        return product(self.y, mid, rad, abs_a=self.abs_y)
+
+    def solve(self, v: Vector) -> Vector:
+        """Y v in floating point (a preconditioner, no bound)."""
+        return self.y @ v
+
+    def c_error(self, v: Vector) -> Vector:
+        """An upper bound of |(I - Y J_ref) - C| v for v >= 0: gamma |Y| |J_ref| v and N eta
+        per entry (the product), u |C| v (the subtraction from I)."""
+        return inflate(upper_product(self.abs_y, self.gamma * upper_product(self.abs_ref, v))
+                       + UNIT_ROUNDOFF * upper_product(self.abs_c, v)
+                       + UNDERFLOW_FLOOR * float(np.sum(v)))
+
+    def iteration(self, jac: StructuredJacobian) -> IterationMatrix:
+        """I - Y J for every J of the interval matrix ``jac`` (same K and C_t midpoint)."""
+        return IterationMatrix(self, jac)
+
+
+class IterationMatrix:
+    """The interval matrix M = I - Y J(Z) = (I - Y J_ref) - Y Delta (module docstring),
+    applied to vectors only."""
+
+    def __init__(self, pre: Preconditioner, jac: StructuredJacobian) -> None:
+        ref, n = pre.ref, jac.n
+        if not np.array_equal(ref.ct[0], jac.ct[0]):
+            raise ValueError("the preconditioner's C_t differs from the Jacobian's")
+        # diagonal: (K_ii + d) - fl(K_ii + d_ref,i), the float part exactly enclosed
+        base = np.diag(jac.k) - pre.ref_diag
+        base_rad = rounded(base, np.zeros(n))
+        dd = base + jac.d[0]
+        self.dd = dd, rounded(dd, base_rad + jac.d[1])
+        db = jac.b[0] - ref.b[0]
+        self.db = db, rounded(db, jac.b[1])
+        self.ct_rad = jac.ct[1]
+        self.pre, self.n = pre, n
+        # Y Delta's q block columns: Y[:, :n] Delta_B, its bound |fl(Y_x dB)| + gamma |Y_x||dB|
+        y_x = pre.y[:, :n]
+        self.ydb = y_x @ db
+        self.abs_ydb = inflate(np.abs(self.ydb)) + upper_product(
+            pre.abs_y[:, :n], gamma_bound(n + 2) * np.abs(db))
+
+    def _delta_radius(self, v: Vector) -> Vector:
+        """An upper bound of |Delta - mid(Delta)| v for v >= 0 (Delta's radii)."""
+        n = self.n
+        x, p = v[:n], v[n:]
+        top = inflate(self.dd[1] * x) + upper_product(self.db[1], p)
+        return np.concatenate([top, upper_product(self.ct_rad, x)])
+
+    def abs_times(self, v: Vector) -> Vector:
+        """An upper bound of |M| v over the interval matrix, v >= 0:
+        |M| <= |C| + E_C + |Y_x| diag(|dd|) + |Y Delta_B| + |Y| rad(Delta)."""
+        pre, n = self.pre, self.n
+        x, p = v[:n], v[n:]
+        inner = self._delta_radius(v)
+        inner[:n] += inflate(np.abs(self.dd[0]) * x)
+        total = (upper_product(pre.abs_c, v) + pre.c_error(v) + upper_product(pre.abs_y, inner)
+                 + upper_product(self.abs_ydb, p))
+        return inflate(total)

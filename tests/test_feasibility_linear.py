@@ -1,0 +1,141 @@
+"""The Krawczyk test's linear algebra (passivity_cert/checks/feasibility_linear.py) against
+exact rational arithmetic: every enclosure contains the exact value for matrices in the
+interval (its vertices and interior points), on the equilibrium's mixed scales (forces of
+1e9 Pa/m x slips of 1e-3 m against pressures of 1e6 Pa)."""
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from passivity_cert.checks.feasibility_linear import (
+    Preconditioner,
+    StructuredJacobian,
+    interval_product,
+    product,
+)
+
+N, Q = 7, 2
+
+
+def exact(a):
+    """A float array as an object array of Fractions (exact binary values)."""
+    return np.vectorize(Fraction, otypes=[object])(np.asarray(a, dtype=float))
+
+
+def exact_matmul(a, b):
+    return np.array([[sum((a[i, k] * b[k, j] for k in range(a.shape[1])), Fraction(0))
+                      for j in range(b.shape[1])] for i in range(a.shape[0])], dtype=object)
+
+
+def structured(seed, scale=1e-6):
+    """A stiffness 1e9-scaled SPD K, a binary C_p, and interval d, B, C_t of relative width
+    ``scale``, like the equilibrium's."""
+    rng = np.random.default_rng(seed)
+    g = rng.standard_normal((N, N))
+    k = 1e9 * (g @ g.T / N + np.eye(N))
+    cp = np.zeros((N, Q))
+    cp[np.arange(N), rng.integers(0, Q, N)] = 1.0
+    cp[:Q, :] = np.eye(Q)
+    ct = np.linalg.solve(cp.T @ cp, cp.T)
+    d_mid = -0.5e9 * rng.random(N)
+    b_mid = -(0.5 + 0.1 * rng.random(N))[:, None] * cp
+    return StructuredJacobian(
+        k, np.abs(k), (d_mid, scale * np.abs(d_mid)),
+        (b_mid, scale * np.abs(b_mid)), (ct, 1e-16 * np.abs(ct)))
+
+
+def member(jac, rng, vertex):
+    """An exact matrix of the interval: a vertex (every entry at an end) or an interior
+    point."""
+    def pick(mid, rad):
+        t = rng.choice([-1.0, 1.0], mid.shape) if vertex else rng.uniform(-1, 1, mid.shape)
+        return exact(mid) + exact(t) * exact(rad)
+
+    n, q = N, Q
+    out = np.empty((n + q, n + q), dtype=object)
+    out[:, :] = Fraction(0)
+    out[:n, :n] = exact(jac.k)
+    d = pick(*jac.d)
+    for i in range(n):
+        out[i, i] += d[i]
+    out[:n, n:] = pick(*jac.b)
+    out[n:, :n] = pick(*jac.ct)
+    return out
+
+
+def vector(rng):
+    """A vector on the equilibrium's scales: slips of 1e-3 m, pressures of 1e6 Pa."""
+    return np.concatenate([1e-3 * rng.standard_normal(N), 1e6 * rng.standard_normal(Q)])
+
+
+def contains(mid, rad, value):
+    return all(abs(exact(mid)[i] - value[i]) <= Fraction(float(rad[i]))
+               for i in range(value.size))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_products_enclose_the_exact_product(seed):
+    """A b and [A][b] contain the exact products of the float A and every b in the ball."""
+    rng = np.random.default_rng(seed)
+    a = rng.standard_normal((5, 9)) * 10.0 ** rng.integers(-8, 9, (5, 9))
+    b_mid = rng.standard_normal(9) * 10.0 ** rng.integers(-8, 9, 9)
+    b_rad = 1e-9 * np.abs(b_mid)
+    a_rad = 1e-12 * np.abs(a)
+    mid, rad = product(a, b_mid, b_rad)
+    imid, irad = interval_product(a, a_rad, b_mid, b_rad)
+    for _ in range(4):
+        b = exact(b_mid) + exact(rng.choice([-1.0, 1.0], 9)) * exact(b_rad)
+        assert contains(mid, rad, exact_matmul(exact(a), b[:, None])[:, 0])
+        at = exact(a) + exact(rng.choice([-1.0, 1.0], a.shape)) * exact(a_rad)
+        assert contains(imid, irad, exact_matmul(at, b[:, None])[:, 0])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_jacobian_product_encloses_every_member(seed):
+    """J v over the structured interval Jacobian contains the exact J v of its vertices and
+    interior points."""
+    rng = np.random.default_rng(seed)
+    jac = structured(seed)
+    v = vector(rng)
+    mid, rad = jac.times(v)
+    for vertex in (True, False, True):
+        exact_jv = exact_matmul(member(jac, rng, vertex), exact(v)[:, None])[:, 0]
+        assert contains(mid, rad, exact_jv)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_iteration_matrix_bounds_the_exact_one(seed):
+    """|I - Y J| v <= the bound for the float Y of a nearby Jacobian (stale) and of J_ref's
+    own midpoint (fresh), exactly, for vertices and interior points of J(Z); and the bound of
+    C = fl(I - fl(Y J_ref)) contains the exact I - Y J_ref."""
+    rng = np.random.default_rng(seed)
+    jac = structured(seed)
+    stale = StructuredJacobian(jac.k, jac.abs_k, (jac.d[0] * (1 + 1e-3), np.zeros(N)),
+                               (jac.b[0] * (1 - 1e-3), np.zeros((N, Q))), jac.ct)
+    fresh = StructuredJacobian(jac.k, jac.abs_k, (jac.d[0], np.zeros(N)),
+                               (jac.b[0], np.zeros((N, Q))), jac.ct)
+    for ref in (stale, fresh):
+        pre = Preconditioner(ref, np.zeros(N + Q))
+        y = exact(pre.y)
+        v = np.abs(vector(rng))
+        # C and its rounding: |(I - Y J_ref) - C| v <= c_error(v)
+        eye = np.eye(N + Q, dtype=object) * Fraction(1)
+        c_exact = eye - exact_matmul(y, exact(ref.dense()))
+        gap = np.abs(c_exact - exact(pre.c))
+        assert np.all(exact_matmul(gap, exact(v)[:, None])[:, 0]
+                      <= exact(pre.c_error(v)))
+        bound = exact(pre.iteration(jac).abs_times(v))
+        for vertex in (True, False, True):
+            m = eye - exact_matmul(y, member(jac, rng, vertex))
+            assert np.all(exact_matmul(np.abs(m), exact(v)[:, None])[:, 0] <= bound)
+
+
+def test_preconditioner_of_a_singular_jacobian_is_refused():
+    """A Jacobian singular to working precision gives no preconditioner (LinAlgError), not
+    an inverse full of inf."""
+    jac = structured(0)
+    singular = StructuredJacobian(np.zeros((N, N)), np.zeros((N, N)),
+                                  (np.zeros(N), np.zeros(N)), (np.zeros((N, Q)),) * 2, jac.ct)
+    with pytest.raises(np.linalg.LinAlgError):
+        Preconditioner(singular, np.zeros(N + Q))
