@@ -3,9 +3,10 @@
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_certificate_scaling.py \
         [--sizes 10,20,30,50] [--baseline /path/to/other/checkout]
 
-The paper's fault on an N x N grid (``fault.nx = fault.nz = N``, cutde kernel, the embedded
-default's L1 = 0, L2 = 1), loaded once per size and tree (not timed: fault generation is the
-kernel stage of ``bench_scaling.py``).  Each size runs in a fresh interpreter per tree, the
+The paper's fault on an N x N grid as a user writes it (``paper_fault.toml`` with ``[fault]
+nx = nz = N``, ``kernel = "cutde"`` and ``l_delta`` omitted, so the tightest bound is used:
+``fault_cases.fault_parameters``), loaded once per size and tree (not timed: fault generation
+is the kernel stage of ``bench_scaling.py``).  Each size runs in a fresh interpreter per tree, the
 trees alternating, so that a baseline checkout (``git worktree add /tmp/base <commit>``) and
 this one share the machine's load; on a shared machine compare the ratios, and the CPU
 seconds (``time.process_time`` per check: one BLAS thread, so waiting for a core is not
@@ -25,11 +26,12 @@ from pathlib import Path
 
 _CHILD = r"""
 import json, sys, time, types, importlib
-from passivity_cert import load_parameters
+sys.path.insert(0, sys.argv[2])
+from fault_cases import fault_parameters
 certify_module = importlib.import_module("passivity_cert.certify")
 certify_module.time = types.SimpleNamespace(perf_counter=time.process_time)
 nx = int(sys.argv[1])
-p = load_parameters(overrides={"fault.nx": nx, "fault.nz": nx, "fault.kernel": "cutde"})
+p = fault_parameters(nx, nx)
 wall = time.perf_counter()
 cert = certify_module.certify(p)
 wall = time.perf_counter() - wall
@@ -42,7 +44,8 @@ print(json.dumps({"wall": wall, "cpu": cert.timing_s["total"],
 def run(tree: Path, nx: int) -> dict:
     """One certify(p) at nx x nx in a fresh interpreter importing ``tree``'s passivity_cert."""
     env = {**os.environ, "PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1"}
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(nx)], env=env, cwd=tree,
+    here = str(Path(__file__).resolve().parent)
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(nx), here], env=env, cwd=tree,
                          capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 

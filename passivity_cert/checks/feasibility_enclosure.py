@@ -70,6 +70,10 @@ __all__ = ["MAX_BISECTIONS", "EquilibriumData", "PathEnclosure", "SegmentBounds"
 Vector = NDArray[np.float64]
 # Halvings of a grid segment before it is reported "not proved".
 MAX_BISECTIONS = 8
+# Above this many unknowns (n + q) a preconditioner serves the segments it proves (an
+# (n + q)^3 inverse and product each otherwise) and the walk keeps a step-size memory; below,
+# every segment gets its own, as cheap as the rest of its test, and every depth is tried.
+REUSE_SIZE = 300
 # Segments proved at one depth of bisection before the walk tries one level shallower.
 COARSEN_AFTER = 4
 # Epsilon-inflation rounds (Rump) on one segment before it is bisected.
@@ -379,21 +383,28 @@ class _Tube:
 
 
 class _Preconditioners:
-    """The preconditioner Y of the tubes: the last one made, reused while it proves segments,
-    made afresh at a segment's centre when the test fails with one made elsewhere."""
+    """The preconditioner Y of the tubes: with ``reuse`` the last one made, reused while it
+    proves segments and made afresh at a segment's centre when the test fails with one made
+    elsewhere; without, a fresh one for every segment."""
 
-    def __init__(self) -> None:
-        self.current: Preconditioner | None = None
+    def __init__(self, reuse: bool) -> None:
+        self.reuse = reuse
+        self.last: Preconditioner | None = None
         self.made = 0
+
+    @property
+    def current(self) -> Preconditioner | None:
+        """The preconditioner to try first (None: make one)."""
+        return self.last if self.reuse else None
 
     def at(self, data: EquilibriumData, centre: Vector) -> Preconditioner | str:
         """A fresh Y at ``centre`` (it becomes the current one), or why there is none."""
-        self.current = None
+        self.last = None
         try:
             pre = Preconditioner(_float_jacobian(data, centre), centre)
         except np.linalg.LinAlgError:
             return "the Jacobian at the segment's midpoint is singular"
-        self.current, self.made = pre, self.made + 1
+        self.last, self.made = pre, self.made + 1
         return pre
 
 
@@ -596,15 +607,19 @@ class _Walker:
         self.segments: list[SegmentBounds] = []
         self.bisections = 0
         self.unsure: dict[str, Any] | None = None
-        self.preconditioners = _Preconditioners()
+        economical = data.n + data.q > REUSE_SIZE
+        self.preconditioners = _Preconditioners(reuse=economical)
         # the depth that proved the last segments: shallower ones are split without a test
         # (they failed just before); one level shallower again after ``coarsen_after``
         # proofs at that depth, twice as many after each such try that failed
         self.depth_hint, self.proved_at_hint = 0, 0
         self.coarsen_after, self.coarsened = COARSEN_AFTER, False
+        self.memory = economical
 
     def _learn(self, depth: int, proved: bool) -> None:
-        """Update the step-size memory after a test at ``depth``."""
+        """Update the step-size memory after a test at ``depth`` (kept above REUSE_SIZE)."""
+        if not self.memory:
+            return
         if not proved:
             if self.coarsened:
                 self.coarsen_after *= 2
