@@ -15,7 +15,10 @@ systems", SIAM J. Numer. Anal. 14 (1977) 611-615; the parametric form of A. Neum
 
 is evaluated on a box X (the hull of the floating-point roots at s_a, s_b and the midpoint,
 inflated), with J(X) an interval matrix containing the Jacobian at every point of X (the
-friction's slope enclosed over the box's slips, python-flint ``arb``) and Y ~ mid(J(X))^-1.
+friction's slope enclosed over the box's slips, python-flint ``arb``) and Y an approximate
+inverse of a floating-point Jacobian: at the segment's centre, or (above ``REUSE_SIZE``
+unknowns) at an earlier segment's centre while the test still proves with it, made afresh at
+this centre when it fails (any Y gives a valid Krawczyk operator; a poor one only fails).
 ``K(X, R)`` inside the interior of X proves: for every r in R the equilibrium has exactly one
 root z(r) in X, it lies in K(X, R), and every matrix of J(X) is nonsingular, so z(r) is a
 continuous curve (implicit function theorem).  Consecutive boxes are chained: the enclosure of
@@ -32,8 +35,12 @@ pressure p_inf = p + C_h^-1 (dp/dr) r3 (eq. pinfnom at p = p_bar).
 Arithmetic: matrix products in floating point with the a-priori bound
 ``|fl(A B) - A B| <= gamma_k |A| |B|`` (any order, FMA or not) plus an underflow floor, all
 radii rounded up (:func:`passivity_cert.verify.rigorous.inflate`), per element scalar closed
-forms in ``arb``.  A segment whose test fails is bisected down to ``MAX_BISECTIONS`` levels;
-then the check fails as "not proved" with the segment and the component that failed.
+forms in ``arb``; the Krawczyk test's matrices as products with vectors on the Jacobian's
+structure (:mod:`passivity_cert.checks.feasibility_linear`: one (n + q)^3 inverse and product
+per preconditioner, O((n + q)^2 q) per test).  A segment whose test fails is bisected down to
+``MAX_BISECTIONS`` levels; then the check fails as "not proved" with the segment and the
+component that failed.  Above ``REUSE_SIZE`` unknowns the walk remembers the depth that last
+proved: shallower segments are split untested until ``COARSEN_AFTER`` proofs at that depth.
 """
 
 from __future__ import annotations
