@@ -426,6 +426,7 @@ def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
         tube = _krawczyk(data, pre, centre, r_c, rho, need, floor)
         if not isinstance(tube, str) or pre.made_at(centre):
             return tube
+        del pre                         # freed before its successor is made (memory)
     pre = preconditioners.at(data, centre)
     if isinstance(pre, str):
         return pre
