@@ -233,3 +233,33 @@ def test_a_nan_bound_is_not_proved_and_not_a_proved_violation():
         assert feasibility._conditions(data, proved=True)(b) is None
     clean = SegmentBounds(0.0, 1.0, 0.0, 1.0, ok, ok, wells, wells, np.zeros(n))
     assert feasibility._conditions(data, proved=False)(clean) is None
+
+
+def test_reused_preconditioners_and_the_step_memory_keep_the_verdicts(monkeypatch):
+    """Above REUSE_SIZE unknowns a preconditioner serves several segments and the walk
+    remembers its depth of bisection (forced here on small sets): the fold of the 4 x 4 fault
+    is not proved at the same place, the two-block path is proved
+    with the margin of one preconditioner per segment to 1e-5 relative (measured 1.3e-6: the
+    enclosure is a little wider with an older Y), and fewer inverses are made than tests."""
+    from passivity_cert.checks import feasibility_enclosure
+
+    fresh = check_pressure_feasibility(small_fault(0.5))
+    two = check_pressure_feasibility(load_parameters(TWO_BLOCK))
+    made = []
+    real = feasibility_enclosure._Preconditioners.at
+
+    def counted(self, data, centre):
+        made.append(1)
+        return real(self, data, centre)
+
+    monkeypatch.setattr(feasibility_enclosure, "REUSE_SIZE", 0)
+    monkeypatch.setattr(feasibility_enclosure._Preconditioners, "at", counted)
+    reused = check_pressure_feasibility(small_fault(0.5))
+    assert reused.status is Status.FAIL and reused.witness["status"] == "not proved"
+    assert abs(reused.witness["reference_slip_m"] - fresh.witness["reference_slip_m"]) \
+        <= 1e-3 * fresh.witness["reference_slip_m"]
+    made.clear()
+    two_reused = check_pressure_feasibility(load_parameters(TWO_BLOCK))
+    assert two_reused.passed and two.passed
+    assert abs(two_reused.margin.absolute - two.margin.absolute) <= 1e-5 * two.margin.absolute
+    assert len(made) < two_reused.values["segments"]
