@@ -420,17 +420,18 @@ def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
           preconditioners: _Preconditioners) -> _Tube | str:
     """The Krawczyk test on the tube around ``centre`` (:func:`_krawczyk`) with the current
     preconditioner, and with a fresh one at ``centre`` when that fails and was made elsewhere.
-    Returns the tube, or what failed."""
-    pre = preconditioners.current
-    if pre is not None:
-        tube = _krawczyk(data, pre, centre, r_c, rho, need, floor)
-        if not isinstance(tube, str) or pre.made_at(centre):
-            return tube
-        del pre                         # freed before its successor is made (memory)
-    pre = preconditioners.at(data, centre)
-    if isinstance(pre, str):
-        return pre
-    return _krawczyk(data, pre, centre, r_c, rho, need, floor)
+    Returns the tube, or what failed (an overflow or NaN is a non-finite image: not proved)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        pre = preconditioners.current
+        if pre is not None:
+            tube = _krawczyk(data, pre, centre, r_c, rho, need, floor)
+            if not isinstance(tube, str) or pre.made_at(centre):
+                return tube
+            del pre                         # freed before its successor is made (memory)
+        pre = preconditioners.at(data, centre)
+        if isinstance(pre, str):
+            return pre
+        return _krawczyk(data, pre, centre, r_c, rho, need, floor)
 
 
 def _tangent(data: EquilibriumData, pre: Preconditioner, centre: Vector, unit: Vector
