@@ -14,7 +14,7 @@ UNITS: dict[str, str] = {
     "friction.mu_res": "", "friction.mu_s": "",
     "actuation.relation_matrix": "", "actuation.diffusion": "1/s",
     "actuation.well_pressure_min": "Pa", "actuation.well_pressure_max": "Pa",
-    "actuation.effective_stress_margin": "Pa",
+    "actuation.effective_stress_margin": "Pa", "actuation.saturate": "",
     "control.lambda_delta": "Pa/m", "control.lambda_v": "Pa s/m", "control.lambda_xi": "Pa/m",
     "control.mu_min": "", "control.l_delta": "Pa/m", "control.l_v": "Pa s/m",
     "control.storage_weight": "Pa/m",
