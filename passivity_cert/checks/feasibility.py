@@ -512,7 +512,9 @@ def path_check(data: EquilibriumData, points: int, over: str | None = None) -> C
                              f"element {i_w} at r in [{segs[k_w].r_lo:.3g}, "
                              f"{segs[k_w].r_hi:.3g}] m)"
                              + ("" if data.well_min is None and data.well_max is None else
-                                ", and every well stays within its bounds")))
+                                ", and every well stays within its bounds on that path (the "
+                                "feed-forward C_h^-1 dp_bar/dt of eq. pinfnom at a dynamic "
+                                "onset of slip is not bounded: docs/paper_notes.md #32)")))
     failure = dict(path.failure or {})
     r_lo, r_hi = failure["r_interval_m"]
     t_op = lower(data.t_op)
