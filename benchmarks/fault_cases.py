@@ -11,6 +11,9 @@ DIR``): the process then imports ``sim`` and ``passivity_cert`` from there.
 Cases:
 
 * ``kernel NX NZ``: the cutde interaction matrix and the generated fault (cold kernel cache);
+* ``operator NX NZ``: K_s alone as the ``--operator`` kind (default dense),
+  ``passivity_cert.model.operators.fault_kernel_operator`` from a cold kernel cache (no
+  parameter set: the only case beyond the generator's n <= 2500);
 * ``certify NX NZ``: ``passivity_cert.certify.certify`` on the generated fault;
 * ``quake NX NZ [T] [RTOL] [mirror|full]``: the uncontrolled earthquake from u(0) =
   (1 + 1e-5) u*, T s (60), event-driven at rtol RTOL, atol 1e-3 RTOL (default 1e-8: the
@@ -21,6 +24,10 @@ Cases:
   experiment (its options: rtol 1e-3, per-block atol, h_max 2e4 s), DAYS days (360).
 
 ``NX NZ`` = ``paper`` takes the embedded paper fault (the group's 10 x 10 kernel).
+``--operator dense|fft|hmatrix`` sets the generated fault's ``fault.operator`` (how K_s is
+built); the case then also reports ``operator`` (the parameter set's) and ``matrices`` (how
+the parameter set holds M, K, H).  Without it the cases run as before (``fault.operator`` =
+auto) with the same keys.
 """
 
 from __future__ import annotations
@@ -57,26 +64,34 @@ def run_case(args: list[str], tree: Path, timeout: float) -> dict[str, Any]:
         out = subprocess.run([sys.executable, __file__, *args], cwd=tree, env=env,
                              capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
-        return {"error": f"> {timeout:g} s"}
+        return {"error": f"> {timeout:g} s", "timeout_s": timeout}
     if out.returncode != 0:
-        return {"error": out.stderr.strip().splitlines()[-1][:60]}
+        last = out.stderr.strip().splitlines() or [f"exit code {out.returncode}"]
+        return {"error": last[-1][:60]}
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def fault_parameters(nx: int | None, nz: int | None) -> Any:
+def _paper_raw() -> dict[str, Any]:
+    return tomllib.loads(resources.files("passivity_cert.data").joinpath(
+        "paper_fault.toml").read_text())
+
+
+def fault_parameters(nx: int | None, nz: int | None, operator: str | None = None) -> Any:
     """The paper fault (None) or the paper's fault generated on an nx x nz grid with cutde.
 
     The fault keeps the paper's 3 x 3 km and every other section of the embedded set; L1 = 0,
     L2 = 1 for the observer, and the tightest l_delta (the grid's sigma'_max is deeper).
+    ``operator`` is ``fault.operator`` (None: the key left out, "auto").
     """
     from passivity_cert import load_parameters, parameters_from_dict
 
     if nx is None:
         return load_parameters()
-    raw = tomllib.loads(resources.files("passivity_cert.data").joinpath(
-        "paper_fault.toml").read_text())
+    raw = _paper_raw()
     n = nx * nz
     raw["fault"].update(nx=nx, nz=nz, kernel="cutde")
+    if operator is not None:
+        raw["fault"]["operator"] = operator
     del raw["fault"]["kernel_scale"]
     raw["observer"].update(L1=np.zeros((n, 1)).tolist(), L2=np.ones((n, 1)).tolist())
     del raw["control"]["l_delta"]
@@ -87,25 +102,50 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def case_kernel(nx: int, nz: int) -> dict[str, Any]:
-    from passivity_cert import kernel
+def _operator_keys(params: Any, operator: str | None) -> dict[str, Any]:
+    """``operator`` and ``matrices`` of the parameter set, reported only with ``--operator``."""
+    if operator is None:
+        return {}
+    dense = isinstance(params.stiffness, np.ndarray)
+    return {"operator": params.operator,
+            "matrices": "dense n x n" if dense else type(params.stiffness).__name__}
+
+
+def case_kernel(nx: int, nz: int, operator: str | None = None) -> dict[str, Any]:
+    from passivity_cert.model import kernel
 
     kernel.clear_kernel_cache()
     t, cpu = time.perf_counter(), time.process_time()
-    params = fault_parameters(nx, nz)
+    params = fault_parameters(nx, nz, operator)
     return {"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - cpu,
-            "n": params.n}
+            "n": params.n, **_operator_keys(params, operator)}
 
 
-def case_certify(nx: int | None, nz: int | None) -> dict[str, Any]:
+def case_operator(nx: int, nz: int, operator: str | None = None) -> dict[str, Any]:
+    from passivity_cert.model import kernel, operators
+
+    fault = _paper_raw()["fault"]
+    kind = operator or operators.DENSE
+    kernel.clear_kernel_cache()
+    t, cpu = time.perf_counter(), time.process_time()
+    op = operators.fault_kernel_operator(kind, nx, nz, fault["length"], fault["depth"],
+                                         poisson=fault["poisson"])
+    return {"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - cpu,
+            "n": nx * nz, "operator": op.kind, "memory_mb": op.memory_bytes / 2**20,
+            "accuracy": op.accuracy.method}
+
+
+def case_certify(nx: int | None, nz: int | None,
+                 operator: str | None = None) -> dict[str, Any]:
     from passivity_cert.certify import certify
 
-    params = fault_parameters(nx, nz)
+    params = fault_parameters(nx, nz, operator)
     t, cpu = time.perf_counter(), time.process_time()
     cert = certify(params)
     return {"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - cpu,
             "n": params.n, "certified": cert.certified,
-            "failed": [c.id for c in cert.checks if c.status != "pass"]}
+            "failed": [c.id for c in cert.checks if c.status != "pass"],
+            **_operator_keys(params, operator)}
 
 
 def _first_run(run: Any) -> float:
@@ -126,14 +166,15 @@ def _peak(res: Any) -> tuple[float, float]:
 
 
 def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0,
-               rtol: float | str = 1e-8, mode: str = "mirror") -> dict[str, Any]:
+               rtol: float | str = 1e-8, mode: str = "mirror",
+               operator: str | None = None) -> dict[str, Any]:
     import sim
     from sim.system import shifted_origin
 
     if mode not in ("mirror", "full"):
         raise SystemExit(f"quake: expected mirror or full after RTOL, got {mode!r}")
 
-    params = fault_parameters(nx, nz)
+    params = fault_parameters(nx, nz, operator)
     system = sim.FrictionSystem.from_parameters(params)
     delta0, u_star, v0 = shifted_origin(params)
     x0 = (delta0, (1.0 + 1e-5) * u_star, v0)
@@ -157,16 +198,16 @@ def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0,
             "mirror": mirror, "status": res.status, "events": len(res.events),
             "steps": res.counters["steps"],
             "final_mean_slip": float(np.mean(res.slip[-1] - delta0)),
-            "peak_rate": value, "peak_time": when}
+            "peak_rate": value, "peak_time": when, **_operator_keys(params, operator)}
 
 
 def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
-              feedback: str = "observer") -> dict[str, Any]:
+              feedback: str = "observer", operator: str | None = None) -> dict[str, Any]:
     from sim.controllers import passivity_controller, reference
     from sim.system import FrictionSystem, shifted_origin
     from sim.timestepping import integrate
 
-    params = fault_parameters(nx, nz)
+    params = fault_parameters(nx, nz, operator)
     system = FrictionSystem.from_parameters(params)
     def controller() -> Any:
         return passivity_controller(params, "actuated", observer=feedback == "observer")
@@ -188,11 +229,11 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
             "evaluations": res.counters["rhs_evals"], "lcp_solves": res.counters["lcp_solves"],
             "final_mean_slip": float(mean_slip[-1]),
             "worst_tracking": float(np.max(np.abs(mean_slip - ref))),
-            "peak_rate": value, "peak_time_days": when / DAY}
+            "peak_rate": value, "peak_time_days": when / DAY, **_operator_keys(params, operator)}
 
 
-CASES = {"kernel": case_kernel, "certify": case_certify, "quake": case_quake,
-         "loop": case_loop}
+CASES = {"kernel": case_kernel, "operator": case_operator, "certify": case_certify,
+         "quake": case_quake, "loop": case_loop}
 
 
 def main(argv: list[str]) -> None:
@@ -202,14 +243,18 @@ def main(argv: list[str]) -> None:
     ap.add_argument("case", choices=sorted(CASES))
     ap.add_argument("grid", nargs="+", metavar="ARG", help="NX NZ (or paper), then the "
                                                            "case's own arguments")
+    ap.add_argument("--operator", choices=("dense", "fft", "hmatrix"), default=None,
+                    help="fault.operator of the generated fault (how K_s is built)")
     args = ap.parse_args(argv)
     name, grid = args.case, args.grid
     if grid[0] == "paper":
+        if args.operator is not None or name == "operator":
+            ap.error("--operator and the operator case need a generated grid NX NZ, not paper")
         dims, rest = (None, None), grid[1:]
     else:
         dims, rest = (int(grid[0]), int(grid[1])), grid[2:]
     extra: list[Any] = [float(rest[0]), *rest[1:]] if rest else []
-    out = CASES[name](*dims, *extra)
+    out = CASES[name](*dims, *extra, operator=args.operator)
     out["peak_rss_mb"] = _peak_rss_mb()
     print(json.dumps(out))
 
