@@ -1,123 +1,213 @@
-"""Cost against the fault size: kernel, certificate, earthquake and 360-day loop up to 50 x 50.
+"""Cost against the fault size per stage and K_s operator: N x N grids up to 100 x 100.
 
-    python benchmarks/bench_scaling.py [--sizes 10,20,30,50] [--stages kernel,certify,quake,loop]
-                                       [--days 360] [--feedback observer|full] [--timeout S]
-                                       [--markdown FILE]
+    python benchmarks/bench_scaling.py [--sizes 10,20,50,100] [--operators dense,fft,hmatrix]
+        [--stages kernel,model,certify,quake,loop] [--days 360] [--feedback observer|full]
+        [--timeout S] [--json FILE] [--markdown FILE] [--figure FILE.png]
+    python benchmarks/bench_scaling.py --from-json FILE [--markdown FILE] [--figure FILE.png]
 
-Every (size, stage) runs in its own process (``benchmarks/fault_cases.py``) on the paper's
-fault generated on an N x N grid with the cutde kernel (3 x 3 km, four wells, L1 = 0,
-L2 = 1): ``kernel`` builds the parameter set from a cold kernel cache, ``certify`` runs
-``passivity_cert.certify.certify``, ``quake`` the 60 s uncontrolled earthquake
-(event-driven, rtol 1e-6), ``loop`` the actuated closed loop of the ``controlled``
-experiment for ``--days`` days.  Printed per stage: CPU and wall seconds of the stage (the
-kernel build excluded from the other stages) and the peak resident memory
-(``resource.getrusage``, the whole process) for each n = N^2, and the exponent b of a
-least-squares fit cpu ~ n^b over the sizes that finished (CPU seconds: on the shared
-machine the wall time moves with the other jobs).  A stage over ``--timeout`` is reported as
-such (and left out of the fit).  ``--markdown FILE`` also writes the table as Markdown
-(``benchmarks/scaling.md`` is the one quoted in the docs).
+Every (size, stage, operator) runs in its own process, one at a time
+(``benchmarks/fault_cases.py`` with ``--operator``), on the paper's fault generated on an
+N x N grid with the cutde kernel (3 x 3 km, four wells, L1 = 0, L2 = 1):
+
+- ``kernel``: K_s alone as the operator (``operators.fault_kernel_operator``, cold cache);
+- ``model``: the parameter set (``fault_cases.py kernel``: the generator, K_s built by the
+  operator, M, K, H dense);
+- ``certify``: ``passivity_cert.certify.certify``;
+- ``quake``: the 60 s uncontrolled earthquake (event-driven, rtol 1e-6);
+- ``loop``: the actuated closed loop of the ``controlled`` experiment for ``--days`` days.
+
+A stage runs only where it can (:func:`availability`): the parameter generator's n limit
+(``fault.MAX_ELEMENTS``, dense n x n matrices) for every stage but ``kernel``, and the memory
+guard ``operators.require_memory`` of the operator; otherwise its row says why ("not
+available: ...").  A stage over ``--timeout`` (wall seconds) is a ``timeout`` row and the
+larger sizes of that stage and operator are ``skipped`` rows.  Sizes run smallest first, all
+stages and operators of a size before the next size.
+
+``--json FILE`` saves every record as it finishes (a stopped run keeps what it measured); an
+existing FILE's records are kept unless re-measured (same stage, size, operator), so several
+runs can fill one file.  ``--from-json FILE`` redraws the tables and figure from saved
+measurements without running anything.  The tables, fits, targets and figure:
+``benchmarks/scaling_report.py``.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-import numpy as np
+import scaling_report as report
 from fault_cases import run_case
+
+from passivity_cert.model import fault, operators
+from passivity_cert.model.errors import ParameterError
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
 
-def stage_args(stage: str, size: int, days: float, feedback: str) -> list[str]:
+@dataclass(frozen=True)
+class Plan:
+    """One (stage, grid side, operator) and why it cannot run (None: it can)."""
+
+    stage: str
+    size: int
+    operator: str
+    unavailable: str | None
+
+
+def availability(stage: str, size: int, operator: str,
+                 available: int | None = None) -> str | None:
+    """Why ``stage`` cannot run on a ``size`` x ``size`` grid with ``operator`` (None: it can).
+
+    Every stage but ``kernel`` needs the parameter set, which the generator builds only up to
+    ``fault.MAX_ELEMENTS`` elements; every stage needs the operator's memory
+    (``operators.require_memory``; ``available`` bytes, None: ``/proc/meminfo``).
+    """
+    n = size * size
+    if stage != "kernel" and n > fault.MAX_ELEMENTS:
+        return ("not available: the parameter generator stores dense n x n matrices "
+                f"(n <= {fault.MAX_ELEMENTS})")
+    try:
+        operators.require_memory(operator, size, size, available=available)
+    except ParameterError as exc:
+        return f"not available: {exc}"
+    return None
+
+
+def plan(sizes: list[int], stages: list[str], kinds: list[str],
+         available: int | None = None) -> list[Plan]:
+    """Every (size, stage, operator), smallest size first, with its availability."""
+    return [Plan(stage, size, kind, availability(stage, size, kind, available))
+            for size in sorted(sizes) for stage in stages for kind in kinds]
+
+
+def stage_args(stage: str, size: int, operator: str, days: float, feedback: str) -> list[str]:
+    """The ``fault_cases.py`` arguments of one stage."""
     grid = [str(size), str(size)]
-    return {"kernel": ["kernel", *grid], "certify": ["certify", *grid],
-            "quake": ["quake", *grid, "60", "1e-6"],
+    case = {"kernel": ["operator", *grid], "model": ["kernel", *grid],
+            "certify": ["certify", *grid], "quake": ["quake", *grid, "60", "1e-6"],
             "loop": ["loop", *grid, str(days), feedback]}[stage]
+    return [*case, "--operator", operator]
 
 
-def exponent(ns: list[int], seconds: list[float]) -> float | None:
-    """b of the least-squares fit seconds ~ n^b (None below two sizes)."""
-    if len(ns) < 2:
-        return None
-    return float(np.polyfit(np.log(ns), np.log(seconds), 1)[0])
+def commit() -> str:
+    """The short commit of the measured tree, ``+dirty`` with uncommitted tracked changes."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True,
+                              text=True).stdout.strip()
+    return git("rev-parse", "--short", "HEAD") + (
+        "+dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
 
 
-def detail(stage: str, row: dict) -> str:
-    """What the stage did (events, steps, verdict), or its error."""
-    if stage == "quake" and "events" in row:
-        return f"{row['events']} events, {row['steps']} steps, {row['status']}"
-    if stage == "loop" and "steps" in row:
-        return (f"{row['t_end_days']:.0f} days, {row['steps']} steps, "
-                f"{row['evaluations']} joint-step evaluations, {row['status']}")
-    if stage == "certify" and "certified" in row:
-        return ("certified" if row["certified"] else
-                "not certified: " + ", ".join(row["failed"]))
-    return row.get("error", "")
+def _now() -> str:
+    return datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M:%S")
 
 
-def _cell(row: dict, key: str, fmt: str) -> str:
-    return format(row[key], fmt) if key in row else "-"
+def measure(item: Plan, args: argparse.Namespace, meta: dict[str, str],
+            skip: str | None) -> dict[str, Any]:
+    """Run (or explain) one plan item; its record."""
+    record: dict[str, Any] = {"stage": item.stage, "size": item.size, "n": item.size ** 2,
+                              "operator": item.operator, **meta, "started_utc": _now()}
+    if item.unavailable is not None or skip is not None:
+        status = report.NOT_AVAILABLE if item.unavailable else report.SKIPPED
+        return {**record, "status": status, "reason": item.unavailable or skip}
+    record["load_start"] = os.getloadavg()[0]
+    result = run_case(stage_args(item.stage, item.size, item.operator, args.days,
+                                 args.feedback), ROOT, args.timeout)
+    record["load_end"] = os.getloadavg()[0]
+    if "error" not in result:
+        return {**record, "status": report.DONE, "reason": "", "result": result}
+    status = report.TIMEOUT if "timeout_s" in result else report.FAILED
+    reason = (f"stopped after {args.timeout:g} s wall (--timeout)" if status == report.TIMEOUT
+              else f"failed: {result['error']}")
+    return {**record, "status": status, "reason": reason, "result": {}}
 
 
-def markdown(sizes: list[int], stages: list[str], rows: dict[tuple[str, int], dict]) -> str:
-    """The table of CPU s (wall s), peak MB per stage and n, with the fitted CPU exponents."""
-    ns = [size * size for size in sizes]
-    lines = ["| stage | " + " | ".join(f"n = {n}" for n in ns) + " | fit (CPU) |",
-             "|---" * (len(ns) + 2) + "|"]
-    for stage in stages:
-        cells, done_n, done_cpu = [], [], []
-        for size, n in zip(sizes, ns, strict=True):
-            row = rows[stage, size]
-            if "cpu_s" in row:
-                done_n.append(n)
-                done_cpu.append(row["cpu_s"])
-                text = detail(stage, row)
-                cells.append(f"{row['cpu_s']:.3g} s ({row['wall_s']:.3g} s wall), "
-                             f"{row['peak_rss_mb']:.0f} MB" + (f"; {text}" if text else ""))
-            else:
-                cells.append(detail(stage, row) or "-")
-        b = exponent(done_n, done_cpu)
-        lines.append(f"| {stage} | " + " | ".join(cells)
-                     + f" | {'-' if b is None else f'n^{b:.2f}'} |")
-    return "\n".join(lines) + "\n"
+def run(items: list[Plan], args: argparse.Namespace, kept: list[dict[str, Any]]
+        ) -> list[dict[str, Any]]:
+    """Measure ``items`` one process at a time, saving after each; all records."""
+    meta = {"command": "python benchmarks/bench_scaling.py " + " ".join(sys.argv[1:]),
+            "commit": commit()}
+    records = {report.key(r): r for r in kept}
+    stopped: dict[tuple[str, str], str] = {}
+    print(f"{'stage':<8} {'operator':<8} {'n':>6} {'cpu s':>9} {'wall s':>9} "
+          f"{'peak MB':>8}  detail", flush=True)
+    for item in items:
+        rec = measure(item, args, meta, stopped.get((item.stage, item.operator)))
+        if rec["status"] == report.TIMEOUT:
+            stopped[item.stage, item.operator] = (f"skipped: n = {rec['n']} stopped after "
+                                                  f"{args.timeout:g} s")
+        records[report.key(rec)] = rec
+        res = rec.get("result", {})
+        cells = [report.number(res, name, fmt) for name, fmt in
+                 (("cpu_s", "9.2f"), ("wall_s", "9.2f"), ("peak_rss_mb", "8.0f"))]
+        print(f"{item.stage:<8} {item.operator:<8} {rec['n']:>6} {cells[0]:>9} {cells[1]:>9} "
+              f"{cells[2]:>8}  {report.detail(rec)}", flush=True)
+        if args.json is not None:
+            report.save(args.json, list(records.values()))
+    return list(records.values())
 
 
-def main() -> None:
+def _list(choices: tuple[str, ...]) -> Any:
+    def parse(value: str) -> list[str]:
+        items = value.split(",")
+        bad = [v for v in items if v not in choices]
+        if bad:
+            raise argparse.ArgumentTypeError(f"expected a comma-separated list of "
+                                             f"{', '.join(choices)}, got {bad[0]!r}")
+        return items
+    return parse
+
+
+def _sizes(value: str) -> list[int]:
+    try:
+        sizes = [int(s) for s in value.split(",")]
+    except ValueError:
+        sizes = []
+    if not sizes or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"expected comma-separated grid sides N >= 1, got "
+                                         f"{value!r}")
+    return sizes
+
+
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default="10,20,30,50", help="grid sides N (n = N^2)")
-    ap.add_argument("--stages", default="kernel,certify,quake,loop")
+    ap.add_argument("--sizes", type=_sizes, default=[10, 20, 50, 100],
+                    help="grid sides N (n = N^2)")
+    ap.add_argument("--operators", type=_list(report.OPERATORS), default=["dense", "fft"])
+    ap.add_argument("--stages", type=_list(report.STAGES), default=list(report.STAGES))
     ap.add_argument("--days", type=float, default=360.0)
     ap.add_argument("--feedback", default="observer", choices=("observer", "full"))
-    ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per stage")
-    ap.add_argument("--markdown", type=Path, default=None,
-                    help="also write the table as Markdown to this file")
-    args = ap.parse_args()
-    sizes = [int(s) for s in args.sizes.split(",")]
-    stages = args.stages.split(",")
-    rows: dict[tuple[str, int], dict] = {}
-    print(f"{'stage':<8} {'n':>5} {'cpu s':>9} {'wall s':>9} {'peak MB':>8}  detail",
-          flush=True)
-    for stage in stages:
-        done_n, done_cpu = [], []
-        for size in sizes:
-            row = rows[stage, size] = run_case(stage_args(stage, size, args.days,
-                                                          args.feedback), ROOT, args.timeout)
-            n = size * size
-            if "cpu_s" in row:
-                done_n.append(n)
-                done_cpu.append(row["cpu_s"])
-            print(f"{stage:<8} {n:>5} {_cell(row, 'cpu_s', '9.2f'):>9} "
-                  f"{_cell(row, 'wall_s', '9.2f'):>9} {_cell(row, 'peak_rss_mb', '8.0f'):>8}  "
-                  f"{detail(stage, row)}", flush=True)
-        b = exponent(done_n, done_cpu)
-        print(f"{stage:<8} {'fit':>5} cpu ~ n^{b:.2f}" if b is not None else
-              f"{stage:<8} {'fit':>5} (fewer than two sizes)", flush=True)
-    if args.markdown is not None:
-        args.markdown.write_text(markdown(sizes, stages, rows))
-        print(f"table written to {args.markdown}")
+    ap.add_argument("--timeout", type=float, default=3600.0, help="wall seconds per stage")
+    ap.add_argument("--json", type=Path, default=None,
+                    help="save the measurements here as they finish (kept if it exists)")
+    ap.add_argument("--from-json", type=Path, default=None,
+                    help="draw the tables and figure from this file; run nothing")
+    ap.add_argument("--markdown", type=Path, default=None, help="write the document here")
+    ap.add_argument("--figure", type=report.figure_path, default=None,
+                    help="write the figure here (.png or .pdf; both are written)")
+    args = ap.parse_args(argv)
+    if args.from_json is not None and args.json is not None:
+        ap.error("--from-json draws saved measurements; --json is for a run")
+    try:
+        if args.from_json is not None:
+            records = report.load(args.from_json)
+        else:
+            kept = report.load(args.json) if args.json is not None and args.json.exists() \
+                else []
+            records = run(plan(args.sizes, args.stages, args.operators), args, kept)
+        print(report.render(records, args.markdown, args.figure), end="")
+    except report.ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
