@@ -292,9 +292,11 @@ def figure(records: Sequence[dict[str, Any]], path: Path) -> list[Path]:
             else:
                 ax.plot(goal.n, goal.cpu_s, "*", color="tab:red", ms=10)
                 ax.annotate(goal.text, (goal.n, goal.cpu_s), fontsize=7, color="tab:red",
-                            textcoords="offset points", xytext=(-4, 6), ha="right")
+                            textcoords="offset points", xytext=(-7, -2), ha="right",
+                            va="top")
         ax.set(xscale="log", yscale="log", title=stage, xlabel="n (elements)",
                ylabel="CPU s")
+        ax.margins(x=0.08, y=0.12)
         ax.legend(fontsize=7, loc="upper left")
     for ax in list(axes.flat)[len(stages):]:
         ax.set_visible(False)
