@@ -6,7 +6,7 @@
 The paper's fault on an N x N grid as a user writes it (``paper_fault.toml`` with ``[fault]
 nx = nz = N``, ``kernel = "cutde"`` and ``l_delta`` omitted, so the tightest bound is used:
 ``fault_cases.fault_parameters``), loaded once per size and tree (not timed: fault generation
-is the kernel stage of ``bench_scaling.py``).  Each size runs in a fresh interpreter per tree,
+is the model stage of ``bench_scaling.py``).  Each size runs in a fresh interpreter per tree,
 the trees alternating, so that a baseline checkout (``git worktree add /tmp/base <commit>``) and
 this one share the machine's load; on a shared machine compare the ratios, and the CPU
 seconds (``time.process_time`` per check: one BLAS thread, so waiting for a core is not
