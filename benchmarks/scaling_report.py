@@ -181,7 +181,8 @@ def detail(record: dict[str, Any]) -> str:
     elif res.get("operator", "dense") != "dense":
         words.append(f"K_s by {res['operator']}, matrices {res['matrices']}")
     if stage == "quake":
-        words.append(f"{res['events']} events, {res['steps']} steps, {res['status']}")
+        words.append(f"{res['events']} events, {res['steps']} steps, {res['status']}"
+                     + (f", mirror {res['mirror']}" if "mirror" in res else ""))
     if stage == "loop":
         words.append(f"{res['t_end_days']:.0f} days, {res['steps']} steps, "
                       f"{res['evaluations']} joint-step evaluations, {res['status']}")
@@ -248,7 +249,8 @@ def header(records: Sequence[dict[str, Any]], figure: Path | None) -> str:
              "(`ru_maxrss`, MiB). Stages: kernel = K_s alone as the operator "
              "(`operators.fault_kernel_operator`, cold cache); model = the parameter set "
              "(generator, dense n x n matrices); certify = `certify.certify`; quake = the "
-             "60 s uncontrolled earthquake (event-driven, rtol 1e-6); loop = the actuated "
+             "60 s uncontrolled earthquake (event-driven, rtol 1e-6, `fault_cases`' default "
+             "mirror folding where it applies); loop = the actuated "
              "closed loop of the `controlled` experiment (observer feedback). Targets: issue "
              "#23 (CPU s, decimal GB).", ""]
     if figure is not None:
@@ -305,7 +307,8 @@ def figure(records: Sequence[dict[str, Any]], path: Path) -> list[Path]:
     fig.tight_layout()
     out = [path.with_suffix(".png"), path.with_suffix(".pdf")]
     for file in out:
-        fig.savefig(file, dpi=150)
+        stamp = {"CreationDate": None} if file.suffix == ".pdf" else {}
+        fig.savefig(file, dpi=150, metadata=stamp)
     plt.close(fig)
     return out
 
