@@ -66,11 +66,14 @@ def availability(stage: str, size: int, operator: str,
     """Why ``stage`` cannot run on a ``size`` x ``size`` grid with ``operator`` (None: it can).
 
     Every stage but ``kernel`` needs the parameter set, which the generator builds only up to
-    ``fault.MAX_ELEMENTS`` elements; every stage needs the operator's memory
+    ``fault.MAX_ELEMENTS`` elements, except the quake with ``fft`` (above that size
+    ``fault_cases`` runs the mirror-folded plant built from the operator's blocks); every
+    stage needs the operator's memory
     (``operators.require_memory``; ``available`` bytes, None: ``/proc/meminfo``).
     """
     n = size * size
-    if stage != "kernel" and n > fault.MAX_ELEMENTS:
+    folded = stage == "quake" and operator == "fft"     # fault_cases' folded quake, no n x n
+    if stage != "kernel" and n > fault.MAX_ELEMENTS and not folded:
         return ("not available: the parameter generator stores dense n x n matrices "
                 f"(n <= {fault.MAX_ELEMENTS})")
     try:

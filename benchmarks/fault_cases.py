@@ -173,6 +173,10 @@ def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0,
 
     if mode not in ("mirror", "full"):
         raise SystemExit(f"quake: expected mirror or full after RTOL, got {mode!r}")
+    from passivity_cert.model.fault import MAX_ELEMENTS
+
+    if nx is not None and nx * nz > MAX_ELEMENTS and operator == "fft" and mode == "mirror":
+        return _quake_folded(nx, nz, t_end, float(rtol))      # no parameter set above it
 
     params = fault_parameters(nx, nz, operator)
     system = sim.FrictionSystem.from_parameters(params)
@@ -199,6 +203,26 @@ def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0,
             "steps": res.counters["steps"],
             "final_mean_slip": float(np.mean(res.slip[-1] - delta0)),
             "peak_rate": value, "peak_time": when, **_operator_keys(params, operator)}
+
+
+def _quake_folded(nx: int, nz: int, t_end: float, rtol: float) -> dict[str, Any]:
+    """The quake case above the generator's dense limit with ``--operator fft``: the
+    mirror-folded plant built from the FFT operator's blocks (``benchmarks/quake_folded.py``),
+    the whole run a user waits for (plant from a cold kernel, start, compile, quake) in
+    ``cpu_s``."""
+    from quake_folded import run
+
+    out = run(nx, nz, t_end, rtol)
+    stages = out["stages"]
+    return {"wall_s": sum(s["wall_s"] for s in stages.values()), "cpu_s": out["total_cpu_s"],
+            "compile_s": stages["compile"]["wall_s"], "n": out["n"],
+            "mirror": f"folded plant from the FFT blocks (n/2 = {out['folded_n']}; plant "
+                      f"{stages['plant']['cpu_s']:g} s, quake {stages['quake']['cpu_s']:g} s "
+                      "CPU, both counted)",
+            "status": out["status"], "events": out["events"], "steps": out["steps"],
+            "final_mean_slip": out["final_mean_slip_m"], "peak_rate": out["peak_rate_m_s"],
+            "peak_time": out["peak_time_s"], "operator": "fft",
+            "matrices": "folded (n/2 x n/2)"}
 
 
 def case_loop(nx: int | None, nz: int | None, days: float = 360.0,

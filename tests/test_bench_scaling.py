@@ -93,6 +93,9 @@ def test_a_size_that_does_not_fit_is_a_not_available_row():
     dense = bench_scaling.availability("kernel", 100, "dense", available=GIB)
     assert dense.startswith("not available: fault.operator:") and "'fft'" in dense
     assert bench_scaling.availability("kernel", 100, "fft", available=GIB) is None
+    # the quake runs folded from the FFT blocks above the generator's limit, dense does not
+    assert bench_scaling.availability("quake", 100, "fft", available=GIB) is None
+    assert bench_scaling.availability("quake", 100, "dense", available=64 * GIB) == why
     items = bench_scaling.plan([100], ["kernel", "loop"], ["dense", "fft"], available=GIB)
     rows = [bench_scaling.measure(item, None, {"command": "c", "commit": "x"}, None)
             for item in items if item.unavailable]
