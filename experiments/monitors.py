@@ -223,12 +223,12 @@ def _well_pressure_bounds(params: ParameterSet, t: NDArray[np.float64],
     which it protects the loop from the high-gain observer's peaking (Khalil, Nonlinear
     Systems, Sec. 14.5); later it would change the law the certificate is about.
     """
-    p_inf = series["p_inf"][1:]
-    delivered = _outside_bounds(params, p_inf)
-    if delivered is None:
+    if params.well_pressure_min is None and params.well_pressure_max is None:
         return None
+    p_inf = series["p_inf"][1:]
     numbers = {"min_Pa": float(np.nanmin(p_inf)), "max_Pa": float(np.nanmax(p_inf))}
     if not params.saturate:
+        delivered = _outside_bounds(params, p_inf)
         return verdict(not bool(delivered.any()),
                        "the well pressures p_inf the law commands stay within the pumps' bounds",
                        **numbers, **_first_violation(t, delivered, p_inf, "well"))
