@@ -6,9 +6,13 @@ The archive holds one array per parameter, named like the parameter-file keys: `
 matrices ``nominal_mass``, ``nominal_stiffness``, ``nominal_viscosity``, the friction law's
 parameters under their file keys (``mu_res``, ``dmu``, ``d_c`` for ``slip_weakening``) and its
 name ``friction_law``, the scalars ``lambda_delta``, ``lambda_v``, ``lambda_xi``, ``epsilon``,
-``d_max``, ``t_op``, ``storage_weight`` (and ``mu_min``, ``l_delta``, ``l_v`` when declared), the
-element centres ``element_x``, ``element_z`` (m, z positive down) for a generated fault, and
-``name``.  ``passivity-cert export`` calls :func:`export_npz`.
+``d_max``, ``t_op``, ``storage_weight``, ``effective_stress_margin``, ``saturate`` (and
+``mu_min``, ``l_delta``, ``l_v`` when declared), the pump bounds ``well_pressure_min``,
+``well_pressure_max`` and the sensors' noise ``output_noise`` when given, the element centres
+``element_x``, ``element_z`` (m, z positive down) for a generated fault, and ``name``.
+``[[observer.sensors]]`` are written as their rows ``output`` with their noise
+``output_noise``: the archive read back has the same C_m and noise, and so the same
+certificate.  ``passivity-cert export`` calls :func:`export_npz`.
 """
 
 from __future__ import annotations
@@ -31,11 +35,12 @@ __all__ = ["export_arrays", "export_npz", "parameters_from_npz"]
 
 # parameter-file section of every exported array (the inverse is used to read an archive back)
 _SECTION_OF = {key: section for section, keys in SECTIONS.items() for key in keys}
-_OPTIONAL = ("L1", "L2", "mu_min", "l_delta", "l_v", "element_x", "element_z")
+_OPTIONAL = ("L1", "L2", "mu_min", "l_delta", "l_v", "element_x", "element_z",
+             "well_pressure_min", "well_pressure_max", "output_noise")
 _ALWAYS = ("mass", "stiffness", "viscosity", "area", "normal_stress", "initial_slip",
            "relation_matrix", "diffusion", "output", "nominal_mass", "nominal_stiffness",
            "nominal_viscosity", "lambda_delta", "lambda_v", "lambda_xi", "epsilon", "d_max",
-           "t_op", "storage_weight")
+           "t_op", "storage_weight", "effective_stress_margin")
 
 
 def export_arrays(params: ParameterSet) -> dict[str, np.ndarray]:
@@ -48,6 +53,7 @@ def export_arrays(params: ParameterSet) -> dict[str, np.ndarray]:
         value = getattr(params, key)
         if value is not None:
             out[key] = np.asarray(value, dtype=float)
+    out["saturate"] = np.array(params.saturate)
     law = params.friction
     for key, attr in zip(LAW_KEYS[law.name], fields(law), strict=True):
         out[key] = np.asarray(getattr(law, attr.name), dtype=float)

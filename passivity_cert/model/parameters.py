@@ -53,8 +53,8 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "control": ("lambda_delta", "lambda_v", "lambda_xi", "mu_min", "l_delta", "l_v",
                 "storage_weight"),
     "reference": ("d_max", "t_op"),
-    "observer": ("output", "sensors", "L1", "L2", "epsilon", "nominal_mass", "nominal_stiffness",
-                 "nominal_viscosity"),
+    "observer": ("output", "output_noise", "sensors", "L1", "L2", "epsilon", "nominal_mass",
+                 "nominal_stiffness", "nominal_viscosity"),
     "geometry": ("element_x", "element_z"),
 }
 
@@ -385,8 +385,13 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
             raise ParameterError("observer.sensors", f"the sensors see {built.matrix.shape[1]} "
                                                      f"elements of [fault], the plant has {n}")
         output, output_noise = _frozen(built.matrix), _frozen(built.noise_std)
+        if "output_noise" in sec["observer"]:
+            raise ParameterError("observer.output_noise", "the noise is given twice: by "
+                                 "observer.output_noise and by the noise_std of each "
+                                 "[[observer.sensors]] entry: give one of them")
     else:
         output = _output_matrix(sec, n, relation_matrix)
+        output_noise = _output_noise(sec, output.shape[0])
     m = output.shape[0]
     gains = {key: _gain_matrix(sec, key, n, m) for key in ("L1", "L2")}
     nominal = {key: _matrix(sec, "observer", f"nominal_{key}", (n, n), optional=True)
@@ -450,6 +455,24 @@ def _output_matrix(sec: Mapping[str, Mapping[str, Any]], n: int,
     raise ParameterError("observer.output", f"expected a matrix, one of "
                                             f"{', '.join(map(repr, SENSOR_LAYOUTS))} or "
                                             f"{{blocks = [bx, bz]}}, got {value!r}")
+
+
+def _output_noise(sec: Mapping[str, Mapping[str, Any]], m: int) -> NDArray[np.float64] | None:
+    """``observer.output_noise``: (m,) noise standard deviation of each row of C_m, in its
+    units (> 0, finite; NaN: the experiments' default); a number applies to every row."""
+    if "output_noise" not in sec["observer"]:
+        return None
+    key = "observer.output_noise"
+    arr = _numeric_array(sec["observer"]["output_noise"], key, allow_nan=True)
+    if arr.ndim == 0:
+        arr = np.full(m, float(arr))
+    if arr.shape != (m,):
+        raise ParameterError(key, f"expected {m} numbers (one per row of observer.output) or "
+                                  f"one number, got shape {arr.shape}")
+    if not np.all(np.isnan(arr) | (arr > 0)):
+        raise ParameterError(key, "expected positive standard deviations (nan: the "
+                                  "experiments' default for that row)")
+    return _frozen(arr)
 
 
 def _block_sensors(sec: Mapping[str, Mapping[str, Any]], value: Mapping[str, Any], n: int
@@ -556,7 +579,7 @@ def _section(raw: Mapping[str, Any], name: str) -> Mapping[str, Any]:
     return sec
 
 
-def _numeric_array(value: Any, key: str) -> NDArray[np.float64]:
+def _numeric_array(value: Any, key: str, allow_nan: bool = False) -> NDArray[np.float64]:
     if value is None or (isinstance(value, list) and _has(value, type(None))):
         raise ParameterError(key, "expected numbers, got null (leave the key out to unset it)")
     if isinstance(value, bool) or (isinstance(value, list) and _has(value, bool)):
@@ -568,8 +591,9 @@ def _numeric_array(value: Any, key: str) -> NDArray[np.float64]:
     except (TypeError, ValueError):
         raise ParameterError(key, "expected numbers (a number, an array, or an array of "
                                   "equal-length rows)") from None
-    if not np.all(np.isfinite(arr)):
-        where = f" at index {np.argwhere(~np.isfinite(arr))[0].tolist()}" if arr.ndim else ""
+    bad = ~(np.isfinite(arr) | (allow_nan & np.isnan(arr)))
+    if np.any(bad):
+        where = f" at index {np.argwhere(bad)[0].tolist()}" if arr.ndim else ""
         raise ParameterError(key, f"expected finite numbers, found NaN or inf{where}")
     return arr + 0.0        # a signed zero (-0.0) is 0: reports never print "-0"
 
