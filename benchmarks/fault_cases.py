@@ -21,7 +21,9 @@ Cases:
   mirror pair where the fault is mirror symmetric (``mirror``, the experiment's default,
   ``sim.mirror``) or on every element (``full``);
 * ``loop NX NZ [DAYS] [observer|full]``: the actuated closed loop of the ``controlled``
-  experiment (its options: rtol 1e-3, per-block atol, h_max 2e4 s), DAYS days (360).
+  experiment (its options: rtol 1e-3, per-block atol, h_max 2e4 s), DAYS days (360); the
+  warm-up (``compile_s``) is one second of the loop on a 4 x 4 fault (compilation only), so
+  the timed run pays every step operator and factorisation of the full size itself.
 
 ``NX NZ`` = ``paper`` takes the embedded paper fault (the group's 10 x 10 kernel).
 ``--operator dense|fft|hmatrix`` sets the generated fault's ``fault.operator`` (how K_s is
@@ -231,15 +233,19 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
     from sim.system import FrictionSystem, shifted_origin
     from sim.timestepping import integrate
 
+    def first_second(params: Any) -> Any:
+        return integrate(FrictionSystem.from_parameters(params), (0.0, 1.0),
+                         shifted_origin(params), rtol=1e-3, atol=dict(ATOL), h0=1.0,
+                         controller=passivity_controller(params, "actuated",
+                                                         observer=feedback == "observer"))
+
+    # the warm-up only compiles: one second of the same loop on a 4 x 4 fault (numba's
+    # kernels do not depend on n); the full-size run below pays its own first steps
+    compile_s = _first_run(lambda: first_second(fault_parameters(4, 4, operator)))
     params = fault_parameters(nx, nz, operator)
     system = FrictionSystem.from_parameters(params)
-    def controller() -> Any:
-        return passivity_controller(params, "actuated", observer=feedback == "observer")
-
     x0 = shifted_origin(params)
-    compile_s = _first_run(lambda: integrate(system, (0.0, 1.0), x0, controller=controller(),
-                                             rtol=1e-3, atol=dict(ATOL), h0=1.0))
-    ctrl = controller()
+    ctrl = passivity_controller(params, "actuated", observer=feedback == "observer")
     t, cpu = time.perf_counter(), time.process_time()
     res = integrate(system, (0.0, days * DAY), x0, controller=ctrl, rtol=1e-3, atol=dict(ATOL),
                     h0=1.0, h_max=2e4)

@@ -272,6 +272,18 @@ def _set_update(diag, w, lo, hi, lam, state):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def _exactly_symmetric(W):  # pragma: no cover - compiled
+    """W == W^T entry for entry (a NaN is unequal to itself, as in ``np.array_equal``),
+    stopping at the first pair that differs."""
+    n = W.shape[0]
+    for i in range(n):
+        for j in range(i + 1):
+            if W[i, j] != W[j, i]:
+                return False
+    return True
+
+
+@numba.njit(cache=True)
 def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal,
                   symmetric):  # pragma: no cover
     """Solve the free set with ``inv`` (see ``FactorCache``), then one active-set update.
@@ -359,14 +371,16 @@ class FactorCache:
         W^{-1} when known.
     max_entries : sets kept (least recently used dropped first)
     max_bytes : memory bound of the kept inverses
+    symmetric : True when the caller knows W to be exactly symmetric (W == W^T bit for bit,
+        as ``sim.timestepping.step.StepOperator`` builds it); None tests it
     """
 
     def __init__(self, W: NDArray, inverse: NDArray | None = None, *, max_entries: int = 32,
-                 max_bytes: float = 2e8) -> None:
+                 max_bytes: float = 2e8, symmetric: bool | None = None) -> None:
         self.W = np.ascontiguousarray(W, dtype=float)
         self.inverse = None if inverse is None else np.ascontiguousarray(inverse, dtype=float)
         self.diag = np.ascontiguousarray(np.diag(self.W))
-        self.symmetric = bool(np.array_equal(self.W, self.W.T))
+        self.symmetric = bool(_exactly_symmetric(self.W)) if symmetric is None else symmetric
         self._entries: dict[bytes, tuple[NDArray, bool, NDArray, int]] = {}
         self._bytes = 0.0
         self.max_entries = max_entries
@@ -607,6 +621,7 @@ def warm_up() -> float:
     _primal_active_set(W, b, lo, hi, lam.copy(), state.copy(), 4)
     _set_update(np.diag(W).copy(), b, lo, hi, lam.copy(), state.copy())
     _kkt_violation(b, b, lo, hi, lam, b)
+    _exactly_symmetric(W)
     _cached_round(W, _EMPTY, b, b, lo, hi, lam.copy(), state.copy(), np.diag(W).copy(),
                   np.linalg.inv(W), False, True)
     _cached_round(W, np.linalg.inv(W), b, b, lo, hi, lam.copy(), state.copy(),

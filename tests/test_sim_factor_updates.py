@@ -44,3 +44,19 @@ def test_small_blocks_are_inverted() -> None:
     state[3] = 1
     cache.block_inverse(state)
     assert all(entry[3] == 0 for entry in cache._entries.values())
+
+
+def test_symmetry_test_is_exact() -> None:
+    """``FactorCache`` takes W as symmetric exactly when W == W^T bit for bit (a NaN or one
+    last-bit asymmetry makes it the general case), unless the caller states it."""
+    W = _spd(9, 3)
+    W = 0.5 * (W + W.T)
+    assert FactorCache(W).symmetric
+    for i, j in ((8, 0), (0, 8), (5, 4)):
+        bent = W.copy()
+        bent[i, j] = np.nextafter(bent[i, j], np.inf)
+        assert not FactorCache(bent).symmetric
+    nan = W.copy()
+    nan[2, 2] = np.nan
+    assert not FactorCache(nan).symmetric
+    assert not FactorCache(W, symmetric=False).symmetric

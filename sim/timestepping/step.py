@@ -63,16 +63,50 @@ _EIGH: dict[bytes, tuple[NDArray, NDArray]] = {}
 """eigh of the last stiffness matrices seen (keyed by a digest of their bytes): the plant and
 the observer's nominal model share K on the generated faults."""
 
+_MODAL: dict[bytes, tuple[NDArray, NDArray, NDArray] | None] = {}
+"""``_modal_basis`` of the last (M, K, D) seen, keyed by a digest of their bytes: the plant and
+the observer's nominal model (M0, K0, H0) are the same matrices by default, so their
+operators share one basis and, through ``_MODAL_W``, the modal W of each step size."""
+
+_MODAL_W: dict[tuple[bytes, float, float], NDArray] = {}
+"""The last modal ``Q diag(1 / g) Q^T`` built, per (basis digest, h, theta): the plant builds
+W of a new step size, and the observer's operator on the same basis takes it (adding its
+low-rank Woodbury term) instead of a second n x n product."""
+
+
+def _digest(*matrices: NDArray) -> bytes:
+    sha = hashlib.sha1()
+    for matrix in matrices:
+        sha.update(str(matrix.shape).encode())
+        sha.update(np.ascontiguousarray(matrix).tobytes())
+    return sha.digest()
+
+
+def _remember(store: dict, key: object, value: object, size: int) -> None:
+    """Keep ``value`` under ``key`` in ``store``, dropping the oldest beyond ``size`` entries."""
+    if len(store) >= size:
+        store.pop(next(iter(store)))
+    store[key] = value
+
 
 def _eigh(matrix: NDArray) -> tuple[NDArray, NDArray]:
-    key = hashlib.sha1(matrix.tobytes()).digest() + str(matrix.shape).encode()
+    key = _digest(matrix)
     hit = _EIGH.get(key)
     if hit is None:
         hit = np.linalg.eigh(matrix)
-        if len(_EIGH) >= 2:
-            _EIGH.pop(next(iter(_EIGH)))
-        _EIGH[key] = hit
+        _remember(_EIGH, key, hit, 2)
     return hit
+
+
+def _shared_modal_basis(mass: NDArray, stiffness: NDArray, damping: NDArray
+                        ) -> tuple[bytes, tuple[NDArray, NDArray, NDArray] | None]:
+    """(digest of (M, K, D), ``_modal_basis``), computed once for equal matrices."""
+    if mass.shape[0] < MODAL_MIN_N:
+        return b"", None
+    key = _digest(mass, stiffness, damping)
+    if key not in _MODAL:
+        _remember(_MODAL, key, _modal_basis(mass, stiffness, damping), 2)
+    return key, _MODAL[key]
 
 
 def _modal_basis(mass: NDArray, stiffness: NDArray, damping: NDArray
@@ -139,25 +173,41 @@ class StepOperator:
         self.coupling = coupling
         self.symmetric = bool(np.array_equal(self.damping, self.damping.T)
                               and np.array_equal(self.kb, self.kb.T))
-        self.modal = (_modal_basis(self.mass, self.stiffness, base) if coupling is None
-                      else None)
-        self._cache: dict[tuple[float, float], tuple[NDArray, NDArray, NDArray, FactorCache]] = {}
-        # each entry holds three n x n matrices: at most about 0.6 GB of them (n = 2500: 4)
-        self._cache_size = max(2, min(cache_size, int(6e8 // (24 * self.mass.size + 1))))
+        self._modal_key, self.modal = (_shared_modal_basis(self.mass, self.stiffness, base)
+                                       if coupling is None else (b"", None))
+        mass_diag = np.diag(self.mass)
+        self._mass_diag = (mass_diag if np.array_equal(self.mass, np.diag(mass_diag))
+                           else None)
+        self._cache: dict[tuple[float, float], tuple[NDArray, NDArray, FactorCache]] = {}
+        # each entry holds two n x n matrices: at most about 0.6 GB of them (n = 2500: 6)
+        self._cache_size = max(2, min(cache_size, int(6e8 // (16 * self.mass.size + 1))))
+
+    def mass_times(self, v: NDArray) -> NDArray:
+        """M v (by the diagonal when M is diagonal: the same numbers as the product)."""
+        return self._mass_diag * v if self._mass_diag is not None else self.mass @ v
+
+    def _modal_w(self, h: float, theta: float) -> NDArray:
+        """``Q diag(1 / g) Q^T`` of the modal basis, shared by the operators on that basis."""
+        key = (self._modal_key, float(h), float(theta))
+        W = _MODAL_W.get(key)
+        if W is None:
+            Q, lam, gamma = self.modal
+            g = 1.0 + theta * h * gamma + theta**2 * h**2 * lam
+            if np.all(g > 0):
+                R = Q * (1.0 / np.sqrt(g))
+                W = R @ R.T  # a symmetric rank-k product: exactly symmetric
+            else:
+                W = (Q / g) @ Q.T
+                W = 0.5 * (W + W.T)
+            _remember(_MODAL_W, key, W, 2)
+        return W
 
     def _inverse(self, what: NDArray, h: float, theta: float) -> NDArray:
         """W = What^{-1}: modal (with the Woodbury term of ``update``) or by an inverse."""
         if self.modal is None:
             W = np.linalg.inv(what)
             return 0.5 * (W + W.T) if self.symmetric else W
-        Q, lam, gamma = self.modal
-        g = 1.0 + theta * h * gamma + theta**2 * h**2 * lam
-        if np.all(g > 0):
-            R = Q * (1.0 / np.sqrt(g))
-            W = R @ R.T  # a symmetric rank-k product: exactly symmetric
-        else:
-            W = (Q / g) @ Q.T
-            W = 0.5 * (W + W.T)
+        W = self._modal_w(h, theta)
         if self.update is not None:
             U, V = self.update
             a = theta * h
@@ -169,8 +219,8 @@ class StepOperator:
                 W = 0.5 * (W + W.T)
         return W
 
-    def entry(self, h: float, theta: float) -> tuple[NDArray, NDArray, NDArray, FactorCache]:
-        """(W, G, W^{-1}, factor cache of W) for step h."""
+    def entry(self, h: float, theta: float) -> tuple[NDArray, NDArray, FactorCache]:
+        """(W, W^{-1}, factor cache of W) for step h."""
         key = (float(h), float(theta))
         hit = self._cache.pop(key, None)
         if hit is not None:
@@ -178,16 +228,16 @@ class StepOperator:
             return hit
         what = self.mass + theta * h * self.damping + theta**2 * h**2 * self.kb
         W = self._inverse(what, h, theta)
-        G = self.damping + theta * h * self.kb
         if len(self._cache) >= self._cache_size:
             self._cache.pop(next(iter(self._cache)))
-        hit = (W, G, what, FactorCache(W, inverse=what))
+        # W is exactly symmetric when the operator is (``_inverse``): no n x n test needed
+        hit = (W, what, FactorCache(W, inverse=what, symmetric=True if self.symmetric else None))
         self._cache[key] = hit
         return hit
 
-    def matrices(self, h: float, theta: float) -> tuple[NDArray, NDArray, NDArray]:
-        """(W, G, W^{-1}) for step h."""
-        return self.entry(h, theta)[:3]
+    def damping_times(self, h: float, theta: float, v: NDArray) -> NDArray:
+        """G v with ``G = D + theta h K B`` (the velocity term of the step's right-hand side)."""
+        return self.damping @ v + theta * h * (self.kb @ v)
 
 
 @dataclass(frozen=True)
@@ -220,14 +270,14 @@ class PreparedStep:
     def __init__(self, op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDArray,
                  v0: NDArray, force: NDArray | None = None,
                  drift: NDArray | None = None) -> None:
-        W, G, what, factors = op.entry(h, theta)
+        W, what, factors = op.entry(h, theta)
         self.op, self.h, self.theta = op, h, theta
         self.W, self.what, self.factors = W, what, factors
         self.slip0, self.u0, self.v0 = slip0, u0, v0
         self.c = (1.0 - theta) * v0
-        rhs = op.mass @ v0 - h * (op.stiffness @ u0)
+        rhs = op.mass_times(v0) - h * (op.stiffness @ u0)
         if theta != 1.0:
-            rhs -= h * (G @ self.c)
+            rhs -= h * op.damping_times(h, theta, self.c)
         if force is not None:
             rhs += h * force
         if drift is not None:
