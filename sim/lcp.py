@@ -285,14 +285,17 @@ def _exactly_symmetric(W):  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal,
-                  symmetric):  # pragma: no cover
+                  symmetric, products):  # pragma: no cover
     """Solve the free set with ``inv`` (see ``FactorCache``), then one active-set update.
 
     ``primal`` False: ``inv`` = (W_FF)^{-1}, F the free set; True: ``inv`` = (src_AA)^{-1},
     A the set at a bound, ``src`` = W^{-1} and ``r`` = W^{-1} b.  w = W lam + b is summed
     column by column (a loop the compiler vectorises); for a symmetric W column j is read as
     row j (the same numbers, contiguous in memory: a strided column costs a cache miss per
-    entry once W outgrows the cache).  Returns (changed, w).
+    entry once W outgrows the cache).  ``products`` (the dual form with a free set): t = W
+    lam_A by one BLAS product instead of gathering W_FA, lam_F = inv (-(b + t)_F), w = b + t
+    + W_AF lam_F by rows (the same sums in another order: ``_PRODUCTS_MIN_N``).  Returns
+    (changed, w).
     """
     n = b.size
     nf = 0
@@ -311,6 +314,28 @@ def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal,
             ka += 1
             lam[i] = lo[i] if state[i] == -1 else hi[i]
     na = n - nf
+    if nf > 0 and products and not primal:
+        for f in range(nf):
+            lam[free_idx[f]] = 0.0
+        t = W @ lam
+        rhs = np.empty(nf)
+        for f in range(nf):
+            i = free_idx[f]
+            rhs[f] = -(b[i] + t[i])
+        x = inv @ rhs
+        for f in range(nf):
+            lam[free_idx[f]] = x[f]
+        if symmetric:
+            w = b + t
+            for f in range(nf):
+                i = free_idx[f]
+                xf = x[f]
+                if xf != 0.0:
+                    for k in range(n):
+                        w[k] += W[i, k] * xf
+        else:
+            w = W @ lam + b
+        return _set_update(diag, w, lo, hi, lam, state), w
     if nf > 0:
         if primal:
             rhs = np.empty(na)
@@ -464,6 +489,12 @@ _UPDATE_GENERATIONS = 16
 
 _EMPTY = np.zeros((0, 0))
 
+_PRODUCTS_MIN_N = 200
+"""Smallest LCP whose dual rounds take W lam_A as one BLAS product (``_cached_round``): at
+n = 2500 a round on a free set of 500-1250 entries costs 4.8-7.3 ms instead of 6.6-10.5 ms;
+smaller LCPs (the 10 x 10 fault's) keep their baseline arithmetic bit for bit (the same
+threshold as ``sim.timestepping.step.MODAL_MIN_N``)."""
+
 _CACHED_ROUNDS = 25
 """Primal-dual rounds of the cached finisher before the primal active-set method takes over."""
 
@@ -491,7 +522,8 @@ def _finish(cache: FactorCache, b: NDArray, lo: NDArray, hi: NDArray, lam: NDArr
         if primal and r is None:
             r = src @ b
         changed, w = _cached_round(W, src if primal else _EMPTY, b, r if primal else b, lo,
-                                   hi, lam, state, cache.diag, inv, primal, cache.symmetric)
+                                   hi, lam, state, cache.diag, inv, primal, cache.symmetric,
+                                   b.size >= _PRODUCTS_MIN_N)
         if not changed:
             return it, w
     return -len(seen), W @ lam + b
@@ -622,10 +654,11 @@ def warm_up() -> float:
     _set_update(np.diag(W).copy(), b, lo, hi, lam.copy(), state.copy())
     _kkt_violation(b, b, lo, hi, lam, b)
     _exactly_symmetric(W)
-    _cached_round(W, _EMPTY, b, b, lo, hi, lam.copy(), state.copy(), np.diag(W).copy(),
-                  np.linalg.inv(W), False, True)
+    for products, symmetric in ((False, True), (True, True), (True, False)):
+        _cached_round(W, _EMPTY, b, b, lo, hi, lam.copy(), state.copy(), np.diag(W).copy(),
+                      np.linalg.inv(W), False, symmetric, products)
     _cached_round(W, np.linalg.inv(W), b, b, lo, hi, lam.copy(), state.copy(),
-                  np.diag(W).copy(), np.zeros((0, 0)), True, False)
+                  np.diag(W).copy(), np.zeros((0, 0)), True, False, False)
     _WARM = True
     return time.perf_counter() - start
 

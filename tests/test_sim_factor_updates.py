@@ -60,3 +60,35 @@ def test_symmetry_test_is_exact() -> None:
     nan[2, 2] = np.nan
     assert not FactorCache(nan).symmetric
     assert not FactorCache(W, symmetric=False).symmetric
+
+
+@pytest.mark.parametrize("symmetric", [True, False])
+def test_dual_round_by_products_is_the_same_round(symmetric: bool) -> None:
+    """The dual round of large LCPs by BLAS products (``products=True``) gives the multipliers,
+    w and the new active set of the loop form, to rounding."""
+    from sim.lcp import _EMPTY, _cached_round
+
+    n = 240
+    rng = np.random.default_rng(9)
+    W = _spd(n, 4)
+    if not symmetric:
+        W = W + 0.05 * np.triu(rng.standard_normal((n, n)), 1) / np.sqrt(n)
+    b = rng.standard_normal(n)
+    lo, hi = -np.full(n, 0.4), np.full(n, 0.4)
+    state = rng.choice([-1, 0, 1], size=n).astype(np.int64)
+    free = np.flatnonzero(state == 0)
+    inv = np.linalg.inv(W[np.ix_(free, free)])
+    lam0 = rng.standard_normal(n)
+    out = []
+    for products in (False, True):
+        lam, st = lam0.copy(), state.copy()
+        changed, w = _cached_round(W, _EMPTY, b, b, lo, hi, lam, st, np.diag(W).copy(), inv,
+                                   False, symmetric, products)
+        out.append((changed, w, lam, st))
+    (c0, w0, l0, s0), (c1, w1, l1, s1) = out
+    assert c0 == c1
+    np.testing.assert_array_equal(s0, s1)
+    np.testing.assert_allclose(l1, l0, rtol=0, atol=1e-12 * np.max(np.abs(l0)))
+    np.testing.assert_allclose(w1, w0, rtol=0, atol=1e-12 * np.max(np.abs(w0)))
+    # the free set solved: w_F = (W lam + b)_F = 0 with lam of the solve (before the update)
+    assert np.max(np.abs(w1[free])) <= 1e-12 * np.max(np.abs(w0))
