@@ -107,6 +107,7 @@ def run_case(params_file: str, out_dir: str, days: float) -> dict[str, Any]:
     verdicts = summary.get("verdicts", {})
     return {"exit": status, "wall_s": wall, "cpu_s": cpu, "stages_cpu_s": clock.cpu,
             "compile_s": summary.get("compile_s"), "steps": summary.get("steps"),
+            "rejected": summary.get("rejected"),
             "t_end_days": summary.get("t_end_days"), "status": summary.get("status"),
             "final_mean_slip": summary.get("final_mean_slip"),
             "max_slip_rate": summary.get("max_slip_rate"),

@@ -154,7 +154,8 @@ class StepOperator:
     When M is diagonal and D commutes with K (``_modal_basis``; B the identity) one
     eigendecomposition at construction gives W of every step size as ``Q diag(g) Q^T`` (a
     matrix product instead of an inverse per step size), plus a Woodbury correction for the
-    low-rank damping.
+    low-rank damping.  Operators on equal (M, K, D) (the plant and the observer's nominal
+    model) share the basis and the product of each step size (``_MODAL_W``).
     """
 
     def __init__(self, mass: NDArray, stiffness: NDArray, damping: NDArray,
