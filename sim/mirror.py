@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from passivity_cert.model.mirror import mirror_partner
 from sim.result import PeakRate, SimulationResult
 from sim.system import FrictionSystem
 
@@ -40,31 +41,6 @@ __all__ = ["MirrorReduction", "expand_result", "mirror_partner", "mirror_reducti
 
 TOLERANCE = 1e-10
 """Largest relative deviation from mirror symmetry (max |P A P - A| / max |A|) accepted."""
-
-
-def mirror_partner(element_x: ArrayLike | None, element_z: ArrayLike | None) -> NDArray | None:
-    """The along-strike mirror of the element centres, as an index array (None: no mirror).
-
-    Element i's partner has centre (x_min + x_max - x_i, z_i), matched to 1e-9 of the fault's
-    extent.  None when the centres are unknown, some element has no partner, or an element is
-    its own partner (a column on the mirror axis: odd nx).
-    """
-    if element_x is None or element_z is None:
-        return None
-    x, z = np.asarray(element_x, dtype=float), np.asarray(element_z, dtype=float)
-    if x.ndim != 1 or x.shape != z.shape or x.size < 2:
-        return None
-    scale = 1e-9 * max(np.ptp(x), np.ptp(z), 1e-300)
-    key = {(round(a / scale), round(b / scale)): i for i, (a, b) in enumerate(zip(x, z,
-                                                                                 strict=True))}
-    centre = x.min() + x.max()
-    partner = np.array([key.get((round((centre - a) / scale), round(b / scale)), -1)
-                        for a, b in zip(x, z, strict=True)])
-    if np.any(partner < 0) or np.any(partner == np.arange(x.size)):
-        return None
-    if not np.array_equal(partner[partner], np.arange(x.size)):
-        return None
-    return partner
 
 
 @dataclass(frozen=True)

@@ -66,12 +66,15 @@ def test_fold_blocks_is_the_symmetric_action():
         folded.fold_blocks(toeplitz_blocks(5, 2, 5000.0, 2000.0))
 
 
-def test_dense_limit_lifted_only_for_the_folded_plant():
+def test_dense_limit_lifted_only_for_the_folded_plant_and_the_mirror_build():
     section = dict(_raw(10, 10)["fault"], nx=60, nz=50)
     assert 60 * 50 > MAX_ELEMENTS
-    with pytest.raises(ParameterError, match="nx \\* nz <= 2500"):
-        FaultSpec.from_mapping(section)
-    assert FaultSpec.from_mapping(section, dense=False).n == 3000
+    for refused in ({"operator": "dense"}, {"nx": 61}):
+        with pytest.raises(ParameterError, match="nx \\* nz <= 2500"):
+            FaultSpec.from_mapping(dict(section, **refused))
+    assert FaultSpec.from_mapping(section).mirror_build       # auto: fft, even nx
+    assert not FaultSpec.from_mapping(dict(section, nx=50)).mirror_build
+    assert FaultSpec.from_mapping(dict(section, operator="dense"), dense=False).n == 3000
 
 
 @pytest.mark.parametrize("change, key, message", [

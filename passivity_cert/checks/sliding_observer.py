@@ -60,6 +60,7 @@ from passivity_cert.verify.decay import (
     eigenpair_witness,
 )
 from passivity_cert.verify.lmi import ShiftedLyapunov
+from passivity_cert.verify.mirror import symmetric_eigh
 from passivity_cert.verify.rigorous import (
     UNIT_ROUNDOFF,
     EnclosedMatrix,
@@ -351,7 +352,7 @@ def _unseen_negative_directions(params: ParameterSet, S: NDArray[np.float64]
     """Directions of negative onset stiffness (``S phi = nu M0 phi``, nu < 0) with the share of
     their slip-rate shape the sensors see: the unstable sliding modes of a large system."""
     M = np.asarray(params.nominal_mass, dtype=float)
-    nu, phi = scipy.linalg.eigh(0.5 * (S + S.T), M, subset_by_value=(-np.inf, 0.0))
+    nu, phi = symmetric_eigh(0.5 * (S + S.T), M)       # the mirror halves where they apply
     Cm = np.asarray(params.output, dtype=float)
     out = []
     for j in np.flatnonzero(nu < 0):

@@ -34,8 +34,10 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from passivity_cert.model import kernel as _kernel
+from passivity_cert.model import mirror as _mirror
 from passivity_cert.model import operators as _operators
 from passivity_cert.model.errors import ParameterError
+from passivity_cert.model.operator_base import format_bytes, require_memory_bytes
 
 __all__ = [
     "FaultModel",
@@ -44,6 +46,7 @@ __all__ = [
     "effective_normal_stress",
     "expand_fault_section",
     "generate_fault",
+    "mirror_memory_estimate",
     "relation_matrix_blocks",
     "stiffness_matrices",
     "stress_drop_factor",
@@ -143,6 +146,14 @@ class FaultSpec:
         return self.nx * self.nz
 
     @property
+    def mirror_build(self) -> bool:
+        """Whether the model is built from its mirror halves (:mod:`passivity_cert.model.
+        mirror`): above ``MAX_ELEMENTS`` elements, with the FFT operator, the cutde kernel
+        and an even nx."""
+        return (self.n > MAX_ELEMENTS and self.kernel == CUTDE and self.nx % 2 == 0
+                and self.operator_kind == _operators.FFT)
+
+    @property
     def slab_length(self) -> float:
         """L_y (m)."""
         return self.length if self.out_of_plane_length is None else self.out_of_plane_length
@@ -172,12 +183,16 @@ class FaultSpec:
         if dense:
             _operators.require_memory(spec.operator_kind, spec.nx, spec.nz,
                                       refine=spec.kernel_refine)
-        if dense and spec.n > MAX_ELEMENTS:
+        if dense and spec.mirror_build:
+            _require_mirror_memory(spec)
+        elif dense and spec.n > MAX_ELEMENTS:
             raise ParameterError("fault.nx" if spec.nx >= spec.nz else "fault.nz",
-                                 f"expected nx * nz <= {MAX_ELEMENTS} (the matrices are dense "
-                                 f"n x n), got {spec.nx} x {spec.nz}; K_s alone at this size: "
-                                 f"operators.fault_kernel_operator(\"{spec.operator_kind}\", "
-                                 f"...), not yet used by the checks and simulator (issue #23)")
+                                 f"expected nx * nz <= {MAX_ELEMENTS} for the dense build (the "
+                                 f"matrices from an n x n eigendecomposition), or operator "
+                                 f"\"fft\" (\"auto\" above {MAX_ELEMENTS}) with the cutde "
+                                 f"kernel and an even nx for the mirror build "
+                                 f"(passivity_cert.model.mirror), got {spec.nx} x {spec.nz} "
+                                 f"with operator {spec.operator_kind!r}")
         if spec.kernel_refine > MAX_REFINE:
             raise ParameterError("fault.kernel_refine",
                                  f"expected at most {MAX_REFINE}, got {spec.kernel_refine}")
@@ -197,6 +212,23 @@ class FaultSpec:
                                  "expected less than normal_stress_gradient (positive effective "
                                  "normal stress)")
         return spec
+
+
+def mirror_memory_estimate(nx: int, nz: int, *, refine: int = 1) -> int:
+    """Peak bytes of the mirror build of an ``nx`` x ``nz`` parameter set: the FFT operator's
+    build and ``MODEL_MATRICES + BUILD_MATRICES`` n x n float64 arrays (6.4 GB at n = 10,000;
+    the certificate's checks need about as much again, ``docs/operators.md``)."""
+    n = nx * nz
+    return (_operators.memory_estimate(_operators.FFT, nx, nz, refine=refine)
+            + 8 * (_mirror.MODEL_MATRICES + _mirror.BUILD_MATRICES) * n * n)
+
+
+def _require_mirror_memory(spec: FaultSpec) -> None:
+    need = mirror_memory_estimate(spec.nx, spec.nz, refine=spec.kernel_refine)
+    require_memory_bytes(
+        need, f"the mirror build of a {spec.nx} x {spec.nz} parameter set ({spec.n} elements: "
+              f"{_mirror.MODEL_MATRICES} dense n x n matrices of "
+              f"{format_bytes(8 * spec.n**2)} and the build's work)", "fault.nx")
 
 
 def _positive_int(key: str, value: Any) -> int:
@@ -276,7 +308,11 @@ _CHECKS = {
 
 @dataclass(frozen=True, eq=False)
 class FaultModel:
-    """A generated fault: matrices in SI, per unit area (see the module docstring)."""
+    """A generated fault: matrices in SI, per unit area (see the module docstring).
+
+    ``kernel`` is K_s (n x n, 1/m), or for the mirror build (``spec.mirror_build``) its
+    generating blocks (2 nx - 1, nz, nz) (:mod:`passivity_cert.model.mirror`).
+    """
 
     spec: FaultSpec
     element_x: NDArray[np.float64]
@@ -409,6 +445,8 @@ def generate_fault(spec: FaultSpec) -> FaultModel:
         raise ParameterError("fault.stress_cap", f"expected a cap that leaves a positive "
                                                  f"effective normal stress sigma' at every "
                                                  f"element, got min sigma' = {sigma.min():g} Pa")
+    if spec.mirror_build:
+        return _mirror_fault(spec, x, z, sigma)
     ks, accuracy = _load_kernel(spec)
     try:
         mass, stiffness, viscosity, factor = stiffness_matrices(
@@ -431,6 +469,41 @@ def generate_fault(spec: FaultSpec) -> FaultModel:
         nominal_mass=nominal_mass, nominal_stiffness=nominal_stiffness,
         nominal_viscosity=nominal_viscosity,
         operator=replace(spec.operator_choice, accuracy=accuracy),
+    )
+
+
+def _read_only(arr: NDArray[np.float64]) -> NDArray[np.float64]:
+    arr.setflags(write=False)
+    return arr
+
+
+def _mirror_fault(spec: FaultSpec, x: NDArray[np.float64], z: NDArray[np.float64],
+                  sigma: NDArray[np.float64]) -> FaultModel:
+    """:func:`generate_fault` above ``MAX_ELEMENTS``: the matrices from the mirror halves of
+    the FFT operator's blocks (:func:`passivity_cert.model.mirror.mirrored_stiffness_matrices`;
+    ``FaultModel.kernel`` holds the blocks, not an n x n K_s)."""
+    blocks = _operators.toeplitz_blocks(spec.nx, spec.nz, spec.length, spec.depth,
+                                        poisson=spec.poisson, refine=spec.kernel_refine)
+    try:
+        built = _mirror.mirrored_stiffness_matrices(
+            blocks, sigma, rescale=spec.rescale,
+            plant=(spec.shear_modulus, spec.density, spec.slab_length, spec.damping_ratio),
+            nominal=(spec.nominal_shear_modulus * spec.shear_modulus,
+                     spec.nominal_density * spec.density,
+                     spec.nominal_length * spec.slab_length,
+                     spec.nominal_damping * spec.damping_ratio))
+    except ValueError as exc:
+        raise ParameterError("fault.kernel", str(exc)) from None
+    n = spec.n
+    choice = spec.operator_choice
+    return FaultModel(
+        spec=spec, element_x=x, element_z=z, kernel=_read_only(blocks),
+        rescale_factor=built.rescale_factor, mass=built.mass, stiffness=built.stiffness,
+        viscosity=built.viscosity, normal_stress=sigma,
+        relation_matrix=relation_matrix_blocks(spec.nx, spec.nz, spec.wells_x, spec.wells_z),
+        output=np.full((1, n), 1.0 / n), nominal_mass=built.nominal_mass,
+        nominal_stiffness=built.nominal_stiffness, nominal_viscosity=built.nominal_viscosity,
+        operator=replace(choice, reason=f"{choice.reason}; matrices from the mirror halves"),
     )
 
 

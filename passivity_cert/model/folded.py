@@ -33,6 +33,7 @@ from passivity_cert.model import operators as _operators
 from passivity_cert.model.errors import ParameterError
 from passivity_cert.model.fault import CUTDE, FaultSpec, effective_normal_stress
 from passivity_cert.model.kernel import element_centres
+from passivity_cert.model.mirror import mirror_blocks
 from passivity_cert.model.operator_base import format_bytes, require_memory_bytes
 
 __all__ = ["FOLDED_MATRICES", "FoldedFault", "fold_blocks", "folded_fault", "memory_estimate"]
@@ -90,19 +91,11 @@ def memory_estimate(nx: int, nz: int, *, refine: int = 1) -> int:
 def fold_blocks(blocks: NDArray[np.float64]) -> NDArray[np.float64]:
     """K_R (module docstring) from the generating blocks ``blocks[d + nx - 1] = T_d`` (even nx).
 
-    Rows and columns in the order of R ascending: folded index ``ix + iz nx/2``.
+    Rows and columns in the order of R ascending: folded index ``ix + iz nx/2``; K_R is the
+    symmetric half ``K_rr + K_rp`` of :func:`passivity_cert.model.mirror.mirror_blocks`.
     """
-    nx = (blocks.shape[0] + 1) // 2
-    nz = blocks.shape[1]
-    if nx % 2:
-        raise ValueError(f"expected an even nx (no element on the mirror axis), got {nx}")
-    half = nx // 2
-    out = np.empty((nz, half, nz, half))
-    for ix in range(half):
-        for jx in range(half):
-            # T_(ix - jx) + T_(ix - (nx - 1 - jx)): blocks index d + nx - 1
-            out[:, ix, :, jx] = blocks[ix - jx + nx - 1] + blocks[ix + jx]
-    folded = out.reshape(nz * half, nz * half)
+    rr, rp = mirror_blocks(blocks)
+    folded = rr + rp
     return 0.5 * (folded + folded.T)
 
 

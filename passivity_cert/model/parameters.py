@@ -64,9 +64,19 @@ STORED_MATRICES = OperatorChoice(DENSE, AUTO, "stored matrices: no [fault] secti
 
 
 def _frozen(arr: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A read-only float64 array: ``arr`` itself when it is one already (a generated n x n
+    matrix is not copied: at n = 10,000 each is 800 MB), else a read-only copy."""
+    if _read_only_float(arr):
+        return arr
     arr = np.array(arr, dtype=float)
     arr.setflags(write=False)
     return arr
+
+
+def _read_only_float(value: Any) -> bool:
+    """Whether ``value`` is a read-only float64 ndarray (one nothing can change any more)."""
+    return (isinstance(value, np.ndarray) and value.dtype == np.float64
+            and not value.flags.writeable)
 
 
 @dataclass(frozen=True, eq=False)
@@ -587,7 +597,7 @@ def _numeric_array(value: Any, key: str, allow_nan: bool = False) -> NDArray[np.
     if isinstance(value, str) or (isinstance(value, list) and _has(value, str)):
         raise ParameterError(key, "expected numbers, got a string (write 0.1, not \"0.1\")")
     try:
-        arr = np.array(value, dtype=float)
+        arr = value if _read_only_float(value) else np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ParameterError(key, "expected numbers (a number, an array, or an array of "
                                   "equal-length rows)") from None
@@ -595,6 +605,8 @@ def _numeric_array(value: Any, key: str, allow_nan: bool = False) -> NDArray[np.
     if np.any(bad):
         where = f" at index {np.argwhere(bad)[0].tolist()}" if arr.ndim else ""
         raise ParameterError(key, f"expected finite numbers, found NaN or inf{where}")
+    if arr is value and not np.any(np.signbit(arr) & (arr == 0)):
+        return arr          # read-only, no signed zero: kept as is (no copy of an n x n matrix)
     return arr + 0.0        # a signed zero (-0.0) is 0: reports never print "-0"
 
 

@@ -63,6 +63,8 @@ __all__ = [
     "EnclosedMatrix",
     "LyapunovVerification",
     "PDVerification",
+    "active_split",
+    "disproof",
     "floating_cholesky_succeeds",
     "gamma_bound",
     "inflate",
@@ -71,6 +73,7 @@ __all__ = [
     "rump_constant",
     "shared_verifications",
     "spectral_radius_bound",
+    "split_questions",
     "verify_lyapunov_decay",
     "verify_positive_definite",
 ]
@@ -235,6 +238,11 @@ def lambda_min_estimate(A: NDArray[np.float64], mass: NDArray[np.float64] | None
     numpy.linalg.LinAlgError
         When ``mass`` is not positive definite (its Cholesky factorisation fails).
     """
+    split = _SPLIT.get()
+    if split is not None:
+        answer = split.estimate(A, mass, below)
+        if answer is not None:
+            return answer
     n = A.shape[0]
     if n > DENSE_EIGENVALUE_LIMIT:
         eye = np.eye(n) if mass is None else mass
@@ -318,7 +326,17 @@ def _witness(A: NDArray[np.float64], radius: NDArray[np.float64] | None,
              shift: float) -> tuple[float, dict[str, Any]]:
     """Smallest eigenpair of ``A`` and whether it rigorously disproves ``X > shift``."""
     w, V = scipy.linalg.eigh(A, subset_by_index=[0, 0])
-    v = V[:, 0]
+    return float(w[0]), disproof(A, radius, shift, V[:, 0])
+
+
+def disproof(A: NDArray[np.float64], radius: NDArray[np.float64] | None, shift: float,
+             v: NDArray[np.float64]) -> dict[str, Any]:
+    """The witness of a failed test: the direction ``v`` (scaled to max |v_i| = 1), its
+    Rayleigh quotient in ``A`` and whether ``v^T (X - shift I) v < 0`` is proved for every
+    ``X`` with ``|X - A| <= radius`` (``disproved``: the matrix is certainly not > shift).
+
+    ``A`` need not be symmetric: the quadratic form is that of its symmetric part.
+    """
     v = v / np.max(np.abs(v))
     av = np.abs(v)
     rq = float(v @ A @ v)
@@ -331,9 +349,7 @@ def _witness(A: NDArray[np.float64], radius: NDArray[np.float64] | None,
     if radius is not None:
         err += av @ radius @ av
     upper = rq - shift * vv + float(inflate(err))
-    disproved = bool(upper < 0.0)
-    witness = {"eigenvector": v, "rayleigh_quotient": rq / vv, "disproved": disproved}
-    return float(w[0]), witness
+    return {"eigenvector": v, "rayleigh_quotient": rq / vv, "disproved": bool(upper < 0.0)}
 
 
 def _validate(A: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -343,6 +359,29 @@ def _validate(A: ArrayLike, name: str) -> NDArray[np.float64]:
     if arr.ndim != 2 or arr.shape[0] != arr.shape[1] or arr.shape[0] == 0:
         raise ValueError(f"{name}: expected a non-empty square matrix, got shape {arr.shape}")
     return arr
+
+
+_SPLIT: ContextVar[Any] = ContextVar("matrix_split", default=None)
+"""A splitting that answers the questions on matrices it reduces exactly (None: none); set by
+:func:`passivity_cert.verify.mirror.mirrored_verifications`.  Its ``verify(A, shift=,
+radius=, symmetrize=, refine=)`` returns a :class:`PDVerification` or None (not its size), its
+``estimate(A, mass, below)`` a float or None."""
+
+
+def active_split() -> Any:
+    """The splitting :func:`split_questions` set (None outside its block)."""
+    return _SPLIT.get()
+
+
+@contextmanager
+def split_questions(split: Any) -> Iterator[None]:
+    """Within the block :func:`verify_positive_definite` and :func:`lambda_min_estimate` ask
+    ``split`` first (:data:`_SPLIT`)."""
+    token = _SPLIT.set(split)
+    try:
+        yield
+    finally:
+        _SPLIT.reset(token)
 
 
 _SHARED: ContextVar[dict[bytes, PDVerification] | None] = ContextVar("shared_verifications",
@@ -391,6 +430,12 @@ def verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
     PDVerification
         Inside :func:`shared_verifications` a repeated question gets the same object.
     """
+    split = _SPLIT.get()
+    if split is not None:
+        answer = split.verify(A, shift=shift, radius=radius, symmetrize=symmetrize,
+                              refine=refine)
+        if answer is not None:
+            return answer
     memory = _SHARED.get()
     if memory is None:
         return _verify_positive_definite(A, shift=shift, radius=radius, symmetrize=symmetrize,

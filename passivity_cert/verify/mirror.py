@@ -1,0 +1,225 @@
+"""Positive-definiteness questions on a mirror-symmetric fault, answered on its two halves.
+
+Let P be a fixed-point-free involution of the n elements (the along-strike mirror, R the
+representatives and PR their partners).  A matrix X that commutes with P has the blocks
+``X[R, R] = X[PR, PR] = X_rr`` and ``X[R, PR] = X[PR, R] = X_rp``, and with the orthogonal
+``T = [[I, I], [J, -J]] / sqrt 2``
+
+    T^T X T = diag(X_rr + X_rp, X_rr - X_rp)          (exactly, in real arithmetic),
+
+so the spectrum of X is the union of those of its symmetric and antisymmetric halves of n/2:
+a Rump test of each (1/8 of the flops of one of n, 1/4 of the memory) decides ``X > shift``.
+
+For a floating-point matrix A (the value of an enclosure ``|X - A| <= R``), :class:`MirrorSplit`
+forms the P-average ``A_P`` (blocks ``(A[R, R] + A[PR, PR]) / 2``, ``(A[R, PR] + A[PR, R]) / 2``;
+A itself, without rounding, when A commutes with P exactly, compared bit for bit), bounds
+``||A - A_P||_2`` and ``||R||_2`` from above (the larger of the 1- and inf-norms of the
+nonnegative bounds, rounded up), and tests each half ``A_rr +- A_rp`` (its rounding enclosed
+as a radius) against the shift raised by both norms: by Weyl's inequality
+
+    lambda_min(X) >= min(lambda_min of the exact halves of A_P) - ||A - A_P|| - ||R||.
+
+No property of X is assumed.  A failure's witness is the failing half's eigenvector lifted to
+the n elements (``x[R] = v``, ``x[PR] = +-v``) and re-proved on A itself
+(:func:`passivity_cert.verify.rigorous.disproof`).  :func:`mirrored_verifications` makes every
+:func:`~passivity_cert.verify.rigorous.verify_positive_definite` and
+:func:`~passivity_cert.verify.rigorous.lambda_min_estimate` of an n x n matrix in its block
+go through the halves (:func:`symmetric_eigh` for the eigenpairs behind a witness).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+from passivity_cert.results import Status
+from passivity_cert.verify.rigorous import (
+    UNIT_ROUNDOFF,
+    PDVerification,
+    active_split,
+    disproof,
+    inflate,
+    lambda_min_estimate,
+    split_questions,
+    verify_positive_definite,
+)
+
+__all__ = ["MirrorSplit", "mirrored_verifications", "symmetric_eigh"]
+
+_U = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+
+
+def _norm_bound(blocks: tuple[NDArray[np.float64], ...]) -> float:
+    """Upper bound of ||E||_2 for the n x n nonnegative E with blocks (ee_rr, ee_rp, ee_pr,
+    ee_pp): sqrt(||E||_1 ||E||_inf) <= the larger norm, each row / column sum rounded up."""
+    rr, rp, pr, pp = blocks
+    rows = max(float(np.max(rr.sum(axis=1) + rp.sum(axis=1))),
+               float(np.max(pr.sum(axis=1) + pp.sum(axis=1))))
+    cols = max(float(np.max(rr.sum(axis=0) + pr.sum(axis=0))),
+               float(np.max(rp.sum(axis=0) + pp.sum(axis=0))))
+    n = 2 * rr.shape[0]
+    return float(inflate(max(rows, cols) * (1.0 + 2.0 * n * _U)))
+
+
+def _up(x: float) -> float:
+    return x if x == 0.0 else float(np.nextafter(x, np.inf))
+
+
+@dataclass(frozen=True)
+class MirrorSplit:
+    """The mirror P of n elements: ``representatives`` R (ascending) and ``partners`` P R.
+
+    Build with :meth:`from_partner`.
+    """
+
+    representatives: NDArray[np.intp]
+    partners: NDArray[np.intp]
+
+    @classmethod
+    def from_partner(cls, partner: ArrayLike) -> MirrorSplit:
+        """From the permutation ``partner`` (an involution without fixed points)."""
+        p = np.asarray(partner, dtype=np.intp)
+        idx = np.arange(p.size)
+        if (p.ndim != 1 or p.size < 2 or p.size % 2 or not np.array_equal(np.sort(p), idx)
+                or np.any(p == idx) or not np.array_equal(p[p], idx)):
+            raise ValueError("expected an involution of the elements without fixed points")
+        rep = np.flatnonzero(idx < p)
+        return cls(rep, p[rep])
+
+    @property
+    def n(self) -> int:
+        """Number of elements."""
+        return 2 * self.representatives.size
+
+    def blocks(self, A: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """``(A[R, R], A[R, PR], A[PR, R], A[PR, PR])`` (copies of n/2 x n/2)."""
+        r, p = self.representatives, self.partners
+        return (A[np.ix_(r, r)], A[np.ix_(r, p)], A[np.ix_(p, r)], A[np.ix_(p, p)])
+
+    def averaged(self, A: NDArray[np.float64]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        """``(X_rr, X_rp, d)``: the blocks of the P-average of A and an upper bound d of
+        ``||A - A_P||_2`` (0 when A commutes with P exactly: then the blocks are A's)."""
+        rr, rp, pr, pp = self.blocks(A)
+        if np.array_equal(rr, pp) and np.array_equal(rp, pr):
+            return rr, rp, 0.0
+        avg_rr, avg_rp = 0.5 * (rr + pp), 0.5 * (rp + pr)
+        deviation = tuple(inflate(np.abs(b - avg)) for b, avg in
+                          ((rr, avg_rr), (rp, avg_rp), (pr, avg_rp), (pp, avg_rr)))
+        return avg_rr, avg_rp, _norm_bound(deviation)
+
+    def halves(self, A: NDArray[np.float64]
+               ) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64] | None], ...]:
+        """((A_S, radius_S), (A_A, radius_A)) of the P-average of A: ``X_rr + X_rp`` and
+        ``X_rr - X_rp`` rounded, each with the entrywise bound of its rounding (None: exact,
+        when X_rp = 0)."""
+        rr, rp, _ = self.averaged(A)
+        if not np.any(rp):
+            return (rr, None), (rr, None)
+        out = []
+        for half in (rr + rp, rr - rp):
+            out.append((half, inflate(_U * np.abs(half))))
+        return tuple(out)
+
+    def lift(self, v: NDArray[np.float64], antisymmetric: bool) -> NDArray[np.float64]:
+        """The n-vector x with x[R] = v, x[PR] = v (or -v)."""
+        x = np.empty(self.n)
+        x[self.representatives] = v
+        x[self.partners] = -v if antisymmetric else v
+        return x
+
+    def verify(self, A: ArrayLike, *, shift: float = 0.0, radius: ArrayLike | None = None,
+               symmetrize: bool = False, refine: bool = True) -> PDVerification | None:
+        """``verify_positive_definite`` of an n x n matrix through its halves (module
+        docstring); None for any other shape or a matrix that is not finite (the plain test
+        answers those)."""
+        arr = np.asarray(A, dtype=float) if not np.iscomplexobj(A) else None
+        if arr is None or arr.shape != (self.n, self.n) or not np.all(np.isfinite(arr)):
+            return None
+        rad = None if radius is None else np.asarray(radius, dtype=float)
+        if rad is not None and (rad.shape != arr.shape or not np.all(rad >= 0)
+                                or not np.all(np.isfinite(rad))):
+            return None
+        if not symmetrize and not np.array_equal(arr, arr.T):
+            return None
+        _, _, deviation = self.averaged(arr)
+        rho = 0.0 if rad is None else _norm_bound(self.blocks(rad))
+        extra = _up(deviation + rho)
+        raised = _up(shift + extra)
+        results = []
+        with split_questions(None):
+            for half, half_radius in self.halves(arr):
+                results.append(verify_positive_definite(half, shift=raised, radius=half_radius,
+                                                        symmetrize=symmetrize, refine=refine))
+        commuting = ("exactly P-commuting" if deviation == 0
+                     else f"P-average, deviation <= {deviation:.3g}")
+        how = (f"mirror splitting into symmetric and antisymmetric halves of {self.n // 2} "
+               f"({commuting}, radius norm {rho:.3g}); each: {results[0].method}")
+        estimate = min(r.eigenvalue_estimate for r in results)
+        if all(r.passed for r in results):
+            low = min(r.lower_bound for r in results)
+            lower = max(shift, float(np.nextafter(low - extra, -np.inf)) if extra else low)
+            return PDVerification(Status.PASS, lower, shift, how,
+                                  f"lambda_min > {lower:.6g} proved on both halves (shift "
+                                  f"{shift:.6g})", estimate,
+                                  max(r.rump_c for r in results),
+                                  extra + max(r.radius_norm for r in results))
+        k = next(i for i, r in enumerate(results) if not r.passed)
+        failed = results[k]
+        witness = None
+        if failed.witness is not None:
+            x = self.lift(np.asarray(failed.witness["eigenvector"], dtype=float), k == 1)
+            witness = disproof(arr, rad, shift, x)
+        name = ("symmetric", "antisymmetric")[k]
+        return dataclasses.replace(failed, shift=shift, method=how, witness=witness,
+                                   eigenvalue_estimate=estimate,
+                                   reason=f"{name} half: {failed.reason}")
+
+    def estimate(self, A: NDArray[np.float64], mass: NDArray[np.float64] | None = None,
+                 below: float = 0.0) -> float | None:
+        """``lambda_min_estimate`` of an n x n (A, mass) through the halves of their
+        P-averages (an estimate; None for any other shape)."""
+        if np.shape(A) != (self.n, self.n) or (mass is not None
+                                                 and np.shape(mass) != (self.n, self.n)):
+            return None
+        masses = (None, None) if mass is None else tuple(h for h, _ in self.halves(mass))
+        with split_questions(None):
+            return min(lambda_min_estimate(half, half_mass, below) for (half, _), half_mass
+                       in zip(self.halves(A), masses, strict=True))
+
+
+def symmetric_eigh(A: NDArray[np.float64], mass: NDArray[np.float64] | None = None, *,
+                   upper: float = 0.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Eigenpairs ``A phi = nu mass phi`` with ``nu <= upper`` (``scipy.linalg.eigh``,
+    ``subset_by_value``), through the mirror halves inside :func:`mirrored_verifications`
+    (eigenvectors lifted to the n elements, mass-normalised as eigh's); an estimate."""
+    split = active_split()
+    if not isinstance(split, MirrorSplit) or np.shape(A) != (split.n, split.n):
+        return scipy.linalg.eigh(A, mass, subset_by_value=(-np.inf, upper))
+    values, vectors = [], []
+    masses = (None, None) if mass is None else tuple(h for h, _ in split.halves(mass))
+    for k, ((half, _), half_mass) in enumerate(zip(split.halves(A), masses, strict=True)):
+        nu, phi = scipy.linalg.eigh(half, half_mass, subset_by_value=(-np.inf, upper))
+        values.append(nu)
+        vectors.extend(split.lift(phi[:, j], k == 1) / math.sqrt(2.0)
+                       for j in range(nu.size))
+    nu = np.concatenate(values)
+    order = np.argsort(nu, kind="stable")
+    phi = np.column_stack(vectors)[:, order] if vectors else np.zeros((split.n, 0))
+    return nu[order], phi
+
+
+@contextmanager
+def mirrored_verifications(partner: ArrayLike) -> Iterator[MirrorSplit]:
+    """Within the block every positive-definiteness question on an n x n matrix (and every
+    eigenvalue estimate behind one) is answered on the mirror halves of ``partner``."""
+    split = MirrorSplit.from_partner(partner)
+    with split_questions(split):
+        yield split
