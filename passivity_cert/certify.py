@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import replace
 from functools import partial
 
@@ -17,12 +18,15 @@ from passivity_cert.checks import (
     sliding_observer,
     structural,
 )
+from passivity_cert.model.fault import MAX_ELEMENTS
+from passivity_cert.model.mirror import mirror_partner
 from passivity_cert.model.parameters import ParameterSet
 from passivity_cert.plausibility import plausibility_notes
 from passivity_cert.results import Certificate, Check
+from passivity_cert.verify.mirror import mirrored_verifications
 from passivity_cert.verify.rigorous import shared_verifications
 
-__all__ = ["CHECK_IDS", "certify"]
+__all__ = ["CHECK_IDS", "FEASIBILITY_LIMIT", "certify"]
 
 
 def _guarded(check_id: str, needs: str, run: Callable[[], Check]) -> Callable[[], Check]:
@@ -41,6 +45,21 @@ def _guarded(check_id: str, needs: str, run: Callable[[], Check]) -> Callable[[]
 
 
 _NOMINAL_MASS = "a nonsingular nominal mass (observer.nominal_mass, default plant.mass)"
+
+FEASIBILITY_LIMIT = MAX_ELEMENTS
+"""Largest n at which ``pressure_feasibility`` runs; above it the check is not available."""
+_FEASIBILITY_REASON = (
+    f"the validated continuation (checks.feasibility) works on the dense (n + q) x (n + q) "
+    f"Jacobian of the equilibrium, one O(n^3) factorisation per Newton step and per "
+    f"enclosed segment; it runs up to n = {FEASIBILITY_LIMIT} (certify.FEASIBILITY_LIMIT)")
+
+
+def _sized(check_id: str, n: int, limit: int, reason: str,
+           run: Callable[[], Check]) -> Callable[[], Check]:
+    """The check, or above ``limit`` elements an honest failure saying it is not available."""
+    if n <= limit:
+        return run
+    return partial(Check.not_available, check_id, n, reason)
 
 
 def _registry(params: ParameterSet) -> dict[str, Callable[[], Check]]:
@@ -76,10 +95,11 @@ def _registry(params: ParameterSet) -> dict[str, Callable[[], Check]]:
         "observer_friction_well_posed": _guarded(
             "observer_friction_well_posed", _NOMINAL_MASS,
             partial(sliding_observer.check_observer_friction_well_posed, p)),
-        "pressure_feasibility": _guarded(
+        "pressure_feasibility": _sized("pressure_feasibility", p.n, FEASIBILITY_LIMIT,
+                                       _FEASIBILITY_REASON, _guarded(
             "pressure_feasibility", "a nonsingular diffusion matrix (actuation.diffusion) and "
             "relation matrix Gram C_p^T C_p (A6)",
-            partial(feasibility.check_pressure_feasibility, p)),
+            partial(feasibility.check_pressure_feasibility, p))),
     }
 
 
@@ -117,7 +137,19 @@ CHECK_IDS: tuple[str, ...] = (
 )
 
 
-def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None) -> Certificate:
+def _mirror_context(params: ParameterSet, mirror: bool | None) -> AbstractContextManager:
+    """The mirror splitting of every positive-definiteness question (``verify.mirror``) when
+    ``mirror`` is True, or None and the set is larger than the dense build (``MAX_ELEMENTS``);
+    only for a fault with an along-strike mirror (element centres given, even nx)."""
+    partner = mirror_partner(params.element_x, params.element_z)
+    use = params.n > MAX_ELEMENTS if mirror is None else mirror
+    if not use or partner is None:
+        return nullcontext()
+    return mirrored_verifications(partner)
+
+
+def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None,
+            mirror: bool | None = None) -> Certificate:
     """Check a parameter set against every condition of the paper.
 
     Parameters
@@ -126,6 +158,11 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None) 
         The validated parameter set.
     checks : str, iterable of str, or None
         Check id(s) to run (always in the fixed order of ``CHECK_IDS``); None runs all.
+    mirror : bool or None
+        Answer every positive-definiteness question on the symmetric and antisymmetric halves
+        of the fault's along-strike mirror (:mod:`passivity_cert.verify.mirror`: exact, 1/4
+        of the flops); None: above ``fault.MAX_ELEMENTS`` elements.  Without a mirror
+        (no element centres, odd nx) the questions are asked on the whole matrices.
 
     Returns
     -------
@@ -161,7 +198,7 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None) 
 
     results: list[Check] = []
     timing: dict[str, float] = {"setup": time.perf_counter() - start}
-    with shared_verifications():     # a positive-definiteness question asked twice: once
+    with shared_verifications(), _mirror_context(params, mirror):   # asked twice: once
         for check_id in CHECK_IDS:
             if check_id not in wanted:
                 continue

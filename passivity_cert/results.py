@@ -102,6 +102,18 @@ class Check:
                    method="not evaluated", detail=f"not evaluated: needs {needs} ({because})",
                    witness=dict(witness) if witness is not None else {"needs": needs})
 
+    @classmethod
+    def not_available(cls, check_id: str, n: int, reason: str, *, units: str = "") -> Check:
+        """A failure for a check whose method does not run at this size (never a pass).
+
+        Detail ``"not available at n = <n>: <reason>"``, margin -inf, witness
+        ``{"n": n, "not_available": reason}``.
+        """
+        return cls(id=check_id, status=Status.FAIL, margin=Margin(-math.inf, -math.inf, units),
+                   method="not available at this size",
+                   detail=f"not available at n = {n}: {reason}",
+                   witness={"n": n, "not_available": reason})
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "id": self.id,

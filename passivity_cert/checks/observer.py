@@ -35,6 +35,7 @@ from passivity_cert.verify.rigorous import (
     EnclosedMatrix,
     gamma_bound,
     inflate,
+    inflate_in_place,
     verify_positive_definite,
 )
 
@@ -44,7 +45,9 @@ __all__ = [
     "certify_dissipation",
     "check_observer_hurwitz",
     "divided_by_mass",
+    "estimate_damping",
     "estimate_mechanics",
+    "estimate_stiffness",
     "failed_check",
     "injection_enclosure",
     "low_rank_product",
@@ -79,6 +82,9 @@ MODAL_CONDITION_LIMIT = 1e6
 # before any dense Schur form (O(N^3) with a large constant; 725 s at N = 5000), and skips the
 # eigendecomposition behind the unobservable-mode report.
 DENSE_SPECTRUM_LIMIT = 1600
+# Largest state dimension 2n for the dense routes (Lyapunov LMI, Schur forms of 2n x 2n):
+# above it a check the error energy did not decide is not available at that size.
+DENSE_DECAY_LIMIT = 5000
 
 
 def divided_by_mass(params: ParameterSet, K: NDArray[np.float64]) -> EnclosedMatrix:
@@ -90,12 +96,33 @@ def divided_by_mass(params: ParameterSet, K: NDArray[np.float64]) -> EnclosedMat
     """
     M0 = np.asarray(params.nominal_mass, dtype=float)
     K = np.asarray(K, dtype=float)
-    if np.count_nonzero(M0 - np.diag(np.diag(M0))) == 0:
+    if _diagonal(M0):
         with np.errstate(over="ignore", divide="ignore"):    # reported by the check
             X = K / np.diag(M0)[:, None]
-        return EnclosedMatrix(X, inflate(UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF) * np.abs(X)))
+        return EnclosedMatrix(X, inflate_in_place(_scaled_abs(X, UNIT_ROUNDOFF
+                                                              / (1 - UNIT_ROUNDOFF))))
     X = np.linalg.solve(M0, K)
     return EnclosedMatrix(X, np.full(K.shape, _solve_error_bound(M0, K, X)))
+
+
+def _diagonal(M: NDArray[np.float64]) -> bool:
+    """Whether every nonzero of M is on its diagonal (no n x n temporary)."""
+    return np.count_nonzero(M) == np.count_nonzero(np.diag(M))
+
+
+def _nominal_finite(params: ParameterSet) -> bool:
+    """Whether ``M0^{-1} K0^or`` and ``M0^{-1} H0^or`` are finite (values only, one at a
+    time: the radii of :func:`nominal_model` are not formed)."""
+    M0 = np.asarray(params.nominal_mass, dtype=float)
+    for K in (params.nominal_stiffness, params.nominal_viscosity):
+        if _diagonal(M0):
+            with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+                finite = np.all(np.isfinite(np.asarray(K, dtype=float) / np.diag(M0)[:, None]))
+        else:
+            finite = np.all(np.isfinite(divided_by_mass(params, K).value))
+        if not finite:
+            return False
+    return True
 
 
 def nominal_model(params: ParameterSet) -> tuple[EnclosedMatrix, EnclosedMatrix]:
@@ -172,12 +199,26 @@ def low_rank_product(left: NDArray[np.float64] | None, gain: EnclosedMatrix,
     G, rG = gain.value, gain.radius
     if left is not None:
         P = left @ G
-        rG = (gamma_bound(left.shape[1]) * (np.abs(left) @ np.abs(G)) + np.abs(left) @ rG
+        abs_left = np.abs(left)
+        rG = (gamma_bound(left.shape[1]) * (abs_left @ np.abs(G)) + abs_left @ rG
               + u * np.abs(P))
+        del abs_left
         G = P
     Q = G @ output
-    rQ = gamma_bound(output.shape[0] + 1) * (np.abs(G) @ np.abs(output)) + rG @ np.abs(output)
-    return EnclosedMatrix(Q, rQ + u * np.abs(Q))
+    abs_output = np.abs(output)
+    # rQ = gamma |G||C_m| + rG |C_m| + u |Q|, accumulated in place (one n x n temporary)
+    rQ = np.abs(G) @ abs_output
+    rQ *= gamma_bound(output.shape[0] + 1)
+    rQ += rG @ abs_output
+    rQ += _scaled_abs(Q, u)
+    return EnclosedMatrix(Q, rQ)
+
+
+def _scaled_abs(x: NDArray[np.float64], factor: float) -> NDArray[np.float64]:
+    """``factor * |x|`` (one new array)."""
+    out = np.abs(x)
+    out *= factor
+    return out
 
 
 def injection_enclosure(params: ParameterSet, L1: NDArray[np.float64] | None,
@@ -418,18 +459,44 @@ def estimate_mechanics(params: ParameterSet, L1: NDArray[np.float64] | None = No
     lambda1 L1``, ``G2 = lambda2 L2``); returned: ``K0^or B`` and ``D`` with entrywise
     bounds of their formation errors.
     """
-    M0 = np.asarray(params.nominal_mass, dtype=float)
-    K0 = np.asarray(params.nominal_stiffness, dtype=float)
-    H0 = np.asarray(params.nominal_viscosity, dtype=float)
-    Cm = np.asarray(params.output, dtype=float)
-    u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+    return (estimate_stiffness(params, L1, L2, high_gain=high_gain),
+            estimate_damping(params, L1, L2, high_gain=high_gain))
+
+
+def estimate_stiffness(params: ParameterSet, L1: NDArray[np.float64] | None = None,
+                       L2: NDArray[np.float64] | None = None, *, high_gain: bool = True
+                       ) -> EnclosedMatrix:
+    """``K0^or B = K0^or (I - G1 C_m)`` of :func:`estimate_mechanics` alone (the same numbers)."""
+    return _mechanics_term(params, L1, L2, high_gain, damping=False)
+
+
+def estimate_damping(params: ParameterSet, L1: NDArray[np.float64] | None = None,
+                     L2: NDArray[np.float64] | None = None, *, high_gain: bool = True
+                     ) -> EnclosedMatrix:
+    """``D = H0^or + M0 G2 C_m`` of :func:`estimate_mechanics` alone (the same numbers)."""
+    return _mechanics_term(params, L1, L2, high_gain, damping=True)
+
+
+def _mechanics_term(params: ParameterSet, L1: NDArray[np.float64] | None,
+                    L2: NDArray[np.float64] | None, high_gain: bool, *, damping: bool
+                    ) -> EnclosedMatrix:
+    """``K0^or - K0^or G1 C_m`` or ``H0^or + M0 G2 C_m``, enclosed (few n x n temporaries)."""
     G1, G2 = scaled_gains(params, L1, L2, high_gain)
-    out = []
-    for base, left, G, sign in ((K0, K0, G1, -1.0), (H0, M0, G2, 1.0)):
-        prod = low_rank_product(left, G, Cm)
-        value = base + sign * prod.value
-        out.append(EnclosedMatrix(value, inflate(inflate(prod.radius + u * np.abs(value)))))
-    return out[0], out[1]
+    Cm = np.asarray(params.output, dtype=float)
+    if damping:
+        base = np.asarray(params.nominal_viscosity, dtype=float)
+        prod = low_rank_product(np.asarray(params.nominal_mass, dtype=float), G2, Cm)
+    else:
+        base = np.asarray(params.nominal_stiffness, dtype=float)
+        prod = low_rank_product(base, G1, Cm)
+    product, radius = prod.value, prod.radius        # this function's own arrays
+    del prod
+    if not damping:
+        np.negative(product, out=product)            # sign -1: exact
+    value = base + product
+    del product
+    radius += _scaled_abs(value, UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF))
+    return EnclosedMatrix(value, inflate_in_place(inflate_in_place(radius)))
 
 
 def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = None,
@@ -452,7 +519,7 @@ def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = N
                                 "error energy: applies to L1 = 0 only")
     M0 = np.asarray(params.nominal_mass, dtype=float)
     K0 = np.asarray(params.nominal_stiffness, dtype=float)
-    _, damping = estimate_mechanics(params, L1, L2, high_gain=high_gain)
+    damping = estimate_damping(params, L1, L2, high_gain=high_gain)
     D, rD = damping.value, damping.radius
     if not (np.all(np.isfinite(D)) and np.all(np.isfinite(rD))):
         return DecayCertificate(Status.FAIL, math.nan, math.nan,
@@ -510,7 +577,7 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
     """
     start = time.perf_counter()
     dim = 2 * params.n
-    if not all(np.all(np.isfinite(m.value)) for m in nominal_model(params)):   # A0 overflows
+    if not _nominal_finite(params):                                           # A0 overflows
         return failed_check(OVERFLOW_MESSAGE, "input check", {"state_dimension": dim})
     large = dim > DENSE_SPECTRUM_LIMIT
     values: dict[str, Any] = {"state_dimension": dim, "high_gain": high_gain,
@@ -537,6 +604,11 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
         if energy is not None and energy.passed:
             results[hg] = (None, energy)     # no dense Schur form (nor A~) at this size
             continue
+        if dim > DENSE_DECAY_LIMIT:
+            return Check.not_available(
+                CHECK_ID, params.n, f"the error energy did not certify A~ ({energy.method}) "
+                f"and the Lyapunov route needs dense Schur forms of {dim} x {dim} (up to "
+                f"{DENSE_DECAY_LIMIT} states, observer.DENSE_DECAY_LIMIT)", units="1/s")
         enc = observer_error_enclosure(params, L1, L2, high_gain=hg)
         cert = certify_decay(enc.value, enc.radius)
         if not cert.passed and math.isfinite(cert.spectral_abscissa):

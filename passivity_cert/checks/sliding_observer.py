@@ -42,10 +42,12 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from passivity_cert.checks.observer import (
+    DENSE_DECAY_LIMIT,
     DENSE_SPECTRUM_LIMIT,
     PBH_TOLERANCE,
     divided_by_mass,
-    estimate_mechanics,
+    estimate_damping,
+    estimate_stiffness,
     low_rank_product,
     scaled_gains,
     unobservable_modes,
@@ -66,6 +68,7 @@ from passivity_cert.verify.rigorous import (
     EnclosedMatrix,
     gamma_bound,
     inflate,
+    inflate_in_place,
     verify_lyapunov_decay,
     verify_positive_definite,
 )
@@ -341,10 +344,13 @@ def _onset_stiffness(params: ParameterSet, scale: float = 1.0) -> EnclosedMatrix
     """``K0^or + scale W0`` (the error's stiffness, no injection; scale 1: the onset),
     enclosed."""
     w0 = onset_weakening(params)
-    K = np.asarray(params.nominal_stiffness, dtype=float)
-    S = K + np.diag(scale * w0.value)
-    radius = np.diag(scale * w0.radius) + 2 * UNIT_ROUNDOFF * np.abs(S)
-    return EnclosedMatrix(S, inflate(radius))
+    S = np.array(params.nominal_stiffness, dtype=float)
+    diagonal = np.diag_indices_from(S)
+    S[diagonal] += scale * w0.value               # K + diag(w): the same sums, in place
+    radius = np.abs(S)
+    radius *= 2 * UNIT_ROUNDOFF
+    radius[diagonal] += scale * w0.radius         # diag(r) + 2 u |S|, entry by entry
+    return EnclosedMatrix(S, inflate_in_place(radius))
 
 
 def _unseen_negative_directions(params: ParameterSet, S: NDArray[np.float64]
@@ -352,7 +358,8 @@ def _unseen_negative_directions(params: ParameterSet, S: NDArray[np.float64]
     """Directions of negative onset stiffness (``S phi = nu M0 phi``, nu < 0) with the share of
     their slip-rate shape the sensors see: the unstable sliding modes of a large system."""
     M = np.asarray(params.nominal_mass, dtype=float)
-    nu, phi = symmetric_eigh(0.5 * (S + S.T), M)       # the mirror halves where they apply
+    exact = np.array_equal(S, S.T) and np.max(np.abs(S)) < np.finfo(float).max / 2
+    nu, phi = symmetric_eigh(S if exact else 0.5 * (S + S.T), M)    # mirror halves if set
     Cm = np.asarray(params.output, dtype=float)
     out = []
     for j in np.flatnonzero(nu < 0):
@@ -424,7 +431,7 @@ def _hurwitz_by_energy(params: ParameterSet, L1: NDArray[np.float64] | None,
     L1 != 0 (no such structure)."""
     if np.any(np.asarray(params.L1 if L1 is None else L1) != 0):
         return None
-    _, damping = estimate_mechanics(params, L1, L2, high_gain=high_gain)
+    damping = estimate_damping(params, L1, L2, high_gain=high_gain)
     S = _onset_stiffness(params, weakening_scale)
     method = (f"L1 = 0 above {DENSE_SPECTRUM_LIMIT} states: error energy V = f^T S^-1 f/2 + "
               f"x~3^T M0 x~3/2 with S = K0^or + s W0 (symmetric, smallest at s = "
@@ -610,6 +617,12 @@ def check_observer_sliding_hurwitz(params: ParameterSet, L1: NDArray[np.float64]
         energy = _hurwitz_by_energy(params, L1, L2, high_gain, weakening_scale)
         if energy is not None:
             return energy
+    if 2 * params.n > DENSE_DECAY_LIMIT:
+        return Check.not_available(
+            HURWITZ_ID, params.n, f"the error energy applies to L1 = 0 with a dissipative "
+            f"damping only, and the covering of s in [0, 1] needs Lyapunov matrices of "
+            f"{2 * params.n} x {2 * params.n} (up to {DENSE_DECAY_LIMIT} states, "
+            f"observer.DENSE_DECAY_LIMIT)", units="1/s")
     try:
         cert = certify_segment(lambda s: sliding_error_enclosure(params, s * weakening_scale,
                                                                  L1, L2,
@@ -661,18 +674,24 @@ def check_observer_friction_well_posed(params: ParameterSet,
               "lambda1 L1 C_m) and damping H0^or + M0 lambda2 L2 C_m, rounding enclosed "
               "(sufficient for a unique friction LCP at every step size)")
     try:
-        stiffness, damping = estimate_mechanics(params, L1, L2, high_gain=high_gain)
+        scaled_gains(params, L1, L2, high_gain)
     except ValueError as exc:
         return Check(id=WELL_POSED_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
                      ""), method="input check", detail=f"{exc}; nothing to certify")
     results = {}
-    for name, enc in (("stiffness K0^or B", stiffness), ("damping D", damping)):
+    scale = 1.0
+    for name, damps in (("stiffness K0^or B", False), ("damping D", True)):
+        # one matrix at a time (estimate_mechanics' two terms)
+        enc = (estimate_damping if damps else estimate_stiffness)(params, L1, L2,
+                                                                  high_gain=high_gain)
+        if not damps:
+            scale = float(np.linalg.norm(enc.value)) or 1.0
         if not (np.all(np.isfinite(enc.value)) and np.all(np.isfinite(enc.radius))):
             results[name] = None
             continue
         results[name] = verify_positive_definite(enc.value, radius=enc.radius, symmetrize=True)
+        del enc
     failed = [k for k, r in results.items() if r is None or not r.passed]
-    scale = float(np.linalg.norm(stiffness.value)) or 1.0
     if not failed:
         lower = float(results["stiffness K0^or B"].lower_bound)
         return Check(id=WELL_POSED_ID, status=Status.PASS, margin=Margin(lower, lower / scale,

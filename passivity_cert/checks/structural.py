@@ -54,11 +54,12 @@ _EXACT_BAND = 2.0**-40
 _TINY = 2.0**-1000
 
 
-def _pair_scale(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """sqrt(|a_ii|) sqrt(|a_jj|) per pair; the pair's own max(|a_ij|, |a_ji|) where it is 0."""
+def _pair_scale(a: NDArray[np.float64], rows: slice) -> NDArray[np.float64]:
+    """sqrt(|a_ii|) sqrt(|a_jj|) per pair of ``rows``; the pair's own max(|a_ij|, |a_ji|)
+    where it is 0."""
     root = np.sqrt(np.abs(np.diag(a)))
-    scale = root[:, None] * root[None, :]
-    return np.where(scale > 0, scale, np.maximum(np.abs(a), np.abs(a.T)))
+    scale = root[rows, None] * root[None, :]
+    return np.where(scale > 0, scale, np.maximum(np.abs(a[rows]), np.abs(a[:, rows].T)))
 
 
 def _exceeds_exactly(a: NDArray[np.float64], i: int, j: int) -> bool:
@@ -71,18 +72,32 @@ def _exceeds_exactly(a: NDArray[np.float64], i: int, j: int) -> bool:
     return diff * diff > tol * tol * square
 
 
+# Rows of a matrix compared with its transpose at a time (about 64 MB of work per block).
+_SYMMETRY_BLOCK_ENTRIES = 2**23
+
+
 def _asymmetry(a: NDArray[np.float64]) -> tuple[float, tuple[int, int], bool]:
-    """Largest per-pair relative asymmetry, its pair, and whether some pair exceeds the
-    tolerance (decided exactly near the tolerance and for tiny differences)."""
-    diff = np.abs(a - a.T)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = np.where(diff > 0, diff / _pair_scale(a), 0.0)
-    i, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-    undecided = (diff > 0) & ((np.abs(ratio - SYMMETRY_TOLERANCE)
-                               <= _EXACT_BAND * SYMMETRY_TOLERANCE) | (diff < _TINY))
-    clear = bool(np.any((ratio > SYMMETRY_TOLERANCE) & ~undecided))
-    exceeds = clear or any(_exceeds_exactly(a, int(p), int(q)) for p, q in np.argwhere(undecided))
-    return float(ratio[i, j]), (int(i), int(j)), exceeds
+    """Largest per-pair relative asymmetry, its pair (the first in row-major order), and
+    whether some pair exceeds the tolerance (decided exactly near the tolerance and for tiny
+    differences).  Row blocks at a time: no n x n temporary."""
+    n = a.shape[0]
+    step = max(1, _SYMMETRY_BLOCK_ENTRIES // max(n, 1))
+    worst, where, exceeds = -math.inf, (0, 0), False
+    for start in range(0, n, step):
+        rows = slice(start, min(start + step, n))
+        diff = np.abs(a[rows] - a[:, rows].T)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = np.where(diff > 0, diff / _pair_scale(a, rows), 0.0)
+        k = int(np.argmax(ratio))
+        i, j = np.unravel_index(k, ratio.shape)
+        if ratio[i, j] > worst or (math.isnan(ratio[i, j]) and not math.isnan(worst)):
+            worst, where = float(ratio[i, j]), (int(i) + start, int(j))
+        undecided = (diff > 0) & ((np.abs(ratio - SYMMETRY_TOLERANCE)
+                                   <= _EXACT_BAND * SYMMETRY_TOLERANCE) | (diff < _TINY))
+        exceeds = (exceeds or bool(np.any((ratio > SYMMETRY_TOLERANCE) & ~undecided))
+                   or any(_exceeds_exactly(a, int(p) + start, int(q))
+                          for p, q in np.argwhere(undecided)))
+    return worst, where, exceeds
 
 
 def check_symmetric(check_id: str, a: NDArray[np.float64], label: str) -> Check:
@@ -185,10 +200,15 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
     if not c_scaled > 0:
         return _replace(base, Status.FAIL,
                         f"{reduced} has lambda_min estimate {estimate:.6g} <= 0")
-    shifted = sym_a - c_scaled * mass
-    # rounding of c M, of the subtraction and of (a + a^T)/2; the absolute term covers underflow
-    radius = (2.0 * UNIT_ROUNDOFF * (np.abs(c_scaled * mass) + np.abs(shifted) + np.abs(sym_a))
-              + 2.0 * np.finfo(float).smallest_subnormal)
+    c_mass = c_scaled * mass
+    shifted = sym_a - c_mass
+    # rounding of c M, of the subtraction and of (a + a^T)/2; the absolute term covers underflow:
+    # 2 u (|c M| + |shifted| + |sym_a|) + 2 eta, accumulated in place (n x n memory)
+    radius = np.abs(c_mass, out=c_mass)
+    radius += np.abs(shifted)
+    radius += np.abs(sym_a)
+    radius *= 2.0 * UNIT_ROUNDOFF
+    radius += 2.0 * np.finfo(float).smallest_subnormal
     res = verify_positive_definite(shifted, radius=radius, refine=False,
                                    symmetrize=not np.array_equal(shifted, shifted.T))
     if not res.passed:

@@ -68,6 +68,7 @@ __all__ = [
     "floating_cholesky_succeeds",
     "gamma_bound",
     "inflate",
+    "inflate_in_place",
     "lambda_min_estimate",
     "lyapunov_matrix",
     "rump_constant",
@@ -107,6 +108,13 @@ def inflate(x: float | NDArray[np.float64]) -> Any:
     """An upper bound of a nonnegative quantity computed in floating point with at most a few
     dozen roundings (relative inflation 2^-40 plus 4 eta for underflow)."""
     return x * _INFLATE + UNDERFLOW_FLOOR
+
+
+def inflate_in_place(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`inflate` of an array, on the array itself (the same roundings, no temporary)."""
+    x *= _INFLATE
+    x += UNDERFLOW_FLOOR
+    return x
 
 
 @dataclass(frozen=True)
