@@ -18,7 +18,7 @@ from passivity_cert.checks import (
     sliding_observer,
     structural,
 )
-from passivity_cert.model.fault import MAX_ELEMENTS
+from passivity_cert.model import fault as _fault
 from passivity_cert.model.mirror import mirror_partner
 from passivity_cert.model.parameters import ParameterSet
 from passivity_cert.plausibility import plausibility_notes
@@ -46,7 +46,7 @@ def _guarded(check_id: str, needs: str, run: Callable[[], Check]) -> Callable[[]
 
 _NOMINAL_MASS = "a nonsingular nominal mass (observer.nominal_mass, default plant.mass)"
 
-FEASIBILITY_LIMIT = MAX_ELEMENTS
+FEASIBILITY_LIMIT = _fault.MAX_ELEMENTS
 """Largest n at which ``pressure_feasibility`` runs; above it the check is not available."""
 _FEASIBILITY_REASON = (
     f"the validated continuation (checks.feasibility) works on the dense (n + q) x (n + q) "
@@ -139,10 +139,11 @@ CHECK_IDS: tuple[str, ...] = (
 
 def _mirror_context(params: ParameterSet, mirror: bool | None) -> AbstractContextManager:
     """The mirror splitting of every positive-definiteness question (``verify.mirror``) when
-    ``mirror`` is True, or None and the set is larger than the dense build (``MAX_ELEMENTS``);
+    ``mirror`` is True, or None and the set is larger than the dense build
+    (``fault.MAX_ELEMENTS``);
     only for a fault with an along-strike mirror (element centres given, even nx)."""
     partner = mirror_partner(params.element_x, params.element_z)
-    use = params.n > MAX_ELEMENTS if mirror is None else mirror
+    use = params.n > _fault.MAX_ELEMENTS if mirror is None else mirror
     if not use or partner is None:
         return nullcontext()
     return mirrored_verifications(partner)

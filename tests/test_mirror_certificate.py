@@ -1,0 +1,207 @@
+"""The n = 10,000 code paths at small n: the mirror build of the parameter set
+(``model.mirror``), the mirror-split positive-definiteness tests (``verify.mirror``) and the
+certificate through them agree with today's dense path at 10 x 10 and 12 x 12."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from passivity_cert.certify import certify
+from passivity_cert.checks import observer, sliding_observer
+from passivity_cert.model import fault, kernel, operator_base, operators
+from passivity_cert.model.mirror import (
+    assemble_mirrored,
+    grid_mirror,
+    mirror_blocks,
+    mirror_partner,
+    mirrored_stiffness_matrices,
+)
+from passivity_cert.verify.mirror import MirrorSplit, mirrored_verifications, symmetric_eigh
+from passivity_cert.verify.rigorous import verify_positive_definite
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from fault_cases import fault_parameters
+
+certify_module = sys.modules["passivity_cert.certify"]
+
+MATRICES = ("mass", "stiffness", "viscosity", "nominal_mass", "nominal_stiffness",
+            "nominal_viscosity")
+
+
+def _spec_models(spec: fault.FaultSpec) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    return ((spec.shear_modulus, spec.density, spec.slab_length, spec.damping_ratio),
+            (spec.nominal_shear_modulus * spec.shear_modulus, spec.nominal_density * spec.density,
+             spec.nominal_length * spec.slab_length, spec.nominal_damping * spec.damping_ratio))
+
+
+@pytest.mark.parametrize("nx, nz", [(10, 10), (12, 12), (8, 5)])
+def test_mirror_build_equals_the_dense_model(nx, nz):
+    spec = fault.FaultSpec(nx=nx, nz=nz, kernel="cutde")
+    dense = fault.generate_fault(spec)
+    blocks = operators.toeplitz_blocks(nx, nz, spec.length, spec.depth, poisson=spec.poisson)
+    assert np.array_equal(assemble_mirrored(*mirror_blocks(blocks), nx),
+                          kernel.interaction_matrix(nx, nz, spec.length, spec.depth,
+                                                    poisson=spec.poisson))
+    plant, nominal = _spec_models(spec)
+    built = mirrored_stiffness_matrices(blocks, dense.normal_stress, plant=plant,
+                                        nominal=nominal)
+    assert built.rescale_factor == pytest.approx(dense.rescale_factor, rel=1e-13)
+    _, partner = grid_mirror(nx, nz)
+    for name in MATRICES:
+        a, b = getattr(dense, name), getattr(built, name)
+        assert np.max(np.abs(a - b)) <= 1e-13 * np.max(np.abs(a)), name
+        assert np.array_equal(b, b.T) and np.array_equal(b[np.ix_(partner, partner)], b), name
+        assert not b.flags.writeable
+
+
+def test_mirror_build_is_the_parameter_set_above_the_dense_limit(monkeypatch):
+    dense = fault_parameters(10, 10)
+    monkeypatch.setattr(fault, "MAX_ELEMENTS", 50)          # 10 x 10 is "large" here
+    monkeypatch.setattr(certify_module, "FEASIBILITY_LIMIT", 50)
+    mirrored = fault_parameters(10, 10, "fft")
+    assert "matrices from the mirror halves" in mirrored.operator_choice.statement
+    assert mirrored.operator == "fft"
+    for name in MATRICES:
+        a, b = getattr(dense, name), getattr(mirrored, name)
+        assert np.max(np.abs(a - b)) <= 1e-13 * np.max(np.abs(a)), name
+    # the parameter set holds the generated arrays themselves (no n x n copy)
+    assert mirrored.stiffness is mirrored.raw["plant"]["stiffness"]
+    assert np.array_equal(mirror_partner(mirrored.element_x, mirrored.element_z),
+                          grid_mirror(10, 10)[1])
+    cert = certify(mirrored, checks=["A3_stiffness_pd", "pressure_feasibility"])
+    assert "mirror splitting" in cert.checks[0].method
+    assert cert.checks[1].detail.startswith("not available at n = 100: ")
+    assert not cert.certified
+
+
+def test_mirror_build_refused_when_memory_is_short(monkeypatch):
+    monkeypatch.setattr(fault, "MAX_ELEMENTS", 50)
+    for module in (operators, operator_base):    # the FFT operator fits, the 8 n x n do not
+        monkeypatch.setattr(module, "available_memory", lambda *a, **k: 5 * 10**5)
+    section = {"nx": 12, "nz": 12, "kernel": "cutde", "operator": "fft"}
+    with pytest.raises(fault.ParameterError, match="mirror build") as info:
+        fault.FaultSpec.from_mapping(section)
+    assert info.value.key == "fault.nx"
+
+
+def _plain_and_split(A, partner, **kw):
+    plain = verify_positive_definite(A, **kw)
+    with mirrored_verifications(partner):
+        split = verify_positive_definite(A, **kw)
+    return plain, split
+
+
+@pytest.mark.parametrize("size", [10, 12])
+def test_split_tests_agree_with_the_whole_matrix(size):
+    params = fault_parameters(size, size)
+    partner = mirror_partner(params.element_x, params.element_z)
+    weak = params.stiffness - np.diag(params.normal_stress * 1.0)        # indefinite
+    for A in (params.mass, params.stiffness, params.viscosity, weak):
+        plain, split = _plain_and_split(A, partner)
+        assert split.status == plain.status
+        assert "mirror splitting" in split.method
+        if plain.passed:
+            assert split.lower_bound == pytest.approx(plain.lower_bound, rel=1e-9)
+        else:
+            assert split.witness["disproved"] and plain.witness["disproved"]
+            assert split.eigenvalue_estimate == pytest.approx(plain.eigenvalue_estimate,
+                                                              rel=1e-9)
+
+
+def _two_block(a, b):
+    """[[a, b], [b, a]] in the order R, PR of a partner i <-> i + k."""
+    return np.block([[a, b], [b, a]])
+
+
+def test_split_fails_an_indefinite_antisymmetric_half():
+    k = 6
+    A = _two_block(np.eye(k) * 1.0, np.eye(k) * 2.0)      # halves 3 I (sym) and -I (anti)
+    partner = np.r_[np.arange(k, 2 * k), np.arange(k)]
+    plain, split = _plain_and_split(A, partner)
+    assert not plain.passed and not split.passed
+    assert split.reason.startswith("antisymmetric half")
+    x = split.witness["eigenvector"]
+    assert split.witness["disproved"] and np.allclose(x[:k], -x[k:])
+
+
+def test_split_counts_the_radius_and_the_asymmetry():
+    k = 5
+    A = _two_block(np.eye(k) * 1.0, np.eye(k) * 0.5)      # lambda_min = 0.5
+    partner = np.r_[np.arange(k, 2 * k), np.arange(k)]
+    radius = np.full(A.shape, 0.06)                       # ||R||_2 = 0.6 > 0.5
+    plain, split = _plain_and_split(A, partner, radius=radius)
+    assert not plain.passed and not split.passed
+    small = np.full(A.shape, 0.01)
+    plain, split = _plain_and_split(A, partner, radius=small)
+    assert plain.passed and split.passed and split.lower_bound <= 0.5 - 0.1
+    skewed = A.copy()
+    skewed[0, 0] += 0.3                                   # not P-commuting: the average
+    skewed[k, k] -= 0.3                                   # has 0.5, the deviation 0.3
+    plain, split = _plain_and_split(skewed, partner)
+    assert plain.passed and split.passed and "deviation" in split.method
+    assert split.lower_bound <= plain.lower_bound
+    skewed[0, 0] += 0.6                                   # deviation 0.6 > 0.5
+    skewed[k, k] -= 0.6
+    _, split = _plain_and_split(skewed, partner)
+    assert not split.passed                               # not proved (true lambda_min < 0)
+
+
+def test_symmetric_eigh_lifts_the_halves():
+    params = fault_parameters(10, 10)
+    S = params.stiffness - np.diag(params.normal_stress * 1.0)
+    nu, phi = symmetric_eigh(S, params.mass)
+    with mirrored_verifications(mirror_partner(params.element_x, params.element_z)):
+        nu2, phi2 = symmetric_eigh(S, params.mass)
+    assert nu.size == nu2.size > 0
+    assert np.allclose(nu, nu2, rtol=1e-10)
+    overlap = np.abs(phi.T @ params.mass @ phi2)
+    assert np.allclose(overlap, np.eye(nu.size), atol=1e-8)
+
+
+def test_mirror_split_refuses_a_permutation_that_is_not_a_mirror():
+    with pytest.raises(ValueError, match="involution"):
+        MirrorSplit.from_partner([1, 2, 0])
+    with pytest.raises(ValueError, match="involution"):
+        MirrorSplit.from_partner([0, 1])
+
+
+@pytest.mark.parametrize("size", [10, 12])
+def test_certificate_through_the_halves_agrees(size, monkeypatch):
+    """The large-n routes (energy, passive injection) forced at small n, whole matrices
+    against the mirror halves: the same verdicts, the same margins to rounding."""
+    monkeypatch.setattr(observer, "DENSE_SPECTRUM_LIMIT", 0)
+    monkeypatch.setattr(sliding_observer, "DENSE_SPECTRUM_LIMIT", 0)
+    params = fault_parameters(size, size)
+    whole = certify(params, mirror=False)
+    halves = certify(params, mirror=True)
+    assert whole.certified == halves.certified
+    routed = 0
+    for a, b in zip(whole.checks, halves.checks, strict=True):
+        assert a.status == b.status, a.id
+        if math.isfinite(a.margin.absolute):
+            assert b.margin.absolute == pytest.approx(a.margin.absolute, rel=1e-7, abs=1e-9)
+        routed += "mirror splitting" in b.method
+    assert routed >= 3
+    energy = {c.id: c for c in halves.checks}
+    assert "error energy" in energy["observer_hurwitz"].method
+    assert energy["observer_hurwitz"].passed
+
+
+def test_dense_observer_routes_not_available_above_their_limit(monkeypatch):
+    monkeypatch.setattr(observer, "DENSE_SPECTRUM_LIMIT", 0)
+    monkeypatch.setattr(sliding_observer, "DENSE_SPECTRUM_LIMIT", 0)
+    monkeypatch.setattr(observer, "DENSE_DECAY_LIMIT", 10)
+    monkeypatch.setattr(sliding_observer, "DENSE_DECAY_LIMIT", 10)
+    params = fault_parameters(6, 6)
+    rng = np.random.default_rng(0)
+    from dataclasses import replace
+    gains = replace(params, L1=rng.standard_normal((params.n, 1)))   # L1 != 0: no energy
+    for check in (observer.check_observer_hurwitz(gains),
+                  sliding_observer.check_observer_sliding_hurwitz(gains)):
+        assert not check.passed
+        assert check.detail.startswith("not available at n = 36: ")
