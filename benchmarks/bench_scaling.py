@@ -46,6 +46,7 @@ from fault_cases import run_case
 
 from passivity_cert.model import fault, operators
 from passivity_cert.model.errors import ParameterError
+from passivity_cert.model.operator_base import require_memory_bytes
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -65,19 +66,26 @@ def availability(stage: str, size: int, operator: str,
                  available: int | None = None) -> str | None:
     """Why ``stage`` cannot run on a ``size`` x ``size`` grid with ``operator`` (None: it can).
 
-    Every stage but ``kernel`` needs the parameter set, which the generator builds only up to
-    ``fault.MAX_ELEMENTS`` elements, except the quake with ``fft`` (above that size
-    ``fault_cases`` runs the mirror-folded plant built from the operator's blocks); every
+    Every stage but ``kernel`` needs the parameter set, which the generator builds densely
+    up to ``fault.MAX_ELEMENTS`` elements, except the quake with ``fft`` (above that size
+    ``fault_cases`` runs the mirror-folded plant built from the operator's blocks) and the
+    model and certificate with ``fft`` on an even grid (the mirror build of the parameter
+    set, ``passivity_cert.model.mirror``, within ``fault.mirror_memory_estimate``); every
     stage needs the operator's memory
     (``operators.require_memory``; ``available`` bytes, None: ``/proc/meminfo``).
     """
     n = size * size
     folded = stage == "quake" and operator == "fft"     # fault_cases' folded quake, no n x n
-    if stage != "kernel" and n > fault.MAX_ELEMENTS and not folded:
+    mirrored = stage in ("model", "certify") and operator == "fft" and size % 2 == 0
+    if stage != "kernel" and n > fault.MAX_ELEMENTS and not (folded or mirrored):
         return ("not available: the parameter generator stores dense n x n matrices "
                 f"(n <= {fault.MAX_ELEMENTS})")
     try:
         operators.require_memory(operator, size, size, available=available)
+        if mirrored and n > fault.MAX_ELEMENTS:
+            require_memory_bytes(fault.mirror_memory_estimate(size, size),
+                                 "the mirror build of the parameter set", "fault.nx",
+                                 available=available)
     except ParameterError as exc:
         return f"not available: {exc}"
     return None

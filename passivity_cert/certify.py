@@ -199,7 +199,8 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None,
 
     results: list[Check] = []
     timing: dict[str, float] = {"setup": time.perf_counter() - start}
-    with shared_verifications(), _mirror_context(params, mirror):   # asked twice: once
+    split = _mirror_context(params, mirror)
+    with shared_verifications(), split:         # a positive-definiteness question asked twice: once
         for check_id in CHECK_IDS:
             if check_id not in wanted:
                 continue
@@ -213,4 +214,15 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None,
     timing["total"] = time.perf_counter() - start
     return Certificate(name=params.name, checks=tuple(results), timing_s=timing,
                        source=params.source, notes=plausibility_notes(params),
-                       operator=params.operator_choice.to_dict())
+                       operator=_operator_statement(params, split))
+
+
+def _operator_statement(params: ParameterSet, split: AbstractContextManager) -> dict:
+    """``params.operator_choice.to_dict()``, its statement saying where the positive-
+    definiteness tests ran on the mirror halves."""
+    out = params.operator_choice.to_dict()
+    if not isinstance(split, nullcontext):
+        out["mirror_split"] = True
+        out["statement"] += (f"; positive-definiteness tests on the mirror halves of "
+                             f"{params.n // 2} (verify.mirror)")
+    return out

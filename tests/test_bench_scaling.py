@@ -86,9 +86,14 @@ def test_a_target_is_met_if_one_operator_meets_it():
 
 
 def test_a_size_that_does_not_fit_is_a_not_available_row():
-    why = bench_scaling.availability("certify", 100, "fft")
+    why = bench_scaling.availability("certify", 100, "dense", available=64 * GIB)
     assert why == ("not available: the parameter generator stores dense n x n matrices "
                    "(n <= 2500)")
+    # the mirror build of the parameter set: fft, an even grid, its memory
+    assert bench_scaling.availability("certify", 100, "fft", available=64 * GIB) is None
+    assert bench_scaling.availability("certify", 99, "fft", available=64 * GIB) == why
+    short = bench_scaling.availability("certify", 100, "fft", available=4 * GIB)
+    assert short.startswith("not available: fault.nx: the mirror build")
     assert bench_scaling.availability("certify", 50, "dense", available=64 * GIB) is None
     dense = bench_scaling.availability("kernel", 100, "dense", available=GIB)
     assert dense.startswith("not available: fault.operator:") and "'fft'" in dense

@@ -201,12 +201,14 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
         return _replace(base, Status.FAIL,
                         f"{reduced} has lambda_min estimate {estimate:.6g} <= 0")
     c_mass = c_scaled * mass
+    del mass                             # (the scaled copy: n x n memory at n = 10,000)
     shifted = sym_a - c_mass
     # rounding of c M, of the subtraction and of (a + a^T)/2; the absolute term covers underflow:
-    # 2 u (|c M| + |shifted| + |sym_a|) + 2 eta, accumulated in place (n x n memory)
+    # 2 u (|c M| + |shifted| + |sym_a|) + 2 eta, accumulated in place
     radius = np.abs(c_mass, out=c_mass)
     radius += np.abs(shifted)
     radius += np.abs(sym_a)
+    del sym_a
     radius *= 2.0 * UNIT_ROUNDOFF
     radius += 2.0 * np.finfo(float).smallest_subnormal
     res = verify_positive_definite(shifted, radius=radius, refine=False,

@@ -56,16 +56,12 @@ __all__ = ["MirrorSplit", "mirrored_verifications", "symmetric_eigh"]
 _U = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
 
 
-def _norm_bound(blocks: tuple[NDArray[np.float64], ...]) -> float:
-    """Upper bound of ||E||_2 for the n x n nonnegative E with blocks (ee_rr, ee_rp, ee_pr,
-    ee_pp): sqrt(||E||_1 ||E||_inf) <= the larger norm, each row / column sum rounded up."""
-    rr, rp, pr, pp = blocks
-    rows = max(float(np.max(rr.sum(axis=1) + rp.sum(axis=1))),
-               float(np.max(pr.sum(axis=1) + pp.sum(axis=1))))
-    cols = max(float(np.max(rr.sum(axis=0) + pr.sum(axis=0))),
-               float(np.max(rp.sum(axis=0) + pp.sum(axis=0))))
-    n = 2 * rr.shape[0]
-    return float(inflate(max(rows, cols) * (1.0 + 2.0 * n * _U)))
+def _norm_bound(E: NDArray[np.float64]) -> float:
+    """Upper bound of ||E||_2 for a nonnegative E: sqrt(||E||_1 ||E||_inf) <= the larger of
+    the two norms, each row / column sum's rounding (gamma_n) bounded."""
+    n = E.shape[0]
+    largest = max(float(np.max(E.sum(axis=1))), float(np.max(E.sum(axis=0))))
+    return float(inflate(largest * (1.0 + 2.0 * n * _U)))
 
 
 def _up(x: float) -> float:
@@ -111,16 +107,17 @@ class MirrorSplit:
         if np.array_equal(rr, pp) and np.array_equal(rp, pr):
             return rr, rp, 0.0
         avg_rr, avg_rp = 0.5 * (rr + pp), 0.5 * (rp + pr)
-        deviation = tuple(inflate(np.abs(b - avg)) for b, avg in
-                          ((rr, avg_rr), (rp, avg_rp), (pr, avg_rp), (pp, avg_rr)))
+        deviation = np.block([[inflate(np.abs(rr - avg_rr)), inflate(np.abs(rp - avg_rp))],
+                              [inflate(np.abs(pr - avg_rp)), inflate(np.abs(pp - avg_rr))]])
         return avg_rr, avg_rp, _norm_bound(deviation)
 
-    def halves(self, A: NDArray[np.float64]
+    def halves(self, A: NDArray[np.float64],
+               averaged: tuple[NDArray[np.float64], NDArray[np.float64], float] | None = None
                ) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64] | None], ...]:
-        """((A_S, radius_S), (A_A, radius_A)) of the P-average of A: ``X_rr + X_rp`` and
-        ``X_rr - X_rp`` rounded, each with the entrywise bound of its rounding (None: exact,
-        when X_rp = 0)."""
-        rr, rp, _ = self.averaged(A)
+        """((A_S, radius_S), (A_A, radius_A)) of the P-average of A (``averaged``: that of
+        :meth:`averaged` when known): ``X_rr + X_rp`` and ``X_rr - X_rp`` rounded, each with
+        the entrywise bound of its rounding (None: exact, when X_rp = 0)."""
+        rr, rp, _ = self.averaged(A) if averaged is None else averaged
         if not np.any(rp):
             return (rr, None), (rr, None)
         out = []
@@ -149,13 +146,16 @@ class MirrorSplit:
             return None
         if not symmetrize and not np.array_equal(arr, arr.T):
             return None
-        _, _, deviation = self.averaged(arr)
-        rho = 0.0 if rad is None else _norm_bound(self.blocks(rad))
+        averaged = self.averaged(arr)
+        deviation = averaged[2]
+        rho = 0.0 if rad is None else _norm_bound(rad)
         extra = _up(deviation + rho)
         raised = _up(shift + extra)
+        halves = self.halves(arr, averaged)
+        del averaged
         results = []
         with split_questions(None):
-            for half, half_radius in self.halves(arr):
+            for half, half_radius in halves:
                 results.append(verify_positive_definite(half, shift=raised, radius=half_radius,
                                                         symmetrize=symmetrize, refine=refine))
         commuting = ("exactly P-commuting" if deviation == 0
