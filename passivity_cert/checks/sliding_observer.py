@@ -382,9 +382,6 @@ def _detectable_by_stiffness(params: ParameterSet) -> Check:
               f"K0^or + W0 + gamma C_m^T C_m > 0 proved by Rump's test (with a damping "
               f"injection the error energy then decays: LaSalle), sufficient for detectability")
     S = _onset_stiffness(params)
-    C = np.asarray(params.output, dtype=float)
-    CtC = C.T @ C
-    rC = inflate(gamma_bound(params.m) * (np.abs(C).T @ np.abs(C)))
     directions = _unseen_negative_directions(params, S.value)
     values: dict[str, Any] = {"negative_stiffness_directions": len(directions),
                               "outputs": params.m, "route": "passive injection (large system)"}
@@ -396,6 +393,10 @@ def _detectable_by_stiffness(params: ParameterSet) -> Check:
     else:
         top = float(np.max(np.abs(S.value)))
         gammas = tuple(top * 4.0**k for k in range(-2, 12))
+    if gammas:
+        C = np.asarray(params.output, dtype=float)
+        CtC = C.T @ C
+        rC = inflate(gamma_bound(params.m) * (np.abs(C).T @ np.abs(C)))
     for gamma in gammas:
         X = S.value + gamma * CtC
         radius = inflate(S.radius + gamma * rC + UNIT_ROUNDOFF * (np.abs(X) + gamma * CtC))
@@ -432,12 +433,13 @@ def _hurwitz_by_energy(params: ParameterSet, L1: NDArray[np.float64] | None,
     if np.any(np.asarray(params.L1 if L1 is None else L1) != 0):
         return None
     damping = estimate_damping(params, L1, L2, high_gain=high_gain)
+    d_test = verify_positive_definite(damping.value, radius=damping.radius, symmetrize=True)
+    del damping                                   # one n x n enclosure at a time
     S = _onset_stiffness(params, weakening_scale)
     method = (f"L1 = 0 above {DENSE_SPECTRUM_LIMIT} states: error energy V = f^T S^-1 f/2 + "
               f"x~3^T M0 x~3/2 with S = K0^or + s W0 (symmetric, smallest at s = "
               f"{weakening_scale:g}), dV/dt = -x~3^T D x~3 (LaSalle); Rump's test on S and on "
               f"sym(D)")
-    d_test = verify_positive_definite(damping.value, radius=damping.radius, symmetrize=True)
     s_test = verify_positive_definite(S.value, radius=S.radius, symmetrize=True)
     if d_test.passed and s_test.passed:
         lower = float(s_test.lower_bound)

@@ -112,18 +112,18 @@ class MirrorSplit:
         return avg_rr, avg_rp, _norm_bound(deviation)
 
     def halves(self, A: NDArray[np.float64],
-               averaged: tuple[NDArray[np.float64], NDArray[np.float64], float] | None = None
+               averaged: tuple[NDArray[np.float64], NDArray[np.float64], float] | None = None,
+               *, radius: bool = True
                ) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64] | None], ...]:
         """((A_S, radius_S), (A_A, radius_A)) of the P-average of A (``averaged``: that of
         :meth:`averaged` when known): ``X_rr + X_rp`` and ``X_rr - X_rp`` rounded, each with
-        the entrywise bound of its rounding (None: exact, when X_rp = 0)."""
+        the entrywise bound of its rounding (None: exact, when X_rp = 0, or not asked for
+        with ``radius=False``)."""
         rr, rp, _ = self.averaged(A) if averaged is None else averaged
         if not np.any(rp):
             return (rr, None), (rr, None)
-        out = []
-        for half in (rr + rp, rr - rp):
-            out.append((half, inflate(_U * np.abs(half))))
-        return tuple(out)
+        return tuple((half, inflate(_U * np.abs(half)) if radius else None)
+                     for half in (rr + rp, rr - rp))
 
     def lift(self, v: NDArray[np.float64], antisymmetric: bool) -> NDArray[np.float64]:
         """The n-vector x with x[R] = v, x[PR] = v (or -v)."""
@@ -189,10 +189,11 @@ class MirrorSplit:
         if np.shape(A) != (self.n, self.n) or (mass is not None
                                                  and np.shape(mass) != (self.n, self.n)):
             return None
-        masses = (None, None) if mass is None else tuple(h for h, _ in self.halves(mass))
+        masses = ((None, None) if mass is None
+                  else tuple(h for h, _ in self.halves(mass, radius=False)))
         with split_questions(None):
             return min(lambda_min_estimate(half, half_mass, below) for (half, _), half_mass
-                       in zip(self.halves(A), masses, strict=True))
+                       in zip(self.halves(A, radius=False), masses, strict=True))
 
 
 def symmetric_eigh(A: NDArray[np.float64], mass: NDArray[np.float64] | None = None, *,
@@ -204,8 +205,10 @@ def symmetric_eigh(A: NDArray[np.float64], mass: NDArray[np.float64] | None = No
     if not isinstance(split, MirrorSplit) or np.shape(A) != (split.n, split.n):
         return scipy.linalg.eigh(A, mass, subset_by_value=(-np.inf, upper))
     values, vectors = [], []
-    masses = (None, None) if mass is None else tuple(h for h, _ in split.halves(mass))
-    for k, ((half, _), half_mass) in enumerate(zip(split.halves(A), masses, strict=True)):
+    masses = ((None, None) if mass is None
+              else tuple(h for h, _ in split.halves(mass, radius=False)))
+    halves = split.halves(A, radius=False)
+    for k, ((half, _), half_mass) in enumerate(zip(halves, masses, strict=True)):
         nu, phi = scipy.linalg.eigh(half, half_mass, subset_by_value=(-np.inf, upper))
         values.append(nu)
         vectors.extend(split.lift(phi[:, j], k == 1) / math.sqrt(2.0)
