@@ -14,6 +14,7 @@ elements), ``on`` or ``off`` (``docs/operators.md``, the certificate at n = 10,0
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import resource
@@ -55,8 +56,13 @@ class PeakSampler:
 
 
 def main(argv: list[str]) -> None:
-    size, mirror = int(argv[0]), MIRROR[argv[1] if len(argv) > 1 else "auto"]
-    wanted = argv[2].split(",") if len(argv) > 2 else list(CHECK_IDS)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("size", type=int, help="grid side N (n = N^2)")
+    ap.add_argument("mirror", nargs="?", default="auto", choices=sorted(MIRROR))
+    ap.add_argument("checks", nargs="?", default=",".join(CHECK_IDS),
+                    help="comma-separated check ids (default: all)")
+    args = ap.parse_args(argv)
+    size, mirror, wanted = args.size, MIRROR[args.mirror], args.checks.split(",")
     sampler = PeakSampler()
     cpu, wall = time.process_time(), time.perf_counter()
     params = fault_parameters(size, size)
