@@ -35,7 +35,7 @@ stuck forces on the dense output cost no further products (``sim.event_location.
 After an event of the plant alone Radau restarts with half the step size it proposed for its
 next step (the state and, for the elements still slipping, the field are continuous there)
 instead of the cut step's length, and, without a Jacobian, from the cut step's interpolant
-(``_warm_start``).
+(``sim.warm_start``, corrected for the elements that stopped).
 
 Energy terms are integrated exactly on the dense output of each step (3-point Gauss-Legendre):
 friction power F_r . v, viscous v^T H v, external f_ext . v and pressure work
@@ -52,7 +52,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import Radau
-from scipy.integrate._ivp.radau import RadauDenseOutput
 
 from sim._threads import single_threaded
 from sim.event_location import FullDense, jump_all_stuck, locate_event
@@ -62,6 +61,7 @@ from sim.mode_set import consistent_modes, switch_name, switch_selection, transi
 from sim.modes import STUCK, ModeDynamics, ModeLayout
 from sim.result import EventRecord, PeakRate, SimulationResult, empty_counters, peak_of_rows
 from sim.system import FrictionSystem
+from sim.warm_start import restart_interpolant
 
 if TYPE_CHECKING:
     from sim.closed_loop import Controller
@@ -262,31 +262,6 @@ def _quadratic(X: NDArray, A: NDArray, rows: int = 1024) -> NDArray:
     return out
 
 
-def _warm_start(dense: FullDense, dyn: ModeDynamics) -> RadauDenseOutput:
-    """The cut step's interpolant on the reduced state of the next mode ``dyn``.
-
-    Radau's Newton iteration starts from its previous step's interpolant, extrapolated over
-    the new step; a fresh solver has none and starts from zero, which costs the fault's
-    fixed-point collocation (``jacobian="none"``) five iterations instead of two after every
-    event (with the mode's Jacobian, Newton needs two either way).  The state is continuous
-    at the event, so the cut step's cubic restricted to the elements still slipping is as good
-    a start as in the uninterrupted step; an element that starts slipping starts from its
-    frozen displacement at rest.
-    """
-    old, raw, ns = dense.dyn, dense.raw, dyn.ns
-    n = dyn.system.n
-    where = np.full(n, -1)
-    where[old.slipping] = np.arange(old.ns)
-    index = where[dyn.slipping]
-    kept = index >= 0
-    rows = np.concatenate([index, old.ns + index, 2 * old.ns + np.arange(dyn.k)])
-    mask = np.concatenate([kept, kept, np.ones(dyn.k, bool)])
-    x_old = np.where(mask, raw.y_old[rows], 0.0)  # type: ignore[attr-defined]
-    x_old[:ns][~kept] = dyn.base[n + dyn.slipping[~kept]]
-    Q = np.where(mask[:, None], raw.Q[rows], 0.0)  # type: ignore[attr-defined]
-    return RadauDenseOutput(raw.t_old, raw.t, x_old, Q)  # type: ignore[attr-defined]
-
-
 def _label(record: EventRecord) -> str:
     """Element (plant transition) or ``surface j`` (controller switch) of an event record."""
     if record.transition.startswith("switch") or record.transition == "slide":
@@ -470,7 +445,8 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                 use_schur_complement(solver)
             if last_dense is not None and not callable(jac):
                 # the fixed-point collocation (no Jacobian) needs a good start
-                solver.sol = _warm_start(last_dense, dyn)
+                solver.sol = restart_interpolant(
+                    last_dense, dyn, t, min(solver.h_abs, solver.max_step, t1 - t), x_start)
             last_dense = None
             if force is None:
                 force = dyn.applied(t, y)[0]
@@ -522,8 +498,8 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
                         break
                     continue
                 t_event, triggered, _ = located
-                rec.advance(dyn, dense, t_a, t_event, dense(t_event), modes, save_end=False)
                 y_event = np.array(dense(t_event), dtype=float)
+                rec.advance(dyn, dense, t_a, t_event, y_event, modes, save_end=False)
                 # the plant: half the step Radau proposed, at least the cut step's length
                 # (the fresh solver has no error history for its step control; the full
                 # proposal cost more Newton iterations and accuracy, n = 2500: 18,816
@@ -606,7 +582,8 @@ def _integrate(system: FrictionSystem, t_span: ArrayLike, x0: object,
         changed = np.any(new != modes) or not np.array_equal(new_switches, switches)
         stalls = 0 if progress or changed else stalls + 1
         switches = new_switches
-        restarted = ModeDynamics(system, new, y, controller, t, switches, layout=layout)
+        restarted = ModeDynamics(system, new, y, controller, t, switches, layout=layout,
+                                 applied=force)
         if not np.array_equal(restarted.direction, dyn.direction):
             counters["switching_surfaces"] += 1
         modes, dyn = new, restarted

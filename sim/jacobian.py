@@ -146,15 +146,18 @@ def use_zero_jacobian(solver: Radau) -> None:
     """Make a ``Radau`` with the zero Jacobian (fixed-point collocation, ``jacobian="none"``)
     solve its systems (c I - 0) x = b as x = b / c.
 
-    Its matrices are scaled identities, so "factoring" keeps c: no sparse LU of a (2 ns)^2
-    identity per step and step-size change (~3 ms per step at 2500 slipping elements).
+    Its matrices are scaled identities, so the solver's identity and Jacobian become the
+    numbers 1 and 0: "factoring" c I - J is the number c itself, the same value as the
+    diagonal of scipy's sparse matrix, without a sparse LU of a (2 ns)^2 identity (~3 ms per
+    step at 2500 slipping elements) or the sparse products and difference that form it.
     """
     if solver.J.nnz:  # type: ignore[union-attr]
         raise ValueError("use_zero_jacobian: the solver's Jacobian is not zero")
+    solver.I, solver.J = 1.0, 0.0  # type: ignore[assignment]
 
-    def factor(matrix: object) -> complex:
+    def factor(c: complex) -> complex:
         solver.nlu += 1
-        return matrix.diagonal()[0]  # type: ignore[attr-defined]
+        return c
 
     solver.lu, solver.solve_lu = factor, _divide
 

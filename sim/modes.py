@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import cho_factor, cho_solve, cython_blas
 
+from passivity_cert.model.friction import FrictionLaw
 from sim.system import FrictionSystem
 
 if TYPE_CHECKING:
@@ -242,11 +243,18 @@ class ModeDynamics:
     layout : ModeLayout or None
         The reordered matrices shared by the modes of one run (re-arranged here for this
         mode, O(n) per element that changed); None builds one (O(n^2)).
+    applied : (n,) or None
+        The applied force f = -K u - H v + f_ext(t0) at ``y0`` when the caller has it (the
+        integrator does at an event): the mode's first right-hand side at ``y0`` takes its
+        slipping rows instead of the products K_SS u_S, H_SS v_S (the same force, rounded
+        differently).  Ignored when a stuck element of ``y0`` moves (the mode's start state
+        sets its velocity to 0, so f is not the force there).
     """
 
     def __init__(self, system: FrictionSystem, modes: NDArray, y0: NDArray,
                  controller: Controller | None = None, t0: float = 0.0,
-                 switches: ArrayLike | None = None, layout: ModeLayout | None = None) -> None:
+                 switches: ArrayLike | None = None, layout: ModeLayout | None = None,
+                 applied: ArrayLike | None = None) -> None:
         n = system.n
         self.system = system
         self.controller = controller
@@ -281,10 +289,17 @@ class ModeDynamics:
             self.coupling = mass[np.ix_(T, S)] @ self.minv_ss
         self.all_stuck = S.size == 0
         self._stress_s: NDArray | None = None
-        # the last K_SS u_S + H_SS v_S and its (u_S, v_S): Radau's right-hand side at the
-        # end of a step is evaluated at the state whose applied force the integrator asks
-        # for next (``applied``), which then reuses the product instead of repeating it
-        self._last_load: tuple[NDArray, NDArray, NDArray] | None = None
+        self._laws: dict[bool, FrictionLaw] = {}
+        # the last internal force -K_ST u_T - K_SS u_S - H_SS v_S of the slipping elements
+        # and its (u_S, v_S): Radau's right-hand side at the end of a step is evaluated at
+        # the state whose applied force the integrator asks for next (``applied``), which
+        # then reuses the products instead of repeating them; ``applied`` at y0 seeds it
+        self._last_internal: tuple[NDArray, NDArray, NDArray] | None = None
+        if applied is not None and S.size and not np.any(np.asarray(y0)[2 * n + T]):
+            f_s = np.asarray(applied, dtype=float)[S]
+            if system.external_force is not None:
+                f_s = f_s - system.external(t0)[S]
+            self._last_internal = (self.base[n + S], self.base[2 * n + S], f_s)
         self.rhs_evals = 0
         self.uses_direction = accepts_direction(controller)
         self.direction = np.where(self.modes != STUCK, self.sign, 1.0)
@@ -382,20 +397,21 @@ class ModeDynamics:
 
     def _slipping_applied(self, t: float, u_s: NDArray, v_s: NDArray) -> NDArray:
         """The applied force f_S = -K_ST u_T - K_SS u_S - H_SS v_S + f_ext,S(t) (ns,)."""
-        self._check_layout()
-        f = self.layout.frozen[:self.ns] - self._slipping_load(u_s, v_s)
+        f = self._slipping_internal(u_s, v_s)
         if self.system.external_force is not None:
             f = f + self.system.external(t)[self.slipping]
         return f
 
-    def _slipping_load(self, u_s: NDArray, v_s: NDArray) -> NDArray:
-        """``ModeLayout.slipping_load``, reused when (u_S, v_S) equal the last call's."""
-        last = self._last_load
+    def _slipping_internal(self, u_s: NDArray, v_s: NDArray) -> NDArray:
+        """-K_ST u_T - (``ModeLayout.slipping_load``), reused when (u_S, v_S) equal the last
+        call's (or the seed's: ``applied`` at the start state)."""
+        self._check_layout()
+        last = self._last_internal
         if last is not None and np.array_equal(last[0], u_s) and np.array_equal(last[1], v_s):
             return last[2]
-        load = self.layout.slipping_load(u_s, v_s)
-        self._last_load = (np.array(u_s), np.array(v_s), load)
-        return load
+        f = self.layout.frozen[:self.ns] - self.layout.slipping_load(u_s, v_s)
+        self._last_internal = (np.array(u_s), np.array(v_s), f)
+        return f
 
     def slipping_force(self, t: float, y: NDArray) -> tuple[NDArray, NDArray | None]:
         """(f_S - F_S, p): net force on the slipping elements at a full state."""
@@ -426,11 +442,10 @@ class ModeDynamics:
         state."""
         system, S, ns, n = self.system, self.slipping, self.ns, self.system.n
         u_s, v_s = x[:ns], x[ns:2 * ns]
-        delta = self.base[:n].copy()
-        delta[S] = self.base[S] + np.maximum(self.sign[S] * (u_s - self.base[n + S]), 0.0)
+        delta_s = self.base[S] + np.maximum(self.sign[S] * (u_s - self.base[n + S]), 0.0)
         f = self._slipping_applied(t, u_s, v_s)
         stress = self._free_stress
-        kinetic = system.friction.mu(delta)[S] * system.area[S] * stress
+        kinetic = self.slipping_law.mu(delta_s) * system.area[S] * stress
         out = np.empty_like(x)
         out[:ns] = v_s
         out[ns:2 * ns] = self.apply_minv(f - self.sign[S] * kinetic)
@@ -449,7 +464,7 @@ class ModeDynamics:
         f = np.empty((Y.shape[0], n))
         f[:, self.stuck] = (self.layout.frozen[ns:] - u_s @ k_s[ns:].T - v_s @ h_s[ns:].T)
         if Y.shape[0] == 1:
-            f[0, S] = self.layout.frozen[:ns] - self._slipping_load(u_s[0], v_s[0])
+            f[0, S] = self._slipping_internal(u_s[0], v_s[0])
         else:
             f[:, S] = self.layout.frozen[:ns] - u_s @ k_s[:ns].T - v_s @ h_s[:ns].T
         if self.system.external_force is not None:
@@ -517,6 +532,25 @@ class ModeDynamics:
         return v_s @ h_ss.T
 
     @property
+    def slipping_law(self) -> FrictionLaw:
+        """The friction law on the slipping elements only (its parameters at S): mu of the
+        slipping elements elementwise as ``system.friction.mu(delta)[S]``, in O(ns)."""
+        return self._law_on(slipping=True)
+
+    @property
+    def stuck_law(self) -> FrictionLaw:
+        """The friction law on the stuck elements only (its parameters at T)."""
+        return self._law_on(slipping=False)
+
+    def _law_on(self, slipping: bool) -> FrictionLaw:
+        if slipping not in self._laws:
+            law = self.system.friction
+            index = self.slipping if slipping else self.stuck
+            self._laws[slipping] = type(law)(**{k: np.array(v[index]) for k, v in
+                                                law.parameter_columns(self.system.n).items()})
+        return self._laws[slipping]
+
+    @property
     def _free_stress(self) -> NDArray:
         """sigma' of the slipping elements at zero pressure (no controller)."""
         if self._stress_s is None:
@@ -540,12 +574,26 @@ class ModeDynamics:
         delta = Y[:, :system.n]
         f = self.applied(ts, Y) if applied is None else applied
         strength, P = self._strength(ts, Y)
+        kinetic = self._slipping_kinetic(Y, strength)
         friction = np.empty_like(f)
-        friction[:, S] = self.sign[S] * (system.friction.mu(delta) * strength)[:, S]
-        friction[:, T] = f[:, T]
-        if self.coupling is not None:
-            friction[:, T] -= (f[:, S] - friction[:, S]) @ self.coupling.T
+        friction[:, S] = kinetic
+        friction[:, T] = self._stuck_friction(f, kinetic)
         return friction, system.friction.mu_static(delta) * strength, P
+
+    def _slipping_kinetic(self, Y: NDArray, strength: NDArray) -> NDArray:
+        """The kinetic friction s_S mu(delta_S) A_S sigma'_S (m, ns) at full states ``Y``
+        (m, size), ``strength`` = A sigma' ((n,) or (m, n))."""
+        S = self.slipping
+        return self.sign[S] * self.slipping_law.mu(Y[:, S]) * strength[..., S]
+
+    def _stuck_friction(self, f: NDArray, kinetic: NDArray | None) -> NDArray:
+        """r_T = f_T - M_TS M_SS^{-1} (f_S - F_S) (m, nt) from the applied force ``f`` (m, n)
+        and the slipping friction F_S (``_slipping_kinetic``; not needed, None, without
+        mass coupling)."""
+        T = self.stuck
+        if self.coupling is None:
+            return f[:, T]
+        return f[:, T] - (f[:, self.slipping] - kinetic) @ self.coupling.T
 
     def _strength(self, ts: NDArray, Y: NDArray) -> tuple[NDArray, NDArray | None]:
         """(A sigma'(p) (m, n), pressures (m, q)) at full states ``Y`` (m, size); without a
@@ -560,12 +608,10 @@ class ModeDynamics:
         """The friction forces of the slipping elements (m, ns) and the pressures (m, q) or
         None at full states ``Y`` (m, size): ``forces`` without the stuck forces (no n x n
         products; the stuck elements do no work)."""
-        S = self.slipping
         ts = np.atleast_1d(np.asarray(ts, dtype=float))
         Y = np.atleast_2d(Y)
         strength, P = self._strength(ts, Y)
-        delta = Y[:, :self.system.n]
-        return self.sign[S] * (self.system.friction.mu(delta) * strength)[:, S], P
+        return self._slipping_kinetic(Y, strength), P
 
     def event_values(self, ts: ArrayLike, Y: NDArray,
                      applied: NDArray | None = None) -> NDArray:
@@ -583,14 +629,18 @@ class ModeDynamics:
         n = self.system.n
         ts = np.atleast_1d(np.asarray(ts, dtype=float))
         Y = np.atleast_2d(Y)
-        friction, threshold, _ = self.forces(ts, Y, applied)
-        v = self.split(Y)[2]
-        g = np.full((friction.shape[0], 2 * n + self.switches.size), np.inf)
-        g[:, :n] = threshold * (1.0 + THRESHOLD_SLACK) - np.abs(friction)
-        g[:, self.slipping] = self.sign[self.slipping] * v[:, self.slipping]
+        S, T = self.slipping, self.stuck
+        f = self.applied(ts, Y) if applied is None else applied
+        strength, _ = self._strength(ts, Y)
+        # the columns of ``forces`` that matter: the stuck forces and their thresholds
+        friction = self._stuck_friction(f, None if self.coupling is None
+                                        else self._slipping_kinetic(Y, strength))
+        threshold = self.stuck_law.mu_static(Y[:, T]) * strength[..., T]
+        g = np.full((Y.shape[0], 2 * n + self.switches.size), np.inf)
+        g[:, T] = threshold * (1.0 + THRESHOLD_SLACK) - np.abs(friction)
+        g[:, S] = self.sign[S] * Y[:, 2 * n + S]
         if self.uses_direction:
-            T = self.stuck
-            g[:, n + T] = self.direction[T] * friction[:, T]
+            g[:, n + T] = self.direction[T] * friction
         if self.switches.size:
             g[:, 2 * n:] = self.switching_values(ts, Y) * self.switches
             for j in np.flatnonzero(self.switches == 0):

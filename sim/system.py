@@ -182,9 +182,13 @@ class FrictionSystem:
 
     @cached_property
     def mass_inverse(self) -> NDArray[np.float64]:
-        """M^{-1} (dense)."""
-        inv = np.linalg.inv(self.mass)
-        inv = 0.5 * (inv + inv.T)
+        """M^{-1} (dense; for a diagonal M the reciprocals, which LAPACK's inverse equals
+        bitwise, without its O(n^3) factorisation)."""
+        if self.mass_is_diagonal:
+            inv = np.diag(1.0 / np.diag(self.mass))
+        else:
+            inv = np.linalg.inv(self.mass)
+            inv = 0.5 * (inv + inv.T)
         inv.setflags(write=False)
         return inv
 

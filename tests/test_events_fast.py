@@ -256,3 +256,80 @@ def test_zero_jacobian_solve_takes_the_same_steps_as_the_sparse_lu():
     solver = Radau(lambda t, x: a @ x, 0.0, np.ones(2), 1.0, jac=csc_matrix(a))
     with pytest.raises(ValueError, match="not zero"):
         use_zero_jacobian(solver)
+
+
+def test_a_mode_seeded_with_the_applied_force_takes_its_first_right_hand_side_from_it(
+        monkeypatch):
+    """``ModeDynamics(applied=f)`` at an event: the first right-hand side at y0 and the
+    applied force there come from f (minus f_ext(t0)) without the products K_SS u_S,
+    H_SS v_S; any other state is computed."""
+    n = 10
+    system = coupled_system(n, 12)
+    rng = np.random.default_rng(13)
+    y0 = np.concatenate([rng.uniform(0, 0.1, n), rng.standard_normal(n),
+                         rng.standard_normal(n)])
+    modes = np.array([1, 0, -1, 1, 1, 0, -1, 1, 0, 1], np.int8)
+    t0 = 0.7
+    moving = y0.copy()
+    y0[2 * n + np.flatnonzero(modes == 0)] = 0.0  # a mode's start: the stuck elements at rest
+    force = system.applied_force(t0, y0[n:2 * n], y0[2 * n:3 * n])
+    plain = ModeDynamics(system, modes, y0, t0=t0)
+    layout = ModeLayout(system, y0[n:2 * n])
+    seeded = ModeDynamics(system, modes, y0, t0=t0, layout=layout, applied=force)
+    x = seeded.reduce(seeded.base)
+
+    def no_products(*_: object) -> None:
+        raise AssertionError("the seeded state needs no products")
+
+    monkeypatch.setattr(layout, "slipping_load", no_products)
+    np.testing.assert_allclose(seeded.rhs(t0, x), plain.rhs(t0, x), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(seeded.applied(t0, seeded.base)[0], force, rtol=1e-13,
+                               atol=1e-13)
+    with pytest.raises(AssertionError, match="no products"):
+        seeded.rhs(t0, x + 1e-3)
+    # stuck elements moving in y0: the force there is not the mode's start force
+    stale = system.applied_force(t0, moving[n:2 * n], moving[2 * n:3 * n])
+    other = ModeDynamics(system, modes, moving, t0=t0, layout=layout, applied=stale)
+    with pytest.raises(AssertionError, match="no products"):
+        other.rhs(t0, other.reduce(other.base))
+
+
+@pytest.mark.parametrize("diagonal_mass", [True, False])
+def test_event_values_are_the_threshold_margins_and_the_slipping_velocities(diagonal_mass):
+    """Columns 0..n-1 of the event function from their definition: F_s,i (1 + slack) - |r_i|
+    with the *static* threshold for stuck elements (r_T = f_T - M_TS M_SS^-1 (f_S - F_S)),
+    s_i v_i for slipping ones; a static coefficient above the kinetic one tells them apart."""
+    n = 8
+    base = coupled_system(n, 14, diagonal_mass, external=False)
+    system = sim.FrictionSystem(mass=base.mass, stiffness=base.stiffness,
+                                viscosity=base.viscosity,
+                                friction=sim.StaticKinetic(np.linspace(0.6, 0.8, n), 0.4),
+                                normal_stress=base.normal_stress)
+    rng = np.random.default_rng(15)
+    y0 = np.concatenate([rng.uniform(0, 0.1, n), rng.standard_normal(2 * n)])
+    modes = np.array([0, 1, -1, 0, 1, 0, 0, -1], np.int8)
+    dyn = ModeDynamics(system, modes, y0)
+    S, T = dyn.slipping, dyn.stuck
+    Y = dyn.full(rng.standard_normal((2 * S.size, 3)))  # states of the mode
+    ts = np.array([0.0, 0.1, 0.2])
+    g = dyn.event_values(ts, Y)[:, :n]
+    for k, y in enumerate(Y):
+        f = system.applied_force(ts[k], y[n:2 * n], y[2 * n:3 * n])
+        kinetic = modes * system.kinetic_friction(y[:n])
+        M = system.mass
+        r = f[T] - M[np.ix_(T, S)] @ np.linalg.solve(M[np.ix_(S, S)], f[S] - kinetic[S])
+        threshold = system.slip_threshold(y[:n])
+        np.testing.assert_allclose(g[k, T], threshold[T] * (1 + 1e-12) - np.abs(r),
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(g[k, S], modes[S] * y[2 * n + S])
+
+
+@pytest.mark.parametrize("diagonal_mass", [True, False])
+def test_the_mass_inverse_is_lapacks(diagonal_mass):
+    system = coupled_system(9, 16, diagonal_mass)
+    inv = np.linalg.inv(system.mass)
+    if diagonal_mass:
+        np.testing.assert_array_equal(system.mass_inverse, inv)
+    else:
+        np.testing.assert_allclose(system.mass_inverse, 0.5 * (inv + inv.T), rtol=1e-15)
+    np.testing.assert_allclose(system.mass_inverse @ system.mass, np.eye(9), atol=1e-13)
