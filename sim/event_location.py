@@ -181,17 +181,19 @@ def locate_event(dyn: ModeDynamics, dense: FullDense, t_a: float, t_b: float,
         return lambda x: dyn.event_value(t_a + x * h, dense(t_a + x * h), i,
                                          dense.applied(t_a + x * h)[0]) + offset[i]
 
-    brackets = []
-    for i in np.flatnonzero(flagged):
-        px = np.concatenate(([0.0], xs, extra_x[i][np.isfinite(extra_x[i])]))
-        pg = np.concatenate(([g_start[i]], G[:, i], extra_g[i][np.isfinite(extra_x[i])]))
-        order = np.argsort(px, kind="stable")
-        px, pg = px[order], pg[order]
-        if not np.any(pg < 0):
-            continue
-        k = int(np.argmax(pg < 0))
-        left = 0.0 if k == 0 else px[k - 1]
-        brackets.append((left, px[k], int(i), k == 0))
+    # per flagged column: its points (start, samples, interior extrema; no extremum: +inf,
+    # sorted last, never negative) in time order, bracketing its first negative value
+    cols = np.flatnonzero(flagged)
+    finite = np.isfinite(extra_x[cols])
+    px = np.column_stack([np.zeros(cols.size), np.broadcast_to(xs, (cols.size, xs.size)),
+                          np.where(finite, extra_x[cols], np.inf)])
+    pg = np.column_stack([g_start[cols], G[:, cols].T, np.where(finite, extra_g[cols], np.inf)])
+    order = np.argsort(px, axis=1, kind="stable")
+    px, negative = (np.take_along_axis(a, order, axis=1) for a in (px, pg < 0))
+    first = np.argmax(negative, axis=1)
+    brackets = [(0.0 if k == 0 else float(px[r, k - 1]), float(px[r, k]), int(cols[r]), k == 0)
+                for r, k in zip(np.flatnonzero(negative.any(axis=1)),
+                                first[negative.any(axis=1)], strict=True)]
     if not brackets:
         return None
     brackets.sort()

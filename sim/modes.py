@@ -145,6 +145,8 @@ class ModeLayout:
         # force change per unit of slipping displacement and velocity
         self.coupling_bounds = np.array([np.abs(m).sum(axis=1) - np.abs(np.diag(m))
                                          for m in (self.stiffness, self.viscosity)])
+        # the friction law's parameters per element, restricted to S or T by each mode
+        self.friction_columns = system.friction.parameter_columns(n)
         self.frozen_u = np.array(u, dtype=float)  # 0 for the slipping elements
         self.frozen = -(self.stiffness @ self.frozen_u)
         self.ns = 0
@@ -180,7 +182,10 @@ class ModeLayout:
 
     def _refreeze(self, j: int, value: float) -> None:
         """Set element j's frozen displacement to ``value`` (0: not frozen) in ``frozen``."""
-        self.frozen -= self.stiffness[:, self.position[j]] * (value - self.frozen_u[j])
+        at = self.position[j]
+        # column j of K; for a symmetric K its row (contiguous, the same numbers)
+        column = self.stiffness[at] if self.symmetric else self.stiffness[:, at]
+        self.frozen -= column * (value - self.frozen_u[j])
         self.frozen_u[j] = value
 
     def _swap(self, a: int, b: int) -> None:
@@ -290,6 +295,7 @@ class ModeDynamics:
         self.all_stuck = S.size == 0
         self._stress_s: NDArray | None = None
         self._laws: dict[bool, FrictionLaw] = {}
+        self._threshold_t: NDArray | None = None
         # the last internal force -K_ST u_T - K_SS u_S - H_SS v_S of the slipping elements
         # and its (u_S, v_S): Radau's right-hand side at the end of a step is evaluated at
         # the state whose applied force the integrator asks for next (``applied``), which
@@ -544,10 +550,9 @@ class ModeDynamics:
 
     def _law_on(self, slipping: bool) -> FrictionLaw:
         if slipping not in self._laws:
-            law = self.system.friction
             index = self.slipping if slipping else self.stuck
-            self._laws[slipping] = type(law)(**{k: np.array(v[index]) for k, v in
-                                                law.parameter_columns(self.system.n).items()})
+            self._laws[slipping] = type(self.system.friction)(**{
+                k: np.array(v[index]) for k, v in self.layout.friction_columns.items()})
         return self._laws[slipping]
 
     @property
@@ -585,6 +590,14 @@ class ModeDynamics:
         (m, size), ``strength`` = A sigma' ((n,) or (m, n))."""
         S = self.slipping
         return self.sign[S] * self.slipping_law.mu(Y[:, S]) * strength[..., S]
+
+    def _stuck_threshold(self) -> NDArray:
+        """F_s of the stuck elements (nt,) at their frozen slip and zero pressure."""
+        if self._threshold_t is None:
+            T = self.stuck
+            strength = self._strength(np.zeros(1), self.base[None, :])[0]
+            self._threshold_t = self.stuck_law.mu_static(self.base[T]) * strength[T]
+        return self._threshold_t
 
     def _stuck_friction(self, f: NDArray, kinetic: NDArray | None) -> NDArray:
         """r_T = f_T - M_TS M_SS^{-1} (f_S - F_S) (m, nt) from the applied force ``f`` (m, n)
@@ -635,7 +648,13 @@ class ModeDynamics:
         # the columns of ``forces`` that matter: the stuck forces and their thresholds
         friction = self._stuck_friction(f, None if self.coupling is None
                                         else self._slipping_kinetic(Y, strength))
-        threshold = self.stuck_law.mu_static(Y[:, T]) * strength[..., T]
+        if self.controller is None and np.array_equal(Y[:, T], np.broadcast_to(
+                self.base[T], (Y.shape[0], T.size))):
+            # the states of this mode (the stuck slips frozen) at zero pressure: the
+            # thresholds of the stuck elements are the mode's constants
+            threshold = self._stuck_threshold()
+        else:
+            threshold = self.stuck_law.mu_static(Y[:, T]) * strength[..., T]
         g = np.full((Y.shape[0], 2 * n + self.switches.size), np.inf)
         g[:, T] = threshold * (1.0 + THRESHOLD_SLACK) - np.abs(friction)
         g[:, S] = self.sign[S] * Y[:, 2 * n + S]
