@@ -35,7 +35,9 @@ stuck forces on the dense output cost no further products (``sim.event_location.
 After an event of the plant alone Radau restarts with half the step size it proposed for its
 next step (the state and, for the elements still slipping, the field are continuous there)
 instead of the cut step's length, and, without a Jacobian, from the cut step's interpolant
-(``sim.warm_start``, corrected for the elements that stopped).
+corrected for the elements that stopped (``sim.warm_start``: two fixed-point iterations
+instead of three in most steps after a stop).  The event's applied force (computed for the
+mode decision) seeds the new mode, whose first right-hand side then needs no products.
 
 Energy terms are integrated exactly on the dense output of each step (3-point Gauss-Legendre):
 friction power F_r . v, viscous v^T H v, external f_ext . v and pressure work
