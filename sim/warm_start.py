@@ -24,7 +24,7 @@ leaves out is second order in the step (the response of S to its own correction 
 K_SS, H_SS, and the friction's change with slip), so the start is closer to the collocation
 solution by a factor of the step's h times the coupling: on the 30 x 30 fault the median
 first correction of the fixed-point iteration fell from 24 to 4 (tolerance units) and the
-steps needing three iterations from 276 to 82 of 561.  Only the start of the iteration
+steps needing three iterations from 276 of 561 to 82 of 560.  Only the start of the iteration
 changes: the collocation solution it converges to is Radau's, to its Newton tolerance.
 """
 
