@@ -295,15 +295,18 @@ def test_a_mode_seeded_with_the_applied_force_takes_its_first_right_hand_side_fr
 
 
 @pytest.mark.parametrize("diagonal_mass", [True, False])
-def test_event_values_are_the_threshold_margins_and_the_slipping_velocities(diagonal_mass):
+@pytest.mark.parametrize("law", [sim.StaticKinetic(np.linspace(0.6, 0.8, 8), 0.4),
+                                 sim.SlipWeakening(0.6, -0.1, np.linspace(0.02, 0.05, 8))])
+def test_event_values_are_the_threshold_margins_and_the_slipping_velocities(diagonal_mass,
+                                                                            law):
     """Columns 0..n-1 of the event function from their definition: F_s,i (1 + slack) - |r_i|
     with the *static* threshold for stuck elements (r_T = f_T - M_TS M_SS^-1 (f_S - F_S)),
-    s_i v_i for slipping ones; a static coefficient above the kinetic one tells them apart."""
+    s_i v_i for slipping ones; a static coefficient above the kinetic one tells them apart,
+    slip weakening thresholds that move with the stuck slips."""
     n = 8
     base = coupled_system(n, 14, diagonal_mass, external=False)
     system = sim.FrictionSystem(mass=base.mass, stiffness=base.stiffness,
-                                viscosity=base.viscosity,
-                                friction=sim.StaticKinetic(np.linspace(0.6, 0.8, n), 0.4),
+                                viscosity=base.viscosity, friction=law,
                                 normal_stress=base.normal_stress)
     rng = np.random.default_rng(15)
     y0 = np.concatenate([rng.uniform(0, 0.1, n), rng.standard_normal(2 * n)])
@@ -313,6 +316,11 @@ def test_event_values_are_the_threshold_margins_and_the_slipping_velocities(diag
     Y = dyn.full(rng.standard_normal((2 * S.size, 3)))  # states of the mode
     ts = np.array([0.0, 0.1, 0.2])
     g = dyn.event_values(ts, Y)[:, :n]
+    # and with the stuck slips off the mode's frozen ones (thresholds not the mode's)
+    off = Y.copy()
+    off[:, T] += 0.01
+    ts, Y = np.concatenate([ts, ts]), np.concatenate([Y, off])
+    g = np.concatenate([g, dyn.event_values(ts[3:], off)[:, :n]])
     for k, y in enumerate(Y):
         f = system.applied_force(ts[k], y[n:2 * n], y[2 * n:3 * n])
         kinetic = modes * system.kinetic_friction(y[:n])
