@@ -8,6 +8,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
+from passivity_cert.checks import feasibility_linear
 from passivity_cert.checks.feasibility_linear import (
     Preconditioner,
     StructuredJacobian,
@@ -16,6 +17,8 @@ from passivity_cert.checks.feasibility_linear import (
 )
 
 N, Q = 7, 2
+# the unknowns' scales (slips in m, pressures in Pa): the single-precision inverse's test
+SCALES = np.concatenate([np.full(N, 1e-3), np.full(Q, 1e6)])
 
 
 def exact(a):
@@ -108,23 +111,25 @@ def test_jacobian_product_encloses_every_member(seed):
 def test_iteration_matrix_bounds_the_exact_one(seed):
     """|I - Y J| v <= the bound for the float Y of a nearby Jacobian (stale) and of J_ref's
     own midpoint (fresh), exactly, for vertices and interior points of J(Z); and the bound of
-    C = fl(I - fl(Y J_ref)) contains the exact I - Y J_ref."""
+    C = fl(I - fl(Y J_ref)) contains the exact I - Y J_ref.  Also with Y from the
+    single-precision inverse (``scale`` given), whose C (1e-7, not 1e-16) is the bound's
+    main term."""
     rng = np.random.default_rng(seed)
     jac = structured(seed)
     stale = StructuredJacobian(jac.k, jac.abs_k, (jac.d[0] * (1 + 1e-3), np.zeros(N)),
                                (jac.b[0] * (1 - 1e-3), np.zeros((N, Q))), jac.ct)
     fresh = StructuredJacobian(jac.k, jac.abs_k, (jac.d[0], np.zeros(N)),
                                (jac.b[0], np.zeros((N, Q))), jac.ct)
-    for ref in (stale, fresh):
-        pre = Preconditioner(ref, np.zeros(N + Q))
+    for ref, scale in ((stale, None), (fresh, None), (fresh, SCALES), (stale, SCALES)):
+        pre = Preconditioner(ref, np.zeros(N + Q), scale)
         y = exact(pre.y)
         v = np.abs(vector(rng))
-        # C and its rounding: |(I - Y J_ref) - C| v <= c_error(v)
+        # C and its rounding: |C| v + |(I - Y J_ref) - C| v <= residual_bound(v)
         eye = np.eye(N + Q, dtype=object) * Fraction(1)
         c_exact = eye - exact_matmul(y, exact(ref.dense()))
-        gap = np.abs(c_exact - exact(pre.c))
+        gap = np.abs(c_exact - exact(pre.c)) + np.abs(exact(pre.c))
         assert np.all(exact_matmul(gap, exact(v)[:, None])[:, 0]
-                      <= exact(pre.c_error(v)))
+                      <= exact(pre.residual_bound(v)))
         bound = exact(pre.iteration(jac).abs_times(v))
         for vertex in (True, False, True):
             m = eye - exact_matmul(y, member(jac, rng, vertex))
@@ -139,3 +144,23 @@ def test_preconditioner_of_a_singular_jacobian_is_refused():
                                   (np.zeros(N), np.zeros(N)), (np.zeros((N, Q)),) * 2, jac.ct)
     with pytest.raises(np.linalg.LinAlgError):
         Preconditioner(singular, np.zeros(N + Q))
+
+
+def test_single_precision_inverse_is_used_and_refused_when_poor(monkeypatch):
+    """With the unknowns' scales the preconditioner is the single-precision inverse (C of
+    float32 size, not of float64), and one too inexact gets the double-precision inverse
+    instead (scaled C above SINGLE_PRECISION_ACCEPT, forced here)."""
+    jac = structured(1)
+    fresh = StructuredJacobian(jac.k, jac.abs_k, (jac.d[0], np.zeros(N)),
+                               (jac.b[0], np.zeros((N, Q))), jac.ct)
+    double = Preconditioner(fresh, np.zeros(N + Q))
+    single = Preconditioner(fresh, np.zeros(N + Q), SCALES)
+
+    def scaled(c):
+        return np.max(np.abs(c) @ SCALES / SCALES)
+
+    assert scaled(double.c) < 1e-12 < scaled(single.c) < 1e-4
+    # a single-precision inverse not accurate enough (here: any, the bar at 0) is replaced
+    monkeypatch.setattr(feasibility_linear, "SINGLE_PRECISION_ACCEPT", 0.0)
+    poor = Preconditioner(fresh, np.zeros(N + Q), SCALES)
+    assert np.array_equal(poor.y, double.y) and np.array_equal(poor.c, double.c)

@@ -394,8 +394,8 @@ class _Preconditioners:
     proves segments and made afresh at a segment's centre when the test fails with one made
     elsewhere; without, a fresh one for every segment."""
 
-    def __init__(self, reuse: bool) -> None:
-        self.reuse = reuse
+    def __init__(self, reuse: bool, scale: Vector) -> None:
+        self.reuse, self.scale = reuse, scale
         self.last: Preconditioner | None = None
         self.made = 0
 
@@ -408,7 +408,8 @@ class _Preconditioners:
         """A fresh Y at ``centre`` (it becomes the current one), or why there is none."""
         self.last = None
         try:
-            pre = Preconditioner(_float_jacobian(data, centre), centre)
+            pre = Preconditioner(_float_jacobian(data, centre), centre,
+                                 self.scale if self.reuse else None)
         except np.linalg.LinAlgError:
             return "the Jacobian at the segment's midpoint is singular"
         self.last, self.made = pre, self.made + 1
@@ -617,7 +618,7 @@ class _Walker:
         self.bisections = 0
         self.unsure: dict[str, Any] | None = None
         economical = data.n + data.q > REUSE_SIZE
-        self.preconditioners = _Preconditioners(reuse=economical)
+        self.preconditioners = _Preconditioners(reuse=economical, scale=self.floor)
         # the depth that proved the last segments: shallower ones are split without a test
         # (they failed just before); one level shallower again after ``coarsen_after``
         # proofs at that depth, twice as many after each such try that failed

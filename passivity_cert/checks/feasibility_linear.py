@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 
 from passivity_cert.verify.rigorous import UNDERFLOW_FLOOR, UNIT_ROUNDOFF, gamma_bound, inflate
@@ -119,20 +120,68 @@ class StructuredJacobian:
         return jac
 
 
+# Largest scaled row sum max_i (|C| w)_i / w_i of C = I - Y J_ref (w the unknowns' scales)
+# accepted from a single-precision inverse; above it Y is made again in double precision.
+SINGLE_PRECISION_ACCEPT = 2.0 ** -6
+
+
+def _single_precision_inverse(jac: Vector) -> Vector | None:
+    """An approximate inverse of J from LAPACK's single-precision LU (``sgetrf``, ``sgetri``)
+    of J with its rows scaled by powers of two (largest entry of each in [1/2, 1), so that
+    the conversion to single precision cannot overflow), or None when the factorisation fails
+    or the inverse is not finite.  Half the cost of a double-precision inverse; it is only a
+    preconditioner (any Y gives a valid Krawczyk operator: C = I - Y J_ref is formed and
+    bounded in double precision from the returned binary64 matrix)."""
+    rows = np.max(np.abs(jac), axis=1)
+    if not np.all((rows > 0) & np.isfinite(rows)):
+        return None
+    exps = -np.frexp(rows)[1]
+    scaled = np.ldexp(jac, exps[:, None]).astype(np.float32)
+    lu, piv, info = scipy.linalg.lapack.sgetrf(scaled, overwrite_a=True)
+    if info != 0:
+        return None
+    work = int(scipy.linalg.lapack.sgetri_lwork(jac.shape[0])[0])
+    inv, info = scipy.linalg.lapack.sgetri(lu, piv, lwork=work, overwrite_lu=True)
+    if info != 0:
+        return None
+    # (D J)^-1 = J^-1 D^-1, so J^-1 = (D J)^-1 D: columns scaled by D (exact powers of two)
+    y = np.ldexp(inv.astype(np.float64), exps[None, :])
+    return y if np.all(np.isfinite(y)) else None
+
+
+def _residual_matrix(y: Vector, jac: Vector) -> Vector:
+    """fl(I - fl(Y J)), formed in place (the same floats as ``eye - y @ jac``)."""
+    c = y @ jac
+    np.negative(c, out=c)
+    c[np.diag_indices_from(c)] += 1.0
+    return c
+
+
 class Preconditioner:
     """Y ~ J_ref^-1 for a floating-point Jacobian J_ref (a :class:`StructuredJacobian` with
     zero radii, at the point ``at``) and C = fl(I - fl(Y J_ref)), with |Y|, |C| and |J_ref|.
 
-    Raises ``numpy.linalg.LinAlgError`` when J_ref is singular to working precision.
+    ``scale`` (the unknowns' scales, positive): try a single-precision inverse first
+    (:func:`_single_precision_inverse`) and keep it when max_i (|C| scale)_i / scale_i <=
+    ``SINGLE_PRECISION_ACCEPT``; otherwise, and without ``scale``, the double-precision
+    inverse.  Raises ``numpy.linalg.LinAlgError`` when J_ref is singular to working precision.
     """
 
-    def __init__(self, ref: StructuredJacobian, at: Vector) -> None:
+    def __init__(self, ref: StructuredJacobian, at: Vector, scale: Vector | None = None
+                 ) -> None:
         jac = ref.dense()
         with np.errstate(over="ignore", invalid="ignore"):
-            y = np.linalg.inv(jac)
-            if not np.all(np.isfinite(y)):
-                raise np.linalg.LinAlgError("the Jacobian is singular to working precision")
-            c = np.eye(jac.shape[0]) - y @ jac
+            y = None if scale is None else _single_precision_inverse(jac)
+            c = None if y is None else _residual_matrix(y, jac)
+            if c is not None and not (np.all(np.isfinite(c)) and float(np.max(
+                    upper_product(np.abs(c), scale) / scale)) <= SINGLE_PRECISION_ACCEPT):
+                y = c = None
+            if y is None:
+                y = np.linalg.inv(jac)
+                if not np.all(np.isfinite(y)):
+                    raise np.linalg.LinAlgError("the Jacobian is singular to working "
+                                                "precision")
+                c = _residual_matrix(y, jac)
         if not np.all(np.isfinite(c)):
             raise np.linalg.LinAlgError("the Jacobian is singular to working precision")
         self.ref, self.at = ref, at
@@ -154,11 +203,16 @@ class Preconditioner:
         """Y v in floating point (a preconditioner, no bound)."""
         return self.y @ v
 
-    def c_error(self, v: Vector) -> Vector:
-        """An upper bound of |(I - Y J_ref) - C| v for v >= 0: gamma |Y| |J_ref| v and N eta
-        per entry (the product), u |C| v (the subtraction from I)."""
-        return inflate(upper_product(self.abs_y, self.gamma * upper_product(self.abs_ref, v))
-                       + UNIT_ROUNDOFF * upper_product(self.abs_c, v)
+    def residual_bound(self, v: Vector, extra: Vector | None = None) -> Vector:
+        """An upper bound of |I - Y J_ref| v + |Y| ``extra`` for v, extra >= 0:
+        |I - Y J_ref| <= |C| + |(I - Y J_ref) - C|, the rounding of C bounded by gamma |Y|
+        |J_ref| (the product), u |C| (the subtraction from I) and N eta per entry; |Y| is
+        applied once to the sum of its two vectors (one pass over each matrix)."""
+        cv = upper_product(self.abs_c, v)
+        inner = self.gamma * upper_product(self.abs_ref, v)
+        if extra is not None:
+            inner = inner + extra
+        return inflate(cv + UNIT_ROUNDOFF * cv + upper_product(self.abs_y, inflate(inner))
                        + UNDERFLOW_FLOOR * float(np.sum(v)))
 
     def iteration(self, jac: StructuredJacobian) -> IterationMatrix:
@@ -203,6 +257,5 @@ class IterationMatrix:
         x, p = v[:n], v[n:]
         inner = self._delta_radius(v)
         inner[:n] += inflate(np.abs(self.dd[0]) * x)
-        total = (upper_product(pre.abs_c, v) + pre.c_error(v) + upper_product(pre.abs_y, inner)
-                 + upper_product(self.abs_ydb, p))
+        total = pre.residual_bound(v, inner) + upper_product(self.abs_ydb, p)
         return inflate(total)
