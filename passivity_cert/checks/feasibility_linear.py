@@ -18,7 +18,10 @@ product of an interval matrix with a vector (``|M| v`` and ``M t``), which reduc
 of ``Y``, ``|Y|``, ``C``, ``|C|`` and ``|J_ref|`` with vectors and of Y with the q columns of
 Delta's block.  One (n + q)^3 inverse and one product per preconditioner, instead of two
 products per Krawczyk iteration; the preconditioner can serve many segments (any Y gives a
-valid Krawczyk operator; a poor one only fails to contract).
+valid Krawczyk operator; a poor one only fails to contract).  Given the unknowns' scales the
+inverse is LAPACK's single-precision one (half the cost at n = 2500; kept when C, formed and
+bounded in double precision from that binary64 Y, is small on those scales), else the
+double-precision one.
 
 Rounding: a product in floating point is bounded a priori, ``|fl(A B) - A B| <= gamma_k |A|
 |B|`` (any order, FMA or not), a sum or difference by ``u |fl(a - b)|``, and every bound
