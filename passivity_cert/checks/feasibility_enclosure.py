@@ -85,10 +85,6 @@ MAX_BISECTIONS = 8
 REUSE_SIZE = 300
 # Segments proved at one depth of bisection before the walk tries one level shallower.
 COARSEN_AFTER = 4
-# A failed test with a Y made elsewhere whose image, without the Jacobian's change since that
-# Y was made, still exceeds its box by this factor is bisected without a fresh Y (above
-# REUSE_SIZE; a final segment always gets one).
-HOPELESS = 1.1
 # Epsilon-inflation rounds (Rump) on one segment before it is bisected.
 INFLATION_ROUNDS = 6
 INFLATION = 0.1
@@ -395,16 +391,6 @@ class _Tube:
                                      + inflate(np.abs(self.tangent) * self.rho))
 
 
-@dataclass(frozen=True)
-class _Failure:
-    """A Krawczyk test that did not prove its tube: ``what`` failed; ``fresh_excess`` the
-    largest ratio image / box of its last round without the Jacobian's change since Y was
-    made (inf when not computed)."""
-
-    what: str
-    fresh_excess: float = math.inf
-
-
 class _Preconditioners:
     """The preconditioner Y of the tubes: with ``reuse`` the last one made, reused while it
     proves segments and made afresh at a segment's centre when the test fails with one made
@@ -434,27 +420,21 @@ class _Preconditioners:
 
 def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
           need: tuple[arb, Vector, Vector] | None, floor: Vector,
-          preconditioners: _Preconditioners, final: bool) -> _Tube | str:
+          preconditioners: _Preconditioners) -> _Tube | str:
     """The Krawczyk test on the tube around ``centre`` (:func:`_krawczyk`) with the current
-    preconditioner, and with a fresh one at ``centre`` when that fails and was made elsewhere,
-    unless the segment may still be bisected (not ``final``) and the failed test's image
-    without the Jacobian's change since that Y was made (what a Y made here removes) exceeds
-    the box by more than ``HOPELESS``: the segment is too long, not the Y too old.  Returns
-    the tube, or what failed (an overflow or NaN is a non-finite image: not proved)."""
+    preconditioner, and with a fresh one at ``centre`` when that fails and was made elsewhere.
+    Returns the tube, or what failed (an overflow or NaN is a non-finite image: not proved)."""
     with np.errstate(over="ignore", invalid="ignore"):
         pre = preconditioners.current
         if pre is not None:
             tube = _krawczyk(data, pre, centre, r_c, rho, need, floor)
-            if isinstance(tube, _Tube):
+            if not isinstance(tube, str) or pre.made_at(centre):
                 return tube
-            if pre.made_at(centre) or (not final and tube.fresh_excess > HOPELESS):
-                return tube.what
             del pre                         # freed before its successor is made (memory)
         pre = preconditioners.at(data, centre)
         if isinstance(pre, str):
             return pre
-        tube = _krawczyk(data, pre, centre, r_c, rho, need, floor)
-        return tube if isinstance(tube, _Tube) else tube.what
+        return _krawczyk(data, pre, centre, r_c, rho, need, floor)
 
 
 def _tangent(data: EquilibriumData, pre: Preconditioner, centre: Vector, unit: Vector
@@ -472,7 +452,7 @@ def _tangent(data: EquilibriumData, pre: Preconditioner, centre: Vector, unit: V
 
 def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: float,
               rho: float, need: tuple[arb, Vector, Vector] | None, floor: Vector
-              ) -> _Tube | _Failure:
+              ) -> _Tube | str:
     """The Krawczyk test on the tube around the linear predictor ``centre + t (r - r_c)``.
 
     With w = z - centre - t (r - r_c), G(w, r) = F(centre + t (r - r_c) + w, r) and for every
@@ -480,18 +460,16 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: f
     mean-value form F(centre, r_c) + (J(Z) t - e) (R - r_c) (second order in the segment's
     length).  K(E) inside the interior of E proves the tube (Neumaier 1990, Thm 5.1.7 per r).
     ``need`` = (r, lo, hi): a box that must lie inside the uniqueness box at r (the chaining).
-    Returns the tube, or what failed, with the excess of the last image without the
-    Jacobian's change since Y was made (:meth:`IterationMatrix.fresh_abs_times`).
+    Returns the tube, or what failed.
     """
     size, q = centre.size, data.q
     unit = _unit(size, q)
     radius = floor.copy()
     tangent = _tangent(data, pre, centre, unit)
     if not np.all(np.isfinite(tangent)):
-        return _Failure("the Jacobian at the segment's midpoint is singular")
+        return "the Jacobian at the segment's midpoint is singular"
     f_mid, f_rad = _residual(data, centre, point(r_c))
-    worst, previous, fresh_excess = -1, math.inf, math.inf
-    last: tuple[Vector, Vector, IterationMatrix, Vector, Vector] | None = None
+    worst, previous = -1, math.inf
     for _ in range(INFLATION_ROUNDS):
         lo, hi = _box_ends(centre, radius + inflate(np.abs(tangent) * rho))
         jac = _jacobian(data, lo, hi)
@@ -511,26 +489,21 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: f
                              + inflate(np.abs(tangent) * d_rad
                                        + UNIT_ROUNDOFF * np.abs(pred)))
         if not (np.all(np.isfinite(image)) and np.all(np.isfinite(offset))):
-            return _Failure("the Krawczyk image is not finite")
+            return "the Krawczyk image is not finite"
         if np.all(image < radius) and np.all(offset < radius):
             slope = _slope_enclosure(pre, iteration, jt_mid, jt_rad, unit, floor)
             if slope is None:
-                return _Failure("the tangent dz/dr is not enclosed (J(X) badly conditioned)")
+                return "the tangent dz/dr is not enclosed (J(X) badly conditioned)"
             return _Tube(centre, tangent, r_c, rho, radius, image, slope)
         excess = np.maximum(image, offset) / radius - 1.0
         worst = int(np.argmax(excess))
-        last = (yg_mid, yg_rad, iteration, radius, offset)
         if excess[worst] > previous:
             break                       # no contraction: a shorter segment is needed
         previous = float(excess[worst])
         radius = (1.0 + INFLATION) * np.maximum(np.maximum(image, offset), radius) + floor
-    if last is not None and not pre.made_at(centre):
-        yg_mid, yg_rad, iteration, radius, offset = last
-        fresh = np.abs(yg_mid) + yg_rad + iteration.fresh_abs_times(radius)
-        fresh_excess = float(np.max(np.maximum(fresh, offset) / radius))
     n = data.n
     where = f"element {worst}'s slip" if worst < n else f"well {worst - n}'s pressure"
-    return _Failure(f"the Krawczyk image is not inside the box ({where})", fresh_excess)
+    return f"the Krawczyk image is not inside the box ({where})"
 
 
 def _slope_enclosure(pre: Preconditioner, iteration: IterationMatrix, jt_mid: Vector,
@@ -709,7 +682,7 @@ class _Walker:
         condition the bounds do not decide is recorded and the walk goes on."""
         data = self.data
         r_c, rho = _centre(r)
-        tube = _tube(data, z_m, r_c, rho, end, self.floor, self.preconditioners, final)
+        tube = _tube(data, z_m, r_c, rho, end, self.floor, self.preconditioners)
         if isinstance(tube, str):
             return tube
         bounds = _bounds(data, tube, s_a, s_b, r)

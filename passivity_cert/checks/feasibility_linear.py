@@ -253,12 +253,6 @@ class IterationMatrix:
         top = inflate(self.dd[1] * x) + upper_product(self.db[1], p)
         return np.concatenate([top, upper_product(self.ct_rad, x)])
 
-    def fresh_abs_times(self, v: Vector) -> Vector:
-        """An upper bound of |C| v + E_C v + |Y| rad(Delta) v for v >= 0: |M| v without the
-        midpoint change of the Jacobian since Y was made (what a Y made at J(Z)'s midpoint
-        would leave; a forecast for choosing one, never part of a proof)."""
-        return self.pre.residual_bound(v, self._delta_radius(v))
-
     def abs_times(self, v: Vector) -> Vector:
         """An upper bound of |M| v over the interval matrix, v >= 0:
         |M| <= |C| + E_C + |Y_x| diag(|dd|) + |Y Delta_B| + |Y| rad(Delta)."""
