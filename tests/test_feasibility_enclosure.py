@@ -1,7 +1,6 @@
 """pressure_feasibility proved: the validated continuation of the quasi-static equilibrium
 (passivity_cert/checks/feasibility_enclosure.py) against closed forms, a fold and boxes."""
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -264,33 +263,3 @@ def test_reused_preconditioners_and_the_step_memory_keep_the_verdicts(monkeypatc
     assert two_reused.passed and two.passed
     assert abs(two_reused.margin.absolute - two.margin.absolute) <= 1e-5 * two.margin.absolute
     assert len(made) < two_reused.values["segments"]
-
-
-def test_a_hopeless_reused_test_is_bisected_but_a_final_one_gets_a_fresh_y(monkeypatch):
-    """A test with an older Y that fails gets a fresh Y at the segment's centre unless its
-    image without the Jacobian's change since that Y was made exceeds the box by more than
-    HOPELESS (then the segment is bisected); a final segment always gets one, so that its
-    "not proved" is with a Y made at its centre."""
-    from passivity_cert.checks import feasibility_enclosure as fe
-
-    class Made:
-        def __init__(self, here):
-            self.here = here
-
-        def made_at(self, z):
-            return self.here
-
-    class Preconditioners:
-        def __init__(self):
-            self.current, self.fresh = Made(False), []
-
-        def at(self, data, centre):
-            self.fresh.append(centre)
-            return Made(True)
-
-    for excess, final, fresh in ((10.0, False, 0), (10.0, True, 1), (1.0, False, 1)):
-        monkeypatch.setattr(fe, "_krawczyk", lambda data, pre, *args, e=excess: fe._Failure(
-            "fresh" if pre.here else "older", math.inf if pre.here else e))
-        pres = Preconditioners()
-        what = fe._tube(None, np.zeros(2), 0.0, 1.0, None, np.zeros(2), pres, final)
-        assert len(pres.fresh) == fresh and what == ("fresh" if fresh else "older")

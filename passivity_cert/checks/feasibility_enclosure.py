@@ -18,9 +18,7 @@ inflated), with J(X) an interval matrix containing the Jacobian at every point o
 friction's slope enclosed over the box's slips, python-flint ``arb``) and Y an approximate
 inverse of a floating-point Jacobian: at the segment's centre, or (above ``REUSE_SIZE``
 unknowns) at an earlier segment's centre while the test still proves with it, made afresh at
-this centre when it fails (any Y gives a valid Krawczyk operator; a poor one only fails),
-unless the failed test shows that a Y made here would not prove the segment either
-(``HOPELESS``: the segment is bisected first; its final level always gets a fresh Y).
+this centre when it fails (any Y gives a valid Krawczyk operator; a poor one only fails).
 ``K(X, R)`` inside the interior of X proves: for every r in R the equilibrium has exactly one
 root z(r) in X, it lies in K(X, R), and every matrix of J(X) is nonsingular, so z(r) is a
 continuous curve (implicit function theorem).  Consecutive boxes are chained: the enclosure of
