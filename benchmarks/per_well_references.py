@@ -1,0 +1,117 @@
+"""How far per-well references r_i(t) = w_i r(t) carry the quasi-static path (issue 21, item 3).
+
+The law of Theorem 3 follows one reference for every well, C_t x = r 1_q (eqs. Ct, ref);
+``passivity-cert design --reference`` measures how far that path is proved for the generated
+well layouts (docs/certificates.md, "The paper's target").  This study asks whether weights
+per well, mean(w) = 1 so that the fault's mean slip is still r, reach the paper's 0.5 m: the
+equilibrium of ``passivity_cert.checks.feasibility`` with C_t x = w r, followed from x = 0,
+p = 0 by natural continuation in r (Newton from the previous root), stopped where an element's
+effective stress sigma' - C_p p falls below ``actuation.effective_stress_margin``, a well
+pressure p_inf = p + C_h^-1 (dp/dr) r3 leaves the pumps' bounds, or Newton fails (a fold).
+
+This is a floating-point prediction, NOT a proof: no per-well reference is implemented in the
+controller or the certificate.  It prints one row per weight profile (weights per depth row of
+wells, shallowest first): uniform, linear in depth, and the best per-row profile found by
+Nelder-Mead on the reach.
+
+    python benchmarks/per_well_references.py [--params FILE] [--d-max M] [--steps N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+import scipy.optimize
+
+from passivity_cert.checks.feasibility import _equilibrium, _solve, reference_path
+from passivity_cert.model.parameters import ParameterSet, load_parameters
+
+
+def _well_rows(params: ParameterSet) -> np.ndarray:
+    """Depth row of each well (0 = shallowest), from its elements' mean normal stress."""
+    cp = params.relation_matrix
+    load = (cp.T @ params.normal_stress) / cp.sum(axis=0)
+    levels = np.unique(np.round(load, 6))
+    return np.searchsorted(levels, np.round(load, 6))
+
+
+def reach(params: ParameterSet, w: np.ndarray, d_max: float, steps: int) -> tuple[float, str]:
+    """Largest mean slip r on the grid d_max k / steps the path keeps every condition, and what
+    stops it there."""
+    eq = _equilibrium(params)
+    n, cp = params.n, params.relation_matrix
+    s_grid = np.linspace(0.0, 1.0, 2001)
+    _, r_grid, r3_grid = reference_path(params, s_grid)
+    scale = d_max / params.d_max
+    inv_ch = np.linalg.inv(params.diffusion)
+    low = -np.inf if params.well_pressure_min is None else params.well_pressure_min
+    high = np.inf if params.well_pressure_max is None else params.well_pressure_max
+    z, p_prev, best, lu = np.zeros(n + params.q), np.zeros(params.q), 0.0, None
+    for k in range(1, steps + 1):
+        r = d_max * k / steps
+        z_new, lu = _solve(eq, z, w * r, lu)
+        if z_new is None:
+            return best, f"no equilibrium at r = {r:.4g} m (fold)"
+        p = z_new[n:]
+        stress = params.normal_stress - cp @ p
+        if np.min(stress) < params.effective_stress_margin:
+            i = int(np.argmin(stress))
+            return best, f"element {i}: sigma' {stress[i] / 1e6:.3f} MPa at r = {r:.4g} m"
+        r3 = scale * np.interp(r / scale, r_grid, r3_grid)
+        p_inf = p + inv_ch @ ((p - p_prev) / (d_max / steps)) * r3
+        excess = np.maximum(low - p_inf, p_inf - high)
+        if np.any(excess > 0.0):
+            j = int(np.argmax(excess))
+            return best, f"well {j}: p_inf {p_inf[j] / 1e6:.2f} MPa at r = {r:.4g} m"
+        z, p_prev, best = z_new, p, r
+    return best, "reached"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--params", default="paper_fault_boreholes.toml")
+    ap.add_argument("--d-max", type=float, default=0.6, help="largest mean slip tried (m)")
+    ap.add_argument("--steps", type=int, default=240, help="continuation steps up to --d-max")
+    ap.add_argument("--evaluations", type=int, default=60, help="Nelder-Mead evaluations")
+    args = ap.parse_args(argv)
+    params = load_parameters(args.params)
+    rows = _well_rows(params)
+    depth = (rows - rows.mean()) / max(np.ptp(rows), 1)
+    t0 = time.process_time()
+
+    def profile(w: np.ndarray) -> str:
+        return " ".join(f"{w[rows == j][0]:.3f}" for j in range(rows.max() + 1))
+
+    def run(w: np.ndarray) -> tuple[float, str]:
+        return reach(params, w, args.d_max, args.steps)
+
+    print(f"{params.name}: {params.q} wells in {rows.max() + 1} depth rows; floating-point "
+          f"continuation to {args.d_max} m in {args.steps} steps (not a proof)")
+    print("| weights per depth row (shallow first) | mean slip reached (m) | what stops it |")
+    print("|---|---|---|")
+    for a in (0.0, 0.5, 1.0, 1.5):
+        w = (1.0 + a * depth) / np.mean(1.0 + a * depth)
+        got, why = run(w)
+        print(f"| {profile(w)} (linear, a = {a}) | {got:.4f} | {why} |", flush=True)
+
+    def weights(v: np.ndarray) -> np.ndarray:
+        w = np.exp(np.append(v, 0.0))[rows]
+        return w / w.mean()
+
+    if rows.max() > 0:
+        v0 = np.log(np.linspace(0.5, 1.5, rows.max() + 1)[:-1] / 1.5)
+        best = scipy.optimize.minimize(lambda v: -run(weights(v))[0], v0, method="Nelder-Mead",
+                                       options={"maxfev": args.evaluations, "xatol": 0.02,
+                                                "fatol": args.d_max / args.steps})
+        w = weights(best.x)
+        got, why = run(w)
+        print(f"| {profile(w)} (Nelder-Mead, {best.nfev} evaluations) | {got:.4f} | {why} |")
+    print(f"CPU {time.process_time() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
