@@ -15,8 +15,10 @@ seeded, documented perturbations of the controlled experiment (docs/experiments.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -141,6 +143,12 @@ def asymmetric_parameters(params: ParameterSet, size: float, seed: int) -> Param
         raise ValueError(f"asymmetry: expected a relative size in [0, 1), got {size!r}")
     if size == 0.0:
         return params
+    stale = _stale_field(params)
+    if stale is not None:
+        raise ValueError(f"asymmetry: the parameter set's {stale} differs from its document "
+                         f"(params.raw), from which the perturbed set is built: change a set "
+                         f"through its document (apply_overrides, parameters_from_dict, or "
+                         f"--param), not dataclasses.replace")
     if not hasattr(params.friction, "d_c"):
         raise ValueError(f"asymmetry: the friction law {type(params.friction).__name__} has no "
                          f"d_c to perturb")
@@ -157,6 +165,27 @@ def asymmetric_parameters(params: ParameterSet, size: float, seed: int) -> Param
         "friction.d_c": (d_c * (1.0 + size * fields[1])).tolist(),
         "name": f"{params.name}+asymmetry{size:g}/seed{seed}"})
     return parameters_from_dict(raw, params.source)
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Exact equality of parameter values: arrays, dataclasses and sequences of them."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return a is not None and b is not None and np.array_equal(a, b)
+    if dataclasses.is_dataclass(a) and type(a) is type(b):
+        return all(_same(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a))
+    if isinstance(a, (tuple, list)) and isinstance(b, (tuple, list)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
+
+
+def _stale_field(params: ParameterSet) -> str | None:
+    """The first field of ``params`` that the set its own document gives does not have."""
+    base = parameters_from_dict(params.raw, params.source)
+    for f in dataclasses.fields(params):
+        if f.name not in ("raw", "source") and not _same(getattr(params, f.name),
+                                                         getattr(base, f.name)):
+            return f.name
+    return None
 
 
 def noise_std(params: ParameterSet) -> NDArray[np.float64]:

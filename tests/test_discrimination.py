@@ -206,3 +206,15 @@ def test_discrimination_quick_confirms_every_prediction(tmp_path):
     assert v["prediction_paper_fault_patch_sensors"]["status"] == "success"
     assert out.confirmed
     assert (tmp_path / "d" / "fig_discrimination.png").exists()
+
+
+def test_asymmetry_refuses_a_set_changed_behind_its_document():
+    """The perturbed set is re-parsed from params.raw: a dataclasses.replace change would be
+    lost without a word, so it is refused, naming the field."""
+    import dataclasses
+
+    gnss = load_parameters("paper_fault_boreholes.toml")
+    changed = dataclasses.replace(gnss, diffusion=2.0 * gnss.diffusion)
+    with pytest.raises(ValueError, match="diffusion differs from its document"):
+        perturbations.asymmetric_parameters(changed, 0.01, seed=0)
+    assert perturbations.asymmetric_parameters(changed, 0.0, seed=0) is changed
