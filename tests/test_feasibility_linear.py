@@ -164,3 +164,29 @@ def test_single_precision_inverse_is_used_and_refused_when_poor(monkeypatch):
     monkeypatch.setattr(feasibility_linear, "SINGLE_PRECISION_ACCEPT", 0.0)
     poor = Preconditioner(fresh, np.zeros(N + Q), SCALES)
     assert np.array_equal(poor.y, double.y) and np.array_equal(poor.c, double.c)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_stiffness_radius_is_enclosed(seed):
+    """With ``k_rel`` (a mirror half's K_rr +- K_rp rounded once, here 1e-6 to dominate the
+    products' rounding) J v and |I - Y J| v enclose every exact K within k_rel |K| of the
+    float one (its vertices), for a Y made from the float K."""
+    rng = np.random.default_rng(seed)
+    base = structured(seed)
+    k_rel = 1e-6
+    jac = StructuredJacobian(base.k, base.abs_k, base.d, base.b, base.ct, k_rel)
+    ref = StructuredJacobian(base.k, base.abs_k, (base.d[0], np.zeros(N)),
+                             (base.b[0], np.zeros((N, Q))), base.ct, k_rel)
+    pre = Preconditioner(ref, np.zeros(N + Q))
+    y = exact(pre.y)
+    v = vector(rng)
+    mid, rad = jac.times(v)
+    bound = exact(pre.iteration(jac).abs_times(np.abs(v)))
+    eye = np.eye(N + Q, dtype=object) * Fraction(1)
+    for vertex in (True, False):
+        m = member(base, rng, vertex)
+        signs = rng.choice([-1.0, 1.0], (N, N))
+        m[:N, :N] += exact(signs) * exact(base.abs_k) * Fraction(k_rel)
+        assert contains(mid, rad, exact_matmul(m, exact(v)[:, None])[:, 0])
+        it = np.abs(eye - exact_matmul(y, m))
+        assert np.all(exact_matmul(it, exact(np.abs(v))[:, None])[:, 0] <= bound)

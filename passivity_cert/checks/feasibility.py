@@ -44,6 +44,12 @@ from passivity_cert.checks.feasibility_enclosure import (
     enclose_path,
     equilibrium_data,
 )
+from passivity_cert.checks.feasibility_mirror import (
+    MIRROR_SIZE,
+    AntisymmetricTest,
+    MirrorHalves,
+    mirror_halves,
+)
 from passivity_cert.model.parameters import ParameterSet
 from passivity_cert.results import Check, Margin, Status
 from passivity_cert.verify.enclosure import lower, upper
@@ -421,9 +427,16 @@ def _conditions(data: EquilibriumData, *, proved: bool
     return first
 
 
-def prove_path(data: EquilibriumData, points: int = PATH_POINTS) -> PathEnclosure:
+def prove_path(data: EquilibriumData, points: int = PATH_POINTS,
+               halves: MirrorHalves | None = None) -> PathEnclosure:
     """The validated continuation of the check (module docstring of
-    :mod:`passivity_cert.checks.feasibility_enclosure`) over ``points - 1`` segments of s."""
+    :mod:`passivity_cert.checks.feasibility_enclosure`) over ``points - 1`` segments of s;
+    with ``halves`` on the symmetric half of a mirror-symmetric set, the antisymmetric half's
+    Jacobian proved nonsingular on every tube (:mod:`passivity_cert.checks.feasibility_mirror`).
+    """
+    lift, extra = (None, None) if halves is None else (halves.lift, AntisymmetricTest(halves))
+    conditions = _conditions(data, proved=True), _conditions(data, proved=False)
+    data = data if halves is None else halves.symmetric
     n, q = data.n, data.q
     start = np.zeros(n + q)
     guide = _guides(data.guide)
@@ -437,8 +450,8 @@ def prove_path(data: EquilibriumData, points: int = PATH_POINTS) -> PathEnclosur
                                       "s_interval": [0.0, 0.0], "r_interval_m": [0.0, 0.0]},
                                  0)
         start = root
-    return enclose_path(data, np.linspace(0.0, 1.0, points), guide,
-                        _conditions(data, proved=True), _conditions(data, proved=False), start)
+    return enclose_path(data, np.linspace(0.0, 1.0, points), guide, *conditions, start,
+                        lift, extra)
 
 
 def check_pressure_feasibility(params: ParameterSet, points: int = PATH_POINTS) -> Check:
@@ -451,7 +464,9 @@ def check_pressure_feasibility(params: ParameterSet, points: int = PATH_POINTS) 
     (reference slip interval, day) and the element or well that breaks a condition for every
     r of it (``status = "violated"``), or what could not be proved there (``"not proved"``).
     """
-    return path_check(equilibrium_data(params), points)
+    halves = mirror_halves(params) if params.n >= MIRROR_SIZE else None
+    return path_check(equilibrium_data(params), points,
+                      halves=halves if isinstance(halves, MirrorHalves) else None)
 
 
 def check_pressure_feasibility_box(model: BoxModel) -> Check:
@@ -470,10 +485,12 @@ def check_pressure_feasibility_box(model: BoxModel) -> Check:
     return path_check(data, PATH_POINTS, over=model.box.label())
 
 
-def path_check(data: EquilibriumData, points: int, over: str | None = None) -> Check:
-    """The check's verdict from :func:`prove_path` (``over``: the box, for the texts)."""
+def path_check(data: EquilibriumData, points: int, over: str | None = None,
+               halves: MirrorHalves | None = None) -> Check:
+    """The check's verdict from :func:`prove_path` (``over``: the box, for the texts;
+    ``halves``: prove it on the mirror halves)."""
     start = time.perf_counter()
-    path = prove_path(data, points)
+    path = prove_path(data, points, halves)
     elapsed = time.perf_counter() - start
     where = "" if over is None else f" for every set of the box {over}"
     method = (f"validated continuation of the quasi-static equilibrium along r(t){where} "
@@ -483,7 +500,11 @@ def path_check(data: EquilibriumData, points: int, over: str | None = None) -> C
               f"the branch through the loop's start "
               + ("x = 0, p = 0" if data.starts_at_rest else
                  "(a static drop: the sliding root at r = 0 nearest x = 0, p = 0)")
-              + "; stresses and p_inf = p + C_h^-1 (dp/dr) r3 bounded on every segment")
+              + "; stresses and p_inf = p + C_h^-1 (dp/dr) r3 bounded on every segment"
+              + ("" if halves is None else
+                 f"; on the symmetric half of the along-strike mirror ({halves.symmetric.n} + "
+                 f"{halves.symmetric.q} unknowns), the antisymmetric half's Jacobian proved "
+                 f"nonsingular on every segment"))
     segs = path.segments
     scale = max(upper(abs(v)) for v in data.stress) or 1.0
     values: dict[str, Any] = {"segments": len(segs), "bisections": path.bisections,

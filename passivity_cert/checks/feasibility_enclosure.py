@@ -65,14 +65,16 @@ from passivity_cert.checks.feasibility_linear import (
     interval_product,
     product,
     rounded,
+    upper_product,
 )
 from passivity_cert.model.friction import FrictionLaw
 from passivity_cert.model.parameters import LAW_KEYS, ParameterSet
 from passivity_cert.verify.enclosure import lower, point, precision, upper
 from passivity_cert.verify.rigorous import UNIT_ROUNDOFF, inflate
 
-__all__ = ["MAX_BISECTIONS", "EquilibriumData", "PathEnclosure", "SegmentBounds",
-           "enclose_path", "equilibrium_data", "reference_slip"]
+__all__ = ["MAX_BISECTIONS", "EquilibriumData", "PathEnclosure", "SegmentBounds", "Tube",
+           "contraction", "enclose_path", "equilibrium_data", "float_jacobian", "floors",
+           "interval_jacobian", "jacobian_terms", "left_inverse", "reference_slip"]
 
 Vector = NDArray[np.float64]
 # Halvings of a grid segment before it is reported "not proved".
@@ -98,7 +100,11 @@ class EquilibriumData:
     ``ct`` and ``ch_inv`` as (midpoint, radius) matrices enclosing C_t =
     (C_p^T C_p)^-1 C_p^T and C_h^-1; ``d_max`` and ``t_op`` balls; ``margin`` the largest
     required effective stress; ``guide`` a floating-point set whose roots guide the boxes;
-    ``starts_at_rest`` whether z = 0 is a root at r = 0 for every set (no static drop).
+    ``starts_at_rest`` whether z = 0 is a root at r = 0 for every set (no static drop);
+    ``stiffness_rel_rad``: the exact K^or lies within that multiple of |``stiffness``| (0: the
+    float matrix is exact; a mirror half rounded once,
+    :mod:`passivity_cert.checks.feasibility_mirror`); ``labels``: the original element and
+    well of each unknown when the data are such a half (None: the unknowns themselves).
     """
 
     stiffness: Vector
@@ -117,6 +123,8 @@ class EquilibriumData:
     well_max: Vector | None
     guide: ParameterSet
     starts_at_rest: bool
+    stiffness_rel_rad: float = 0.0
+    labels: tuple[NDArray[np.intp], NDArray[np.intp]] | None = None
 
     @property
     def n(self) -> int:
@@ -160,7 +168,7 @@ def _arb_matrix_mid_rad(matrix: arb_mat) -> tuple[Vector, Vector]:
     return mid.reshape(rows, cols), rad.reshape(rows, cols)
 
 
-def _left_inverse(relation: Vector) -> tuple[Vector, Vector]:
+def left_inverse(relation: Vector) -> tuple[Vector, Vector]:
     """C_t = (C_p^T C_p)^-1 C_p^T enclosed (eq. Ct)."""
     cp = arb_mat(relation.tolist())
     try:
@@ -223,7 +231,7 @@ def equilibrium_data(params: ParameterSet, *, guide: ParameterSet | None = None,
         stiffness=np.asarray(params.stiffness, dtype=float),
         relation=np.asarray(params.relation_matrix, dtype=float), law=cls, prm=prm,
         delta0=d0, area=areas, stress=stress,
-        ct=_left_inverse(np.asarray(params.relation_matrix, dtype=float)),
+        ct=left_inverse(np.asarray(params.relation_matrix, dtype=float)),
         ch_inv=_inverse(params.diffusion), d_max=d_max, t_op=t_op,
         margin=params.effective_stress_margin if margin is None else margin,
         well_min=params.well_pressure_min, well_max=params.well_pressure_max,
@@ -284,16 +292,21 @@ def _element_terms(data: EquilibriumData, x_lo: Vector, x_hi: Vector, s_mid: Vec
     return a_mid, a_rad, d_mid, d_rad
 
 
-def _float_jacobian(data: EquilibriumData, z: Vector) -> StructuredJacobian:
-    """The Jacobian at z in floating point (the guide's law), for the preconditioner Y."""
+def float_jacobian(data: EquilibriumData, z: Vector,
+                   other: tuple[Vector, Vector, Vector, tuple[Vector, Vector]] | None = None
+                   ) -> StructuredJacobian:
+    """The Jacobian at z in floating point (the guide's law), for the preconditioner Y;
+    ``other`` = (K, |K|, C_p, C_t) for the same d and mu A with another K, C_p, C_t (a mirror
+    half's antisymmetric block; the stress is always sigma' - C_p p of ``data``)."""
     n = data.n
     law, guide = data.guide.friction, data.guide
+    k, abs_k, relation, ct = other or (data.stiffness, data.abs_stiffness, data.relation,
+                                       data.ct)
     slip = guide.initial_slip + z[:n]
     stress = guide.normal_stress - data.relation @ z[n:]
-    block = -(law.mu(slip) * guide.area)[:, None] * data.relation
-    return StructuredJacobian(data.stiffness, data.abs_stiffness,
-                              (law.slope(slip) * guide.area * stress, np.zeros(n)),
-                              (block, np.zeros_like(block)), data.ct)
+    block = -(law.mu(slip) * guide.area)[:, None] * relation
+    return StructuredJacobian(k, abs_k, (law.slope(slip) * guide.area * stress, np.zeros(n)),
+                              (block, np.zeros_like(block)), ct, data.stiffness_rel_rad)
 
 
 def _stress_interval(data: EquilibriumData, p_mid: Vector, p_rad: Vector
@@ -305,16 +318,25 @@ def _stress_interval(data: EquilibriumData, p_mid: Vector, p_rad: Vector
     return mid, rounded(mid, sig_rad + cpp_rad)
 
 
-def _jacobian(data: EquilibriumData, lo: Vector, hi: Vector) -> StructuredJacobian:
-    """An interval matrix containing the Jacobian of (F1, F2) at every z in X."""
+def jacobian_terms(data: EquilibriumData, lo: Vector, hi: Vector
+                   ) -> tuple[Vector, Vector, Vector, Vector]:
+    """mu(delta_0 + x) A and the diagonal d over the box X = [lo, hi] (mid, rad each)."""
     n = data.n
     p_mid, p_rad = _mid_rad(lo[n:], hi[n:])
     s_mid, s_rad = _stress_interval(data, p_mid, p_rad)
-    a_mid, a_rad, d_mid, d_rad = _element_terms(data, lo[:n], hi[:n], s_mid, s_rad)
-    block = -a_mid[:, None] * data.relation
-    return StructuredJacobian(data.stiffness, data.abs_stiffness, (d_mid, d_rad),
-                              (block, rounded(block, a_rad[:, None] * np.abs(data.relation))),
-                              data.ct)
+    return _element_terms(data, lo[:n], hi[:n], s_mid, s_rad)
+
+
+def interval_jacobian(terms: tuple[Vector, Vector, Vector, Vector], stiffness: Vector,
+                      abs_stiffness: Vector, relation: Vector, ct: tuple[Vector, Vector],
+                      k_rel: float) -> StructuredJacobian:
+    """[[K + diag(d), -diag(mu A) C_p], [C_t, 0]] over a box from its ``terms``
+    (:func:`jacobian_terms`), for the given K, C_p and C_t (the set's, or a mirror half's)."""
+    a_mid, a_rad, d_mid, d_rad = terms
+    block = -a_mid[:, None] * relation
+    return StructuredJacobian(stiffness, abs_stiffness, (d_mid, d_rad),
+                              (block, rounded(block, a_rad[:, None] * np.abs(relation))),
+                              ct, k_rel)
 
 
 def _residual(data: EquilibriumData, z: Vector, r: arb) -> tuple[Vector, Vector]:
@@ -328,6 +350,9 @@ def _residual(data: EquilibriumData, z: Vector, r: arb) -> tuple[Vector, Vector]
     n = data.n
     x, p = z[:n], z[n:]
     kx_mid, kx_rad = product(data.stiffness, x, abs_a=data.abs_stiffness)
+    if data.stiffness_rel_rad:
+        kx_rad = inflate(kx_rad + inflate(data.stiffness_rel_rad
+                                          * upper_product(data.abs_stiffness, np.abs(x))))
     cpp_mid, cpp_rad = product(data.relation, p)
     law = data.law
     with precision(BITS):
@@ -362,10 +387,11 @@ def _box_ends(centre: Vector, spread: Vector) -> tuple[Vector, Vector]:
 
 
 @dataclass(frozen=True)
-class _Tube:
+class Tube:
     """A proved tube: for every r in [r_c - rho, r_c + rho] the equilibrium has exactly one
     root in ``centre + tangent (r - r_c) + [-radius, radius]`` and it lies in
-    ``centre + tangent (r - r_c) + [-root, root]``; ``slope`` bounds |dz/dr - tangent|."""
+    ``centre + tangent (r - r_c) + [-root, root]``; ``slope`` bounds |dz/dr - tangent|;
+    ``terms`` (:func:`jacobian_terms`) enclose mu A and d over that uniqueness box."""
 
     centre: Vector
     tangent: Vector
@@ -374,6 +400,7 @@ class _Tube:
     radius: Vector
     root: Vector
     slope: Vector
+    terms: tuple[Vector, Vector, Vector, Vector]
 
     def slice(self, r: arb, spread: str = "root") -> tuple[Vector, Vector]:
         """Float ends of the tube's cross-section over the ball r (``spread``: "root" the
@@ -408,7 +435,7 @@ class _Preconditioners:
         """A fresh Y at ``centre`` (it becomes the current one), or why there is none."""
         self.last = None
         try:
-            pre = Preconditioner(_float_jacobian(data, centre), centre,
+            pre = Preconditioner(float_jacobian(data, centre), centre,
                                  self.scale if self.reuse else None)
         except np.linalg.LinAlgError:
             return "the Jacobian at the segment's midpoint is singular"
@@ -418,7 +445,7 @@ class _Preconditioners:
 
 def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
           need: tuple[arb, Vector, Vector] | None, floor: Vector,
-          preconditioners: _Preconditioners) -> _Tube | str:
+          preconditioners: _Preconditioners) -> Tube | str:
     """The Krawczyk test on the tube around ``centre`` (:func:`_krawczyk`) with the current
     preconditioner, and with a fresh one at ``centre`` when that fails and was made elsewhere.
     Returns the tube, or what failed (an overflow or NaN is a non-finite image: not proved)."""
@@ -442,7 +469,7 @@ def _tangent(data: EquilibriumData, pre: Preconditioner, centre: Vector, unit: V
     a good one keeps the tube thin)."""
     tangent = pre.solve(unit)
     if not pre.made_at(centre):
-        jac = _float_jacobian(data, centre)
+        jac = float_jacobian(data, centre)
         for _ in range(2):
             tangent = tangent + pre.solve(unit - jac.times(tangent)[0])
     return tangent
@@ -450,7 +477,7 @@ def _tangent(data: EquilibriumData, pre: Preconditioner, centre: Vector, unit: V
 
 def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: float,
               rho: float, need: tuple[arb, Vector, Vector] | None, floor: Vector
-              ) -> _Tube | str:
+              ) -> Tube | str:
     """The Krawczyk test on the tube around the linear predictor ``centre + t (r - r_c)``.
 
     With w = z - centre - t (r - r_c), G(w, r) = F(centre + t (r - r_c) + w, r) and for every
@@ -470,7 +497,9 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: f
     worst, previous = -1, math.inf
     for _ in range(INFLATION_ROUNDS):
         lo, hi = _box_ends(centre, radius + inflate(np.abs(tangent) * rho))
-        jac = _jacobian(data, lo, hi)
+        terms = jacobian_terms(data, lo, hi)
+        jac = interval_jacobian(terms, data.stiffness, data.abs_stiffness, data.relation,
+                                data.ct, data.stiffness_rel_rad)
         jt_mid, jt_rad = jac.times(tangent)
         drift = jt_mid - unit
         g_rad = rounded(f_mid, f_rad + inflate((np.abs(drift) + rounded(drift, jt_rad))
@@ -492,7 +521,7 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: f
             slope = _slope_enclosure(pre, iteration, jt_mid, jt_rad, unit, floor)
             if slope is None:
                 return "the tangent dz/dr is not enclosed (J(X) badly conditioned)"
-            return _Tube(centre, tangent, r_c, rho, radius, image, slope)
+            return Tube(centre, tangent, r_c, rho, radius, image, slope, terms)
         excess = np.maximum(image, offset) / radius - 1.0
         worst = int(np.argmax(excess))
         if excess[worst] > previous:
@@ -500,7 +529,9 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: f
         previous = float(excess[worst])
         radius = (1.0 + INFLATION) * np.maximum(np.maximum(image, offset), radius) + floor
     n = data.n
-    where = f"element {worst}'s slip" if worst < n else f"well {worst - n}'s pressure"
+    elements, wells = data.labels or (np.arange(n), np.arange(data.q))
+    where = (f"element {elements[worst]}'s slip" if worst < n
+             else f"well {wells[worst - n]}'s pressure")
     return f"the Krawczyk image is not inside the box ({where})"
 
 
@@ -511,7 +542,14 @@ def _slope_enclosure(pre: Preconditioner, iteration: IterationMatrix, jt_mid: Ve
     v = Y (e - J t) + (I - Y J) v), ``jt`` = J(Z) t enclosed."""
     rest = unit - jt_mid
     y_mid, y_rad = pre.apply(rest, rounded(rest, jt_rad))
-    base = inflate(np.abs(y_mid) + y_rad)
+    return contraction(iteration, inflate(np.abs(y_mid) + y_rad), floor)
+
+
+def contraction(iteration: IterationMatrix, base: Vector, floor: Vector) -> Vector | None:
+    """A vector w > 0 with ``base + |M| w < w`` (``M`` = ``iteration``, base >= 0) by
+    epsilon-inflation, or None.  Such a w proves rho(|M|) < 1: every matrix J of the interval
+    matrix behind M = I - Y J(Z) is nonsingular (and W = [-w, w] contains the solution of the
+    linear Krawczyk fixed point v = b + (I - Y J) v for every |b| <= base)."""
     w = 2.0 * base + floor
     for _ in range(INFLATION_ROUNDS):
         image = rounded(base, base + iteration.abs_times(w))
@@ -568,7 +606,7 @@ class PathEnclosure:
         return self.failure is None
 
 
-def _bounds(data: EquilibriumData, tube: _Tube, s_lo: float, s_hi: float, r: arb
+def _bounds(data: EquilibriumData, tube: Tube, s_lo: float, s_hi: float, r: arb
             ) -> SegmentBounds:
     """The check's quantities bounded over one proved segment."""
     n = data.n
@@ -589,7 +627,7 @@ def _bounds(data: EquilibriumData, tube: _Tube, s_lo: float, s_hi: float, r: arb
                          well_hi=well_hi, slip_lo=_ends(z_mid[:n], z_rad[:n])[0])
 
 
-def _floors(data: EquilibriumData) -> Vector:
+def floors(data: EquilibriumData) -> Vector:
     """Least radius of the boxes per unknown: 1e-12 of the slip and stress scales."""
     sig_mid, _ = data.stress_mid_rad
     slip = 1e-12 * max(upper(abs(data.d_max)), 1e-300)
@@ -608,12 +646,15 @@ class _Walker:
 
     def __init__(self, data: EquilibriumData, guides: Callable[..., Vector | None],
                  violated: Callable[[SegmentBounds], dict[str, Any] | None],
-                 undecided: Callable[[SegmentBounds], dict[str, Any] | None]) -> None:
+                 undecided: Callable[[SegmentBounds], dict[str, Any] | None],
+                 lift: Callable[[SegmentBounds], SegmentBounds] | None = None,
+                 extra: Callable[[Tube], str | None] | None = None) -> None:
         self.data = data
+        self.lift, self.extra = lift, extra
         self.solve = guides
         self.violated = violated
         self.undecided = undecided
-        self.floor = _floors(data)
+        self.floor = floors(data)
         self.segments: list[SegmentBounds] = []
         self.bisections = 0
         self.unsure: dict[str, Any] | None = None
@@ -683,7 +724,13 @@ class _Walker:
         tube = _tube(data, z_m, r_c, rho, end, self.floor, self.preconditioners)
         if isinstance(tube, str):
             return tube
+        if self.extra is not None:
+            unproved = self.extra(tube)
+            if unproved is not None:
+                return unproved
         bounds = _bounds(data, tube, s_a, s_b, r)
+        if self.lift is not None:
+            bounds = self.lift(bounds)
         bad = self.violated(bounds)
         if bad is not None:
             self.segments.append(bounds)
@@ -708,7 +755,8 @@ def enclose_path(data: EquilibriumData, s_grid: Vector,
                  guides: Callable[..., Vector | None],
                  violated: Callable[[SegmentBounds], dict[str, Any] | None],
                  undecided: Callable[[SegmentBounds], dict[str, Any] | None],
-                 start: Vector) -> PathEnclosure:
+                 start: Vector, lift: Callable[[SegmentBounds], SegmentBounds] | None = None,
+                 extra: Callable[[Tube], str | None] | None = None) -> PathEnclosure:
     """Prove the branch through ``start`` at s = 0 over the segments of ``s_grid``.
 
     Parameters
@@ -726,8 +774,14 @@ def enclose_path(data: EquilibriumData, s_grid: Vector,
         is bisected); None otherwise.
     start : ndarray
         The root at s = 0 (the loop's start z = 0 when ``data.starts_at_rest``).
+    lift : callable or None
+        Maps a segment's bounds on ``data``'s unknowns to the set's (a mirror half's bounds
+        to every element and well) before ``violated`` and ``undecided`` see them.
+    extra : callable or None
+        A further proof on each tube (None when it holds, else what failed: the segment is
+        then bisected like one whose Krawczyk test failed).
     """
-    walker = _Walker(data, guides, violated, undecided)
+    walker = _Walker(data, guides, violated, undecided, lift, extra)
     z = np.asarray(start, dtype=float)
     guide = (z, 0.0)
     end = (reference_slip(data, 0.0), z.copy(), z.copy())

@@ -86,13 +86,16 @@ def elementwise(a_mid: Vector, a_rad: Vector, b_mid: Vector, b_rad: Vector
 @dataclass(frozen=True)
 class StructuredJacobian:
     """An interval matrix [[K + diag(d), B], [C_t, 0]] (module docstring) in parts: ``K`` the
-    exact float stiffness (``abs_k`` = |K|), d, B and C_t as (mid, rad)."""
+    float stiffness (``abs_k`` = |K|), exact unless ``k_rel`` > 0: then the exact stiffness
+    lies within ``k_rel |K|`` of it (a mirror half K_rr +- K_rp rounded once,
+    :mod:`passivity_cert.checks.feasibility_mirror`); d, B and C_t as (mid, rad)."""
 
     k: Vector
     abs_k: Vector
     d: tuple[Vector, Vector]
     b: tuple[Vector, Vector]
     ct: tuple[Vector, Vector]
+    k_rel: float = 0.0
 
     @property
     def n(self) -> int:
@@ -103,6 +106,8 @@ class StructuredJacobian:
         n = self.n
         x, p = v[:n], v[n:]
         kx_mid, kx_rad = product(self.k, x, abs_a=self.abs_k)
+        if self.k_rel:
+            kx_rad = inflate(kx_rad + inflate(self.k_rel * upper_product(self.abs_k, np.abs(x))))
         dx_mid, dx_rad = elementwise(*self.d, x, np.zeros_like(x))
         bp_mid, bp_rad = interval_product(*self.b, p, np.zeros_like(p))
         top = kx_mid + dx_mid
@@ -239,6 +244,7 @@ class IterationMatrix:
         db = jac.b[0] - ref.b[0]
         self.db = db, rounded(db, jac.b[1])
         self.ct_rad = jac.ct[1]
+        self.k_rel, self.abs_k = jac.k_rel, jac.abs_k
         self.pre, self.n = pre, n
         # Y Delta's q block columns: Y[:, :n] Delta_B, its bound |fl(Y_x dB)| + gamma |Y_x||dB|
         y_x = pre.y[:, :n]
@@ -247,10 +253,13 @@ class IterationMatrix:
             pre.abs_y[:, :n], gamma_bound(n + 2) * np.abs(db))
 
     def _delta_radius(self, v: Vector) -> Vector:
-        """An upper bound of |Delta - mid(Delta)| v for v >= 0 (Delta's radii)."""
+        """An upper bound of |Delta - mid(Delta)| v for v >= 0 (Delta's radii, the stiffness's
+        own radius ``k_rel |K|`` included)."""
         n = self.n
         x, p = v[:n], v[n:]
         top = inflate(self.dd[1] * x) + upper_product(self.db[1], p)
+        if self.k_rel:
+            top = inflate(top + inflate(self.k_rel * upper_product(self.abs_k, x)))
         return np.concatenate([top, upper_product(self.ct_rad, x)])
 
     def abs_times(self, v: Vector) -> Vector:
