@@ -47,19 +47,8 @@ def _guarded(check_id: str, needs: str, run: Callable[[], Check]) -> Callable[[]
 _NOMINAL_MASS = "a nonsingular nominal mass (observer.nominal_mass, default plant.mass)"
 
 FEASIBILITY_LIMIT = _fault.MAX_ELEMENTS
-"""Largest n at which ``pressure_feasibility`` runs; above it the check is not available."""
-_FEASIBILITY_REASON = (
-    f"the validated continuation (checks.feasibility) works on the dense (n + q) x (n + q) "
-    f"Jacobian of the equilibrium, one O(n^3) factorisation per Newton step and per "
-    f"enclosed segment; it runs up to n = {FEASIBILITY_LIMIT} (certify.FEASIBILITY_LIMIT)")
-
-
-def _sized(check_id: str, n: int, limit: int, reason: str,
-           run: Callable[[], Check]) -> Callable[[], Check]:
-    """The check, or above ``limit`` elements an honest failure saying it is not available."""
-    if n <= limit:
-        return run
-    return partial(Check.not_available, check_id, n, reason)
+"""Largest n at which ``pressure_feasibility`` runs on the whole Jacobian; above it only a
+mirror-symmetric set's, on its halves (``checks.feasibility_mirror``), else not available."""
 
 
 def _registry(params: ParameterSet) -> dict[str, Callable[[], Check]]:
@@ -95,11 +84,11 @@ def _registry(params: ParameterSet) -> dict[str, Callable[[], Check]]:
         "observer_friction_well_posed": _guarded(
             "observer_friction_well_posed", _NOMINAL_MASS,
             partial(sliding_observer.check_observer_friction_well_posed, p)),
-        "pressure_feasibility": _sized("pressure_feasibility", p.n, FEASIBILITY_LIMIT,
-                                       _FEASIBILITY_REASON, _guarded(
+        "pressure_feasibility": _guarded(
             "pressure_feasibility", "a nonsingular diffusion matrix (actuation.diffusion) and "
             "relation matrix Gram C_p^T C_p (A6)",
-            partial(feasibility.check_pressure_feasibility, p))),
+            partial(feasibility.check_pressure_feasibility, p,
+                    dense_limit=FEASIBILITY_LIMIT)),
     }
 
 

@@ -75,8 +75,18 @@ def test_mirror_build_is_the_parameter_set_above_the_dense_limit(monkeypatch):
                           grid_mirror(10, 10)[1])
     cert = certify(mirrored, checks=["A3_stiffness_pd", "pressure_feasibility"])
     assert "mirror splitting" in cert.checks[0].method
-    assert cert.checks[1].detail.startswith("not available at n = 100: ")
+    # above the dense limit pressure_feasibility runs on the mirror halves: the paper's
+    # design is not proved (a symmetry-breaking bifurcation near r = 5 mm), with its witness
+    assert "symmetric half of the along-strike mirror" in cert.checks[1].method
+    assert cert.checks[1].witness["status"] == "not proved"
     assert not cert.certified
+    # a set without the symmetry: not available above the limit, and why
+    sigma = np.array(np.broadcast_to(mirrored.normal_stress, (mirrored.n,)))
+    sigma[0] *= 1.0 + 1e-12
+    from dataclasses import replace
+    lopsided = certify(replace(mirrored, normal_stress=sigma), checks=["pressure_feasibility"])
+    detail = lopsided.checks[0].detail
+    assert detail.startswith("not available at n = 100: ") and "differ between mirror" in detail
 
 
 def test_mirror_build_refused_when_memory_is_short(monkeypatch):

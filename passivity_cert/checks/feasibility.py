@@ -454,7 +454,8 @@ def prove_path(data: EquilibriumData, points: int = PATH_POINTS,
                         lift, extra)
 
 
-def check_pressure_feasibility(params: ParameterSet, points: int = PATH_POINTS) -> Check:
+def check_pressure_feasibility(params: ParameterSet, points: int = PATH_POINTS,
+                               dense_limit: int | None = None) -> Check:
     """pressure_feasibility: the quasi-static pressures along r(t) are physically possible.
 
     Proved by validated continuation (module docstring): pass only when the whole branch
@@ -463,10 +464,24 @@ def check_pressure_feasibility(params: ParameterSet, points: int = PATH_POINTS) 
     required margin (Pa), relative to the largest sigma'.  Witness on failure: the segment
     (reference slip interval, day) and the element or well that breaks a condition for every
     r of it (``status = "violated"``), or what could not be proved there (``"not proved"``).
+
+    From ``MIRROR_SIZE`` elements a mirror-symmetric set is proved on its halves
+    (:mod:`passivity_cert.checks.feasibility_mirror`); above ``dense_limit`` elements (None:
+    no limit) a set without that symmetry gets "not available" (the whole Jacobian's
+    (n + q)^3 inverses are out of reach there).
     """
-    halves = mirror_halves(params) if params.n >= MIRROR_SIZE else None
-    return path_check(equilibrium_data(params), points,
-                      halves=halves if isinstance(halves, MirrorHalves) else None)
+    large = dense_limit is not None and params.n > dense_limit
+    halves = mirror_halves(params) if params.n >= MIRROR_SIZE or large else None
+    if isinstance(halves, str):
+        if large:
+            return Check.not_available(
+                CHECK_ID, params.n,
+                f"the validated continuation works on the whole (n + q) x (n + q) Jacobian, "
+                f"one (n + q)^3 inverse per preconditioner, up to n = {dense_limit} "
+                f"(certify.FEASIBILITY_LIMIT); above it only on the two halves of a "
+                f"mirror-symmetric set, and this one has none: {halves}")
+        halves = None
+    return path_check(equilibrium_data(params), points, halves=halves)
 
 
 def check_pressure_feasibility_box(model: BoxModel) -> Check:
