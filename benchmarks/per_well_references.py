@@ -3,16 +3,23 @@
 The law of Theorem 3 follows one reference for every well, C_t x = r 1_q (eqs. Ct, ref);
 ``passivity-cert design --reference`` measures how far that path is proved for the generated
 well layouts (docs/certificates.md, "The paper's target").  This study asks whether weights
-per well, mean(w) = 1 so that the fault's mean slip is still r, reach the paper's 0.5 m: the
-equilibrium of ``passivity_cert.checks.feasibility`` with C_t x = w r, followed from x = 0,
-p = 0 by natural continuation in r (Newton from the previous root), stopped where an element's
-effective stress sigma' - C_p p falls below ``actuation.effective_stress_margin``, a well
-pressure p_inf = p + C_h^-1 (dp/dr) r3 leaves the pumps' bounds, or Newton fails (a fold).
+per well (one per depth row of wells, element mean of C_p w equal to 1, so that r stays the
+fault's mean slip) reach the paper's 0.5 m.
 
-This is a floating-point prediction, NOT a proof: no per-well reference is implemented in the
-controller or the certificate.  It prints one row per weight profile (weights per depth row of
-wells, shallowest first): uniform, linear in depth, and the best per-row profile found by
-Nelder-Mead on the reach.
+Prediction (floating point): the equilibrium of ``passivity_cert.checks.feasibility`` with
+C_t x = w r, followed from x = 0, p = 0 by natural continuation in r (Newton from the previous
+root), stopped where an element's effective stress sigma' - C_p p falls below
+``actuation.effective_stress_margin``, a well pressure p_inf = p + C_h^-1 (dp/dr) r3 leaves the
+pumps' bounds, or Newton fails.  Natural continuation can step across a fold onto another
+branch; the proof cannot.
+
+Proof: C_t x = w r is C_t' x = r 1 for C_p' = C_p diag(w) (C_t' = diag(w)^-1 C_t), with
+p' = diag(w)^-1 p: C_p' p' = C_p p, so every effective stress is the same, and with C_h = c I
+p_inf' = p_inf / w, so the pumps' bounds divided by w (rounded inwards) are the same
+condition.  C_p is binary, so C_p' holds the weights exactly.  ``pressure_feasibility`` on
+that set is the validated continuation of the per-well path; the largest proved d_max is found
+by bisection below the predicted reach.  The weights are NOT in the controller or the
+certificate: the law with per-well references is not implemented.
 
     python benchmarks/per_well_references.py [--params FILE] [--d-max M] [--steps N]
 """
@@ -20,14 +27,21 @@ Nelder-Mead on the reach.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 
 import numpy as np
 import scipy.optimize
 
-from passivity_cert.checks.feasibility import _equilibrium, _solve, reference_path
+from passivity_cert.checks.feasibility import (
+    _equilibrium,
+    _solve,
+    check_pressure_feasibility,
+    reference_path,
+)
 from passivity_cert.model.parameters import ParameterSet, load_parameters
+from passivity_cert.results import Status
 
 
 def _well_rows(params: ParameterSet) -> np.ndarray:
@@ -70,6 +84,33 @@ def reach(params: ParameterSet, w: np.ndarray, d_max: float, steps: int) -> tupl
     return best, "reached"
 
 
+def per_well_set(params: ParameterSet, w: np.ndarray, d_max: float) -> ParameterSet:
+    """The set whose uniform-reference path is the per-well path C_t x = w r (module docstring)."""
+    if not np.array_equal(params.diffusion, params.diffusion[0, 0] * np.eye(params.q)):
+        raise SystemExit("per_well_references: the proof needs C_h = c I")
+    bounds = {}
+    if params.well_pressure_min is not None:
+        bounds["well_pressure_min"] = np.nextafter(params.well_pressure_min / w, np.inf)
+    if params.well_pressure_max is not None:
+        bounds["well_pressure_max"] = np.nextafter(params.well_pressure_max / w, -np.inf)
+    return dataclasses.replace(params, relation_matrix=params.relation_matrix * w[None, :],
+                               d_max=d_max, **bounds)
+
+
+def proved_reach(params: ParameterSet, w: np.ndarray, predicted: float, steps: int = 6
+                 ) -> str:
+    """The largest d_max <= predicted for which pressure_feasibility proves the per-well path
+    (bisection), or the smallest one tried that failed when every trial fails."""
+    lo, hi = 0.0, predicted
+    if check_pressure_feasibility(per_well_set(params, w, hi)).status is Status.PASS:
+        return f"{hi:.4f}"
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        ok = check_pressure_feasibility(per_well_set(params, w, mid)).status is Status.PASS
+        lo, hi = (mid, hi) if ok else (lo, mid)
+    return f"{lo:.4f}" if lo > 0.0 else f"none (< {hi:.4g} fails)"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--params", default="paper_fault_boreholes.toml")
@@ -82,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     depth = (rows - rows.mean()) / max(np.ptp(rows), 1)
     t0 = time.process_time()
 
+    def unit_mean(w: np.ndarray) -> np.ndarray:
+        return w / np.mean(params.relation_matrix @ w)
+
     def profile(w: np.ndarray) -> str:
         return " ".join(f"{w[rows == j][0]:.3f}" for j in range(rows.max() + 1))
 
@@ -90,16 +134,17 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"{params.name}: {params.q} wells in {rows.max() + 1} depth rows; floating-point "
           f"continuation to {args.d_max} m in {args.steps} steps (not a proof)")
-    print("| weights per depth row (shallow first) | mean slip reached (m) | what stops it |")
-    print("|---|---|---|")
+    print("| weights per depth row (shallow first) | predicted reach (m) | what stops it | "
+          "proved d_max (m) |")
+    print("|---|---|---|---|")
     for a in (0.0, 0.5, 1.0, 1.5):
-        w = (1.0 + a * depth) / np.mean(1.0 + a * depth)
+        w = unit_mean(1.0 + a * depth)
         got, why = run(w)
-        print(f"| {profile(w)} (linear, a = {a}) | {got:.4f} | {why} |", flush=True)
+        print(f"| {profile(w)} (linear, a = {a}) | {got:.4f} | {why} | "
+              f"{proved_reach(params, w, got)} |", flush=True)
 
     def weights(v: np.ndarray) -> np.ndarray:
-        w = np.exp(np.append(v, 0.0))[rows]
-        return w / w.mean()
+        return unit_mean(np.exp(np.append(v, 0.0))[rows])
 
     if rows.max() > 0:
         v0 = np.log(np.linspace(0.5, 1.5, rows.max() + 1)[:-1] / 1.5)
@@ -108,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
                                                 "fatol": args.d_max / args.steps})
         w = weights(best.x)
         got, why = run(w)
-        print(f"| {profile(w)} (Nelder-Mead, {best.nfev} evaluations) | {got:.4f} | {why} |")
+        print(f"| {profile(w)} (Nelder-Mead, {best.nfev} evaluations) | {got:.4f} | {why} | "
+              f"{proved_reach(params, w, got)} |")
     print(f"CPU {time.process_time() - t0:.1f} s")
     return 0
 
