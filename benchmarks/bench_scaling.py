@@ -2,7 +2,8 @@
 
     python benchmarks/bench_scaling.py [--sizes 10,20,50,100] [--operators dense,fft,hmatrix]
         [--stages kernel,model,certify,quake,loop] [--days 360] [--feedback observer|full]
-        [--timeout S] [--json FILE] [--markdown FILE] [--figure FILE.png]
+        [--timeout S] [--cap S] [--lock FILE] [--json FILE] [--markdown FILE]
+        [--figure FILE.png]
     python benchmarks/bench_scaling.py --from-json FILE [--markdown FILE] [--figure FILE.png]
 
 Every (size, stage, operator) runs in its own process, one at a time
@@ -20,7 +21,13 @@ A stage runs only where it can (:func:`availability`): the parameter generator's
 (``fault.MAX_ELEMENTS``, dense n x n matrices) for every stage but ``kernel``, and the memory
 guard ``operators.require_memory`` of the operator; otherwise its row says why ("not
 available: ...").  A stage over ``--timeout`` (wall seconds) is a ``timeout`` row and the
-larger sizes of that stage and operator are ``skipped`` rows.  Sizes run smallest first, all
+larger sizes of that stage and operator are ``skipped`` rows.  ``--cap S``: a loop stage
+stops itself after S wall seconds of integration and its row reports how far it got (day,
+steps, CPU s; status "stopped", never a pass); a loop stage appends its progress about every
+minute to ``FILE.progress`` beside the ``--json`` FILE, and a loop stopped by ``--timeout``
+or a failure keeps the last progress line in its record.  ``--lock FILE``: every stage from
+``--lock-n`` elements on (default 2500) runs holding an exclusive ``flock`` on FILE (the
+machine's big-memory lock), taken and released per stage.  Sizes run smallest first, all
 stages and operators of a size before the next size.
 
 ``--json FILE`` saves every record as it finishes (a stopped run keeps what it measured); an
@@ -34,6 +41,8 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import fcntl
+import json
 import os
 import subprocess
 import sys
@@ -69,14 +78,15 @@ def availability(stage: str, size: int, operator: str,
     Every stage but ``kernel`` needs the parameter set, which the generator builds densely
     up to ``fault.MAX_ELEMENTS`` elements, except the quake with ``fft`` (above that size
     ``fault_cases`` runs the mirror-folded plant built from the operator's blocks) and the
-    model and certificate with ``fft`` on an even grid (the mirror build of the parameter
-    set, ``passivity_cert.model.mirror``, within ``fault.mirror_memory_estimate``); every
+    model, certificate and loop with ``fft`` on an even grid (the mirror build of the
+    parameter set, ``passivity_cert.model.mirror``, within ``fault.mirror_memory_estimate``;
+    the loop's own step operators come on top of it); every
     stage needs the operator's memory
     (``operators.require_memory``; ``available`` bytes, None: ``/proc/meminfo``).
     """
     n = size * size
     folded = stage == "quake" and operator == "fft"     # fault_cases' folded quake, no n x n
-    mirrored = stage in ("model", "certify") and operator == "fft" and size % 2 == 0
+    mirrored = stage in ("model", "certify", "loop") and operator == "fft" and size % 2 == 0
     if stage != "kernel" and n > fault.MAX_ELEMENTS and not (folded or mirrored):
         return ("not available: the parameter generator stores dense n x n matrices "
                 f"(n <= {fault.MAX_ELEMENTS})")
@@ -98,13 +108,35 @@ def plan(sizes: list[int], stages: list[str], kinds: list[str],
             for size in sorted(sizes) for stage in stages for kind in kinds]
 
 
-def stage_args(stage: str, size: int, operator: str, days: float, feedback: str) -> list[str]:
-    """The ``fault_cases.py`` arguments of one stage."""
+def stage_args(stage: str, size: int, operator: str, days: float, feedback: str,
+               cap: float | None = None, progress: Path | None = None) -> list[str]:
+    """The ``fault_cases.py`` arguments of one stage (``cap``, ``progress``: the loop's)."""
     grid = [str(size), str(size)]
     case = {"kernel": ["operator", *grid], "model": ["kernel", *grid],
             "certify": ["certify", *grid], "quake": ["quake", *grid, "60", "1e-6"],
             "loop": ["loop", *grid, str(days), feedback]}[stage]
-    return [*case, "--operator", operator]
+    loop = [] if stage != "loop" else (
+        ([] if cap is None else ["--cap", f"{cap:g}"])
+        + ([] if progress is None else ["--progress", str(progress)]))
+    return [*case, "--operator", operator, *loop]
+
+
+def last_progress(path: Path | None) -> dict[str, Any] | None:
+    """The last progress line a loop stage appended to ``path`` (None: none)."""
+    if path is None or not path.exists():
+        return None
+    lines = path.read_text().strip().splitlines()
+    return json.loads(lines[-1]) if lines else None
+
+
+def big_memory_lock(path: Path | None, n: int, from_n: int) -> Any:
+    """An open file holding an exclusive ``flock`` on ``path`` when ``n >= from_n`` (closing
+    it releases the lock), else None."""
+    if path is None or n < from_n:
+        return None
+    handle = open(path, "a")     # held for the stage, closed by the caller
+    fcntl.flock(handle, fcntl.LOCK_EX)
+    return handle
 
 
 def commit() -> str:
@@ -128,16 +160,28 @@ def measure(item: Plan, args: argparse.Namespace, meta: dict[str, str],
     if item.unavailable is not None or skip is not None:
         status = report.NOT_AVAILABLE if item.unavailable else report.SKIPPED
         return {**record, "status": status, "reason": item.unavailable or skip}
-    record["load_start"] = os.getloadavg()[0]
-    result = run_case(stage_args(item.stage, item.size, item.operator, args.days,
-                                 args.feedback), ROOT, args.timeout)
-    record["load_end"] = os.getloadavg()[0]
+    progress = None if args.json is None or item.stage != "loop" else \
+        args.json.with_name(args.json.name + ".progress")
+    if progress is not None:
+        progress.unlink(missing_ok=True)
+    lock = big_memory_lock(args.lock, item.size ** 2, args.lock_n)
+    try:
+        record["started_utc"] = _now()
+        record["load_start"] = os.getloadavg()[0]
+        result = run_case(stage_args(item.stage, item.size, item.operator, args.days,
+                                     args.feedback, args.cap, progress), ROOT, args.timeout)
+        record["load_end"] = os.getloadavg()[0]
+    finally:
+        if lock is not None:
+            lock.close()
     if "error" not in result:
         return {**record, "status": report.DONE, "reason": "", "result": result}
     status = report.TIMEOUT if "timeout_s" in result else report.FAILED
     reason = (f"stopped after {args.timeout:g} s wall (--timeout)" if status == report.TIMEOUT
               else f"failed: {result['error']}")
-    return {**record, "status": status, "reason": reason, "result": {}}
+    last = last_progress(progress)
+    return {**record, "status": status, "reason": reason, "result": {},
+            **({} if last is None else {"progress": last})}
 
 
 def run(items: list[Plan], args: argparse.Namespace, kept: list[dict[str, Any]]
@@ -196,6 +240,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--days", type=float, default=360.0)
     ap.add_argument("--feedback", default="observer", choices=("observer", "full"))
     ap.add_argument("--timeout", type=float, default=3600.0, help="wall seconds per stage")
+    ap.add_argument("--cap", type=float, default=None,
+                    help="loop stages stop themselves after this many wall seconds of "
+                         "integration and report how far they got")
+    ap.add_argument("--lock", type=Path, default=None,
+                    help="hold an exclusive flock on this file during big stages")
+    ap.add_argument("--lock-n", type=int, default=2500,
+                    help="the element count from which --lock applies")
     ap.add_argument("--json", type=Path, default=None,
                     help="save the measurements here as they finish (kept if it exists)")
     ap.add_argument("--from-json", type=Path, default=None,

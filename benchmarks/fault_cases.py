@@ -24,6 +24,10 @@ Cases:
   experiment (its options: rtol 1e-3, per-block atol, h_max 2e4 s), DAYS days (360); the
   warm-up (``compile_s``) is one second of the loop on a 4 x 4 fault (compilation only), so
   the timed run pays every step operator and factorisation of the full size itself.
+  ``--cap S``: the run stops itself after S wall seconds of integration (status "stopped",
+  the day reached and the counters so far reported); ``--progress FILE``: a JSON line of
+  day, accepted steps, CPU and wall seconds appended about every minute (kept if the
+  process is killed).
 
 ``NX NZ`` = ``paper`` takes the embedded paper fault (the group's 10 x 10 kernel).
 ``--operator dense|fft|hmatrix`` sets the generated fault's ``fault.operator`` (how K_s is
@@ -227,8 +231,37 @@ def _quake_folded(nx: int, nz: int, t_end: float, rtol: float) -> dict[str, Any]
             "matrices": "folded (n/2 x n/2)"}
 
 
+class LoopMonitor:
+    """The loop's ``stop`` monitor: counts accepted steps, appends a progress line to
+    ``progress`` (a path, or None) every ``every`` wall seconds and stops the run once
+    ``cap`` wall seconds (None: no cap) have passed since it was made."""
+
+    def __init__(self, cap: float | None, progress: str | None, every: float = 60.0):
+        self.cap, self.progress, self.every = cap, progress, every
+        self.steps, self.t0, self.cpu0 = 0, time.perf_counter(), time.process_time()
+        self.last = self.t0
+
+    def line(self, t: float) -> dict[str, float]:
+        """The progress so far: day reached, accepted steps, CPU and wall seconds."""
+        return {"day": t / DAY, "steps": self.steps,
+                "cpu_s": time.process_time() - self.cpu0,
+                "wall_s": time.perf_counter() - self.t0, "peak_rss_mb": _peak_rss_mb()}
+
+    def __call__(self, t: float, *state: Any) -> str | None:
+        self.steps += 1
+        now = time.perf_counter()
+        if self.progress is not None and now - self.last >= self.every:
+            self.last = now
+            with open(self.progress, "a") as out:
+                out.write(json.dumps(self.line(t)) + "\n")
+        if self.cap is not None and now - self.t0 > self.cap:
+            return f"stopped by the cap of {self.cap:g} s wall (--cap)"
+        return None
+
+
 def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
-              feedback: str = "observer", operator: str | None = None) -> dict[str, Any]:
+              feedback: str = "observer", operator: str | None = None,
+              cap: float | None = None, progress: str | None = None) -> dict[str, Any]:
     from sim.controllers import passivity_controller, reference
     from sim.system import FrictionSystem, shifted_origin
     from sim.timestepping import integrate
@@ -247,14 +280,16 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
     x0 = shifted_origin(params)
     ctrl = passivity_controller(params, "actuated", observer=feedback == "observer")
     t, cpu = time.perf_counter(), time.process_time()
+    monitor = LoopMonitor(cap, progress)
     res = integrate(system, (0.0, days * DAY), x0, controller=ctrl, rtol=1e-3, atol=dict(ATOL),
-                    h0=1.0, h_max=2e4)
+                    h0=1.0, h_max=2e4, stop=monitor)
     wall, cpu = time.perf_counter() - t, time.process_time() - cpu
     mean_slip = np.mean(res.slip - x0[0], axis=1)
     ref = np.array([reference(tk, params.d_max, params.t_op)[0] for tk in res.t])
     value, when = _peak(res)
     return {"wall_s": wall, "cpu_s": cpu, "compile_s": compile_s,
-            "n": params.n, "status": res.status, "t_end_days": float(res.t[-1] / DAY),
+            "n": params.n, "status": res.status, "message": res.message, "days": days,
+            "t_end_days": float(res.t[-1] / DAY),
             "steps": res.counters["steps"], "rejected": res.counters["rejected"],
             "evaluations": res.counters["rhs_evals"], "lcp_solves": res.counters["lcp_solves"],
             "final_mean_slip": float(mean_slip[-1]),
@@ -275,7 +310,13 @@ def main(argv: list[str]) -> None:
                                                            "case's own arguments")
     ap.add_argument("--operator", choices=("dense", "fft", "hmatrix"), default=None,
                     help="fault.operator of the generated fault (how K_s is built)")
+    ap.add_argument("--cap", type=float, default=None,
+                    help="loop: stop after this many wall seconds of integration")
+    ap.add_argument("--progress", default=None,
+                    help="loop: append a progress line to this file about every minute")
     args = ap.parse_args(argv)
+    if (args.cap is not None or args.progress is not None) and args.case != "loop":
+        ap.error("--cap and --progress are options of the loop case")
     name, grid = args.case, args.grid
     if grid[0] == "paper":
         if args.operator is not None or name == "operator":
@@ -284,7 +325,8 @@ def main(argv: list[str]) -> None:
     else:
         dims, rest = (int(grid[0]), int(grid[1])), grid[2:]
     extra: list[Any] = [float(rest[0]), *rest[1:]] if rest else []
-    out = CASES[name](*dims, *extra, operator=args.operator)
+    loop_options = {"cap": args.cap, "progress": args.progress} if name == "loop" else {}
+    out = CASES[name](*dims, *extra, operator=args.operator, **loop_options)
     out["peak_rss_mb"] = _peak_rss_mb()
     print(json.dumps(out))
 
