@@ -76,7 +76,7 @@ def availability(stage: str, size: int, operator: str,
     """Why ``stage`` cannot run on a ``size`` x ``size`` grid with ``operator`` (None: it can).
 
     Every stage but ``kernel`` needs the parameter set, which the generator builds densely
-    up to ``fault.MAX_ELEMENTS`` elements, except the quake with ``fft`` (above that size
+    up to ``fault.MAX_ELEMENTS`` elements, except the quake with ``fft`` (on an even grid
     ``fault_cases`` runs the mirror-folded plant built from the operator's blocks) and the
     model, certificate and loop with ``fft`` on an even grid (the mirror build of the
     parameter set, ``passivity_cert.model.mirror``, within ``fault.mirror_memory_estimate``;
@@ -85,7 +85,7 @@ def availability(stage: str, size: int, operator: str,
     (``operators.require_memory``; ``available`` bytes, None: ``/proc/meminfo``).
     """
     n = size * size
-    folded = stage == "quake" and operator == "fft"     # fault_cases' folded quake, no n x n
+    folded = stage == "quake" and operator == "fft" and size % 2 == 0   # no n x n
     mirrored = stage in ("model", "certify", "loop") and operator == "fft" and size % 2 == 0
     if stage != "kernel" and n > fault.MAX_ELEMENTS and not (folded or mirrored):
         return ("not available: the parameter generator stores dense n x n matrices "

@@ -19,7 +19,9 @@ Cases:
   (1 + 1e-5) u*, T s (60), event-driven at rtol RTOL, atol 1e-3 RTOL (default 1e-8: the
   ``uncontrolled`` experiment's tolerances), folded onto one element of each along-strike
   mirror pair where the fault is mirror symmetric (``mirror``, the experiment's default,
-  ``sim.mirror``) or on every element (``full``);
+  ``sim.mirror``) or on every element (``full``); with ``--operator fft`` on an even grid
+  (``mirror``) the folded plant built from the FFT operator's blocks
+  (``benchmarks/quake_folded.py``, nothing n x n; plant and quake both counted);
 * ``loop NX NZ [DAYS] [observer|full]``: the actuated closed loop of the ``controlled``
   experiment (its options: rtol 1e-3, per-block atol, h_max 2e4 s), DAYS days (360); the
   warm-up (``compile_s``) is one second of the loop on a 4 x 4 fault (compilation only), so
@@ -179,10 +181,8 @@ def case_quake(nx: int | None, nz: int | None, t_end: float = 60.0,
 
     if mode not in ("mirror", "full"):
         raise SystemExit(f"quake: expected mirror or full after RTOL, got {mode!r}")
-    from passivity_cert.model.fault import MAX_ELEMENTS
-
-    if nx is not None and nx * nz > MAX_ELEMENTS and operator == "fft" and mode == "mirror":
-        return _quake_folded(nx, nz, t_end, float(rtol))      # no parameter set above it
+    if nx is not None and operator == "fft" and mode == "mirror" and nx % 2 == 0:
+        return _quake_folded(nx, nz, t_end, float(rtol))      # the structured path, any n
 
     params = fault_parameters(nx, nz, operator)
     system = sim.FrictionSystem.from_parameters(params)

@@ -10,10 +10,16 @@ reads the measurements ``benchmarks/bench_scaling.py --json FILE`` saved (the sa
 - the exponent b of the least-squares fit cpu ~ a n^b (log cpu against log n) per stage and
   operator over the sizes that finished (two at least);
 - issue #23's targets (:data:`TARGETS`, CPU seconds and peak memory) with met / not met /
-  not run, per row beside the row of their n and per target over all operators;
-- ``--figure``: CPU s against n on log-log axes, a panel per stage, a marker per operator,
-  the fitted power laws as lines (solid over the fitted sizes, dotted beyond them up to the
-  targets' n) and the targets as stars; written as png and pdf.
+  not finished / not run, per row beside the row of their n and per target over all
+  operators; a stage that stopped before its end (a loop stopped by ``--cap``, a quake or
+  loop whose status is not "success") is "not finished", never a pass, and is left out of
+  the fits;
+- the structured and dense runs side by side at the sizes where both finished
+  (:data:`COMPARED`: mean slip, peak slip rate, steps, CPU s);
+- ``--figure``: CPU s against n on log-log axes, a panel per stage, a marker per operator
+  (open: stopped before its end, the CPU s so far), the fitted power laws as lines (solid
+  over the fitted sizes, dotted beyond them up to the targets' n) and the targets as stars;
+  written as png and pdf.
 """
 
 from __future__ import annotations
@@ -31,7 +37,9 @@ import numpy as np
 FORMAT = "bench_scaling/1"
 DONE, TIMEOUT, FAILED, NOT_AVAILABLE, SKIPPED = (
     "done", "timeout", "failed", "not available", "skipped")
-MET, NOT_MET, NOT_RUN = "met", "not met", "not run"
+MET, NOT_MET, NOT_FINISHED, NOT_RUN = "met", "not met", "not finished", "not run"
+COMPARED = (900, 2500)
+"""The sizes of issue #23's comparison of the structured and dense runs."""
 STAGES = ("kernel", "model", "certify", "quake", "loop")
 OPERATORS = ("dense", "fft", "hmatrix")
 MARKERS = {"dense": "o", "fft": "s", "hmatrix": "^"}
@@ -112,11 +120,16 @@ def power_law(ns: Sequence[float], cpu: Sequence[float]) -> tuple[float, float] 
     return float(b), float(np.exp(log_a))
 
 
+def finished(record: dict[str, Any]) -> bool:
+    """Whether the stage ran to its end: done, and a quake or loop with status "success"."""
+    return record["status"] == DONE and record["result"].get("status", "success") == "success"
+
+
 def fits(records: Iterable[dict[str, Any]]) -> list[Fit]:
     """The power-law fit of every (stage, operator) with two or more finished sizes."""
     done: dict[tuple[str, str], dict[int, float]] = {}
     for rec in records:
-        if rec["status"] == DONE:
+        if finished(rec):
             done.setdefault((rec["stage"], rec["operator"]), {})[rec["n"]] = \
                 rec["result"]["cpu_s"]
     out = []
@@ -143,7 +156,9 @@ def judge(target: Target, record: dict[str, Any] | None) -> Verdict:
         return Verdict(target, NOT_RUN, None, "no measurement", None)
     operator = record["operator"]
     if record["status"] != DONE:
-        return Verdict(target, NOT_RUN, None, f"{operator}: {record['reason']}", operator)
+        return Verdict(target, NOT_RUN, None, f"{operator}: {detail(record)}", operator)
+    if not finished(record):
+        return Verdict(target, NOT_FINISHED, None, f"{operator}: {detail(record)}", operator)
     result = record["result"]
     margins, words = [], []
     if target.cpu_s is not None:
@@ -160,21 +175,27 @@ def judge(target: Target, record: dict[str, Any] | None) -> Verdict:
 
 def judge_all(target: Target, records: Iterable[dict[str, Any]]) -> Verdict:
     """The target over every operator's measurement: met if one meets it, not met if some
-    finished and none meets it, else not run (the reasons joined)."""
+    finished and none meets it, not finished if some stopped before their end and none
+    finished, else not run (the reasons joined)."""
     verdicts = [judge(target, rec) for rec in records
                 if rec["stage"] == target.stage and rec["n"] == target.n]
-    finished = [v for v in verdicts if v.status != NOT_RUN]
-    if finished:
-        return max(finished, key=lambda v: v.margin)
+    ended = [v for v in verdicts if v.status in (MET, NOT_MET)]
+    if ended:
+        return max(ended, key=lambda v: v.margin)
     if not verdicts:
         return judge(target, None)
-    return Verdict(target, NOT_RUN, None, "; ".join(v.witness for v in verdicts), None)
+    status = NOT_FINISHED if any(v.status == NOT_FINISHED for v in verdicts) else NOT_RUN
+    return Verdict(target, status, None, "; ".join(v.witness for v in verdicts), None)
 
 
 def detail(record: dict[str, Any]) -> str:
-    """What the stage did (operator built, events, steps, verdict), or why it did not run."""
+    """What the stage did (operator built, events, steps, verdict), or why it did not run
+    (with the last progress line of a loop that was stopped)."""
     if record["status"] != DONE:
-        return record["reason"]
+        last = record.get("progress")
+        return record["reason"] + ("" if last is None else (
+            f"; last progress: day {last['day']:.1f} after {last['cpu_s']:.0f} CPU s, "
+            f"{last['steps']} steps, {last['peak_rss_mb']:.0f} MB"))
     res, stage, words = record["result"], record["stage"], []
     if stage == "kernel":
         words.append(f"operator {res['memory_mb']:.3g} MB, {res['accuracy']}")
@@ -183,9 +204,13 @@ def detail(record: dict[str, Any]) -> str:
     if stage == "quake":
         words.append(f"{res['events']} events, {res['steps']} steps, {res['status']}"
                      + (f", mirror {res['mirror']}" if "mirror" in res else ""))
-    if stage == "loop":
+    if stage == "loop" and res["status"] == "stopped":
+        words.append(f"STOPPED at day {res['t_end_days']:.1f} of {res['days']:g} after "
+                     f"{res['cpu_s']:.0f} CPU s, {res['steps']} steps, {res['evaluations']} "
+                     f"joint-step evaluations ({res['message']})")
+    elif stage == "loop":
         words.append(f"{res['t_end_days']:.0f} days, {res['steps']} steps, "
-                      f"{res['evaluations']} joint-step evaluations, {res['status']}")
+                     f"{res['evaluations']} joint-step evaluations, {res['status']}")
     if stage == "certify":
         words.append("certified" if res["certified"] else
                      "not certified: " + ", ".join(res["failed"]))
@@ -208,8 +233,8 @@ def number(res: dict[str, Any], name: str, fmt: str) -> str:
 def table(records: Sequence[dict[str, Any]]) -> str:
     """The Markdown tables: measurements with their targets, fits, targets over operators."""
     targets = {(t.stage, t.n): t for t in TARGETS}
-    lines = ["| stage | operator | grid | n | CPU s | wall s | peak MB | detail | target | "
-             "verdict |", "|---" * 10 + "|"]
+    lines = ["| stage | operator | grid | n | CPU s | wall s | peak MB | load | detail | "
+             "target | verdict |", "|---" * 11 + "|"]
     for rec in sorted_records(records):
         res = rec.get("result", {})
         target = targets.get((rec["stage"], rec["n"]))
@@ -217,7 +242,7 @@ def table(records: Sequence[dict[str, Any]]) -> str:
         lines.append(
             f"| {rec['stage']} | {rec['operator']} | {rec['size']} x {rec['size']} | "
             f"{rec['n']} | {number(res, 'cpu_s', '.3g')} | {number(res, 'wall_s', '.3g')} | "
-            f"{number(res, 'peak_rss_mb', '.0f')} | {detail(rec)} | "
+            f"{number(res, 'peak_rss_mb', '.0f')} | {machine_load(rec)} | {detail(rec)} | "
             f"{target.text if target else ''} | {verdict.status if verdict else ''} |")
     lines += ["", "| stage | operator | fitted over n | cpu ~ n^b |", "|---|---|---|---|"]
     lines += [f"| {f.stage} | {f.operator} | {', '.join(map(str, f.ns))} | "
@@ -227,7 +252,51 @@ def table(records: Sequence[dict[str, Any]]) -> str:
         v = judge_all(target, records)
         lines.append(f"| {target.stage} | {target.n} | {target.text} | {v.status} | "
                      f"{v.witness} |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + comparison(records)
+
+
+def machine_load(record: dict[str, Any]) -> str:
+    """The 1-minute load averages at the stage's start and end ("-" if it did not run)."""
+    if "load_start" not in record:
+        return "-"
+    end = record.get("load_end")
+    return f"{record['load_start']:.1f}" + ("" if end is None else f"-{end:.1f}")
+
+
+def comparison(records: Sequence[dict[str, Any]], sizes: Sequence[int] = COMPARED) -> str:
+    """The quake and loop of the structured operators beside the dense ones at ``sizes``
+    (both finished): mean slip, peak slip rate and their relative differences, steps,
+    events or joint-step evaluations, CPU s.  Empty when no pair finished."""
+    found = {key(r): r for r in records if finished(r)}
+    lines = []
+    for stage in ("quake", "loop"):
+        for n in sizes:
+            size = round(n ** 0.5)
+            dense = found.get((stage, size, "dense"))
+            for operator in OPERATORS[1:]:
+                other = found.get((stage, size, operator))
+                if dense is None or other is None:
+                    continue
+                a, b = dense["result"], other["result"]
+                count = "events" if stage == "quake" else "evaluations"
+                lines.append(
+                    f"| {stage} | {n} | {operator} | {a['final_mean_slip']:.10f} | "
+                    f"{b['final_mean_slip']:.10f} | {_relative(a, b, 'final_mean_slip')} | "
+                    f"{a['peak_rate']:.6g} | {b['peak_rate']:.6g} | "
+                    f"{_relative(a, b, 'peak_rate')} | {a['steps']} / {b['steps']} | "
+                    f"{a[count]} / {b[count]} {count} | {a['cpu_s']:.3g} / {b['cpu_s']:.3g} |")
+    if not lines:
+        return ""
+    return "\n".join(["", "Structured against dense (the same stage and n, both finished):", "",
+                      "| stage | n | operator | mean slip dense (m) | mean slip (m) | "
+                      "rel. diff. | peak rate dense (m/s) | peak rate (m/s) | rel. diff. | "
+                      "steps dense / op. | events or evaluations dense / op. | "
+                      "CPU s dense / op. |", "|---" * 12 + "|", *lines]) + "\n"
+
+
+def _relative(dense: dict[str, Any], other: dict[str, Any], name: str) -> str:
+    """|other - dense| / |dense| of ``name``, formatted."""
+    return f"{abs(other[name] - dense[name]) / abs(dense[name]):.1e}"
 
 
 def header(records: Sequence[dict[str, Any]], figure: Path | None) -> str:
@@ -273,9 +342,15 @@ def figure(records: Sequence[dict[str, Any]], path: Path) -> list[Path]:
         for operator in OPERATORS:
             done = [r for r in records if r["stage"] == stage and r["operator"] == operator
                     and r["status"] == DONE]
-            if done:
-                ax.plot([r["n"] for r in done], [r["result"]["cpu_s"] for r in done],
+            ended = [r for r in done if finished(r)]
+            if ended:
+                ax.plot([r["n"] for r in ended], [r["result"]["cpu_s"] for r in ended],
                         MARKERS[operator], color=COLOURS[operator], label=operator)
+            stopped = [r for r in done if not finished(r)]
+            if stopped:
+                ax.plot([r["n"] for r in stopped], [r["result"]["cpu_s"] for r in stopped],
+                        MARKERS[operator], mfc="none", color=COLOURS[operator],
+                        label=f"{operator} stopped before its end (CPU s so far)")
         goals = [t for t in TARGETS if t.stage == stage]
         for fit in (f for f in stage_fits if f.stage == stage):
             ns = np.geomspace(min(fit.ns), max(fit.ns), 20)
@@ -302,8 +377,8 @@ def figure(records: Sequence[dict[str, Any]], path: Path) -> list[Path]:
         ax.legend(fontsize=7, loc="upper left")
     for ax in list(axes.flat)[len(stages):]:
         ax.set_visible(False)
-    fig.suptitle("measured CPU s (markers), fitted power laws (solid; dotted: extrapolated), "
-                 "issue #23 targets (red)", fontsize=9)
+    fig.suptitle("measured CPU s (markers; open: stopped before the end), fitted power laws "
+                 "(solid; dotted: extrapolated), issue #23 targets (red)", fontsize=9)
     fig.tight_layout()
     out = [path.with_suffix(".png"), path.with_suffix(".pdf")]
     for file in out:
