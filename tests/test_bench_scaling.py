@@ -2,6 +2,7 @@
 ``benchmarks/scaling_report.py``) on synthetic measurements: the power-law fit, the target
 verdicts, the 'not available' rows, the JSON round trip.  Nothing is timed here."""
 
+import json
 import sys
 from pathlib import Path
 
@@ -157,3 +158,94 @@ def test_a_bad_measurement_file_is_exit_2_with_the_reason(tmp_path, capsys):
     assert report.main([str(bad)]) == 2
     assert "records[0].result: expected cpu_s, wall_s and peak_rss_mb" in \
         capsys.readouterr().err
+
+
+def stopped_loop(size, operator="fft", cpu=2700.0, day=123.4):
+    """A loop stage that stopped itself at ``day`` (``fault_cases loop --cap``)."""
+    rec = record("loop", size, operator, cpu=cpu, peak_mb=9000.0)
+    rec["result"].update(status="stopped", t_end_days=day, days=360.0, steps=777,
+                         message="t = 1: stopped by the cap of 2700 s wall (--cap)")
+    return rec
+
+
+def test_a_loop_stopped_by_the_cap_is_not_finished_and_left_out_of_the_fits():
+    loop = target("loop", 10_000)                         # <= 3600 CPU s, <= 12 GB
+    capped = stopped_loop(100)                            # under both bounds, yet not a pass
+    verdict = report.judge(loop, capped)
+    assert verdict.status == "not finished" and verdict.margin is None
+    assert "STOPPED at day 123.4 of 360 after 2700 CPU s, 777 steps" in verdict.witness
+    records = [record("loop", 10, "fft", cpu=8.0), record("loop", 20, "fft", cpu=32.0),
+               capped]
+    (fit,) = report.fits(records)
+    assert fit.ns == (100, 400) and fit.exponent == pytest.approx(1.0, rel=1e-12)
+    assert report.judge_all(loop, records).status == "not finished"
+    failed_quake = record("quake", 100, "fft", cpu=10.0)
+    failed_quake["result"]["status"] = "failed"
+    assert report.judge(target("quake", 10_000), failed_quake).status == "not finished"
+
+
+def test_the_markdown_of_a_partial_run(tmp_path):
+    killed = record("loop", 100, "fft", status="timeout", reason="stopped after 5400 s wall")
+    killed["progress"] = {"day": 200.25, "steps": 900, "cpu_s": 5000.0, "wall_s": 5300.0,
+                          "peak_rss_mb": 9500.0}
+    quake = {"final_mean_slip": 0.2444, "peak_rate": 1.5, "steps": 1356, "events": 2500}
+    dense, fft = record("quake", 30, cpu=3.0), record("quake", 30, "fft", cpu=4.0)
+    dense["result"].update(quake)
+    fft["result"].update(quake, final_mean_slip=0.2444 * (1 + 2e-9))
+    records = [record("kernel", 100, "fft", cpu=34.0), dense, fft, killed,
+               stopped_loop(50, "dense")]
+    saved, md = tmp_path / "partial.json", tmp_path / "partial.md"
+    report.save(saved, records)
+    report.render(report.load(saved), md)
+    text = md.read_text()
+    assert ("| loop | fft | 100 x 100 | 10000 | - | - | - | - | stopped after 5400 s wall; "
+            "last progress: day 200.2 after 5000 CPU s, 900 steps, 9500 MB | <= 1 h CPU, "
+            "<= 12 GB | not run |") in text
+    assert "| loop | 2500 | <= 5 min CPU | not finished | dense: STOPPED at day 123.4" in text
+    assert ("| quake | 900 | fft | 0.2444000000 | 0.2444000005 | 2.0e-09 | 1.5 | 1.5 | "
+            "0.0e+00 | 1356 / 1356 | 2500 / 2500 events | 3 / 4 |") in text
+    assert "| kernel | 10000 | builds | met | fft: built |" in text
+
+
+def test_a_killed_loop_keeps_its_last_progress_line(tmp_path, monkeypatch):
+    out = tmp_path / "run.json"
+
+    def killed_case(args, tree, timeout):
+        assert args[-4:-2] == ["--cap", "60"]
+        Path(args[-1]).write_text('{"day": 1.0, "steps": 5, "cpu_s": 9.0, "wall_s": 9.5, '
+                                  '"peak_rss_mb": 80.0}\n{"day": 2.5, "steps": 11, "cpu_s": '
+                                  '19.0, "wall_s": 20.0, "peak_rss_mb": 81.0}\n')
+        return {"error": "> 30 s", "timeout_s": timeout}
+
+    monkeypatch.setattr(bench_scaling, "run_case", killed_case)
+    bench_scaling.main(["--sizes", "4", "--stages", "loop", "--operators", "dense",
+                        "--timeout", "30", "--cap", "60", "--json", str(out)])
+    (rec,) = report.load(out)
+    assert rec["status"] == "timeout" and rec["progress"]["day"] == 2.5
+    assert "last progress: day 2.5 after 19 CPU s, 11 steps" in report.detail(rec)
+
+
+def test_the_loop_monitor_writes_progress_and_stops_at_the_cap(tmp_path):
+    import fault_cases
+
+    log = tmp_path / "progress"
+    free = fault_cases.LoopMonitor(None, str(log), every=0.0)
+    assert free(86400.0) is None and free(2 * 86400.0) is None
+    lines = [json.loads(line) for line in log.read_text().splitlines()]
+    assert [(p["day"], p["steps"]) for p in lines] == [(1.0, 1), (2.0, 2)]
+    capped = fault_cases.LoopMonitor(0.0, None)
+    assert "stopped by the cap of 0 s wall" in capped(1.0)
+
+
+def test_big_stages_hold_the_lock_and_small_ones_do_not(tmp_path):
+    import fcntl
+
+    path = tmp_path / "bigmem.lock"
+    assert bench_scaling.big_memory_lock(path, 900, 2500) is None
+    assert bench_scaling.big_memory_lock(None, 10_000, 2500) is None
+    held = bench_scaling.big_memory_lock(path, 2500, 2500)
+    with open(path) as other:
+        with pytest.raises(BlockingIOError):
+            fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.close()
+        fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
