@@ -317,11 +317,16 @@ def header(records: Sequence[dict[str, Any]], figure: Path | None) -> str:
              "other stages); peak MB is the peak resident memory of the whole process "
              "(`ru_maxrss`, MiB). Stages: kernel = K_s alone as the operator "
              "(`operators.fault_kernel_operator`, cold cache); model = the parameter set "
-             "(generator, dense n x n matrices); certify = `certify.certify`; quake = the "
-             "60 s uncontrolled earthquake (event-driven, rtol 1e-6, `fault_cases`' default "
-             "mirror folding where it applies); loop = the actuated "
-             "closed loop of the `controlled` experiment (observer feedback). Targets: issue "
-             "#23 (CPU s, decimal GB).", ""]
+             "(generator, dense n x n matrices; with fft above 2500 elements the mirror build "
+             "from the FFT blocks); certify = `certify.certify`; quake = the "
+             "60 s uncontrolled earthquake (event-driven, rtol 1e-6; dense: the generator's "
+             "plant, mirror reduced where it applies; fft on an even grid: the folded plant "
+             "built from the FFT blocks, nothing n x n, its plant build and warm-up counted); "
+             "loop = the actuated closed loop of the `controlled` experiment (observer "
+             "feedback; K_s by the operator, the simulator's matrices dense n x n). A stage "
+             "stopped before its end (`--cap`, `--timeout`) says how far it got and is 'not "
+             "finished', never a pass. Load: the 1-minute load average at the stage's start "
+             "and end (2 cores, shared). Targets: issue #23 (CPU s, decimal GB).", ""]
     if figure is not None:
         lines += [f"![CPU s against n]({figure.name})", ""]
     return "\n".join(lines)
