@@ -332,6 +332,22 @@ def header(records: Sequence[dict[str, Any]], figure: Path | None) -> str:
     return "\n".join(lines)
 
 
+def stopped_points(records: Sequence[dict[str, Any]], stage: str, operator: str
+                   ) -> list[tuple[int, float]]:
+    """(n, CPU s so far) of the stage's runs that stopped before their end: a finished
+    process that did not reach its end (its CPU s) or a stopped or killed one that left a
+    progress line (that line's CPU s)."""
+    points = []
+    for rec in records:
+        if rec["stage"] != stage or rec["operator"] != operator or finished(rec):
+            continue
+        if rec["status"] == DONE:
+            points.append((rec["n"], rec["result"]["cpu_s"]))
+        elif "progress" in rec:
+            points.append((rec["n"], rec["progress"]["cpu_s"]))
+    return points
+
+
 def figure(records: Sequence[dict[str, Any]], path: Path) -> list[Path]:
     """Log-log CPU s against n per stage from the measurements; written as png and pdf."""
     import matplotlib
@@ -345,16 +361,15 @@ def figure(records: Sequence[dict[str, Any]], path: Path) -> list[Path]:
     stage_fits = fits(records)
     for ax, stage in zip(axes.flat, stages, strict=False):
         for operator in OPERATORS:
-            done = [r for r in records if r["stage"] == stage and r["operator"] == operator
-                    and r["status"] == DONE]
-            ended = [r for r in done if finished(r)]
+            ended = [r for r in records if r["stage"] == stage and r["operator"] == operator
+                     and finished(r)]
             if ended:
                 ax.plot([r["n"] for r in ended], [r["result"]["cpu_s"] for r in ended],
                         MARKERS[operator], color=COLOURS[operator], label=operator)
-            stopped = [r for r in done if not finished(r)]
+            stopped = stopped_points(records, stage, operator)
             if stopped:
-                ax.plot([r["n"] for r in stopped], [r["result"]["cpu_s"] for r in stopped],
-                        MARKERS[operator], mfc="none", color=COLOURS[operator],
+                ax.plot(*zip(*stopped, strict=True), MARKERS[operator], mfc="none",
+                        color=COLOURS[operator],
                         label=f"{operator} stopped before its end (CPU s so far)")
         goals = [t for t in TARGETS if t.stage == stage]
         for fit in (f for f in stage_fits if f.stage == stage):

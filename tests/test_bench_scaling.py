@@ -205,6 +205,9 @@ def test_the_markdown_of_a_partial_run(tmp_path):
     assert ("| quake | 900 | fft | 0.2444000000 | 0.2444000005 | 2.0e-09 | 1.5 | 1.5 | "
             "0.0e+00 | 1356 / 1356 | 2500 / 2500 events | 3 / 4 |") in text
     assert "| kernel | 10000 | builds | met | fft: built |" in text
+    assert report.stopped_points(records, "loop", "fft") == [(10_000, 5000.0)]
+    assert report.stopped_points(records, "loop", "dense") == [(2500, 2700.0)]
+    assert report.stopped_points(records, "quake", "fft") == []
 
 
 def test_a_killed_loop_keeps_its_last_progress_line(tmp_path, monkeypatch):
