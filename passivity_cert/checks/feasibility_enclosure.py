@@ -73,7 +73,7 @@ from passivity_cert.verify.enclosure import lower, point, precision, upper
 from passivity_cert.verify.rigorous import UNIT_ROUNDOFF, inflate
 
 __all__ = ["MAX_BISECTIONS", "EquilibriumData", "PathEnclosure", "SegmentBounds", "Tube",
-           "contraction", "enclose_path", "equilibrium_data", "float_jacobian", "floors",
+           "enclose_path", "equilibrium_data", "float_jacobian", "floors",
            "interval_jacobian", "jacobian_terms", "left_inverse", "reference_slip"]
 
 Vector = NDArray[np.float64]

@@ -47,18 +47,17 @@ from passivity_cert.checks.feasibility_enclosure import (
     EquilibriumData,
     SegmentBounds,
     Tube,
-    contraction,
     equilibrium_data,
     float_jacobian,
     floors,
     interval_jacobian,
     left_inverse,
 )
-from passivity_cert.checks.feasibility_linear import Preconditioner
+from passivity_cert.checks.feasibility_linear import IterationMatrix, Preconditioner
 from passivity_cert.model.friction import FrictionLaw
 from passivity_cert.model.mirror import mirror_partner
 from passivity_cert.model.parameters import ParameterSet
-from passivity_cert.verify.rigorous import UNIT_ROUNDOFF
+from passivity_cert.verify.rigorous import UNIT_ROUNDOFF, inflate
 
 __all__ = ["MIRROR_SIZE", "AntisymmetricTest", "EquilibriumModel", "MirrorHalves",
            "mirror_halves"]
@@ -68,6 +67,9 @@ Index = NDArray[np.intp]
 MIRROR_SIZE = 1000
 """Elements from which ``pressure_feasibility`` runs on the mirror halves when the set is
 mirror symmetric (below, on the whole Jacobian, as before)."""
+# Rounds of the search for w with |I - Y_A J_A| w < w (w_(k+1) = |M| w_k + floor, the Neumann
+# series of |M| applied to the floor: it converges to such a w whenever rho(|M|) < 1).
+NEUMANN_ROUNDS = 30
 # |K_rr +- K_rp - fl(K_rr +- K_rp)| <= u / (1 - u) |fl(.)| <= 2u |fl(.)| (one rounding)
 HALF_ROUNDING = 2.0 * UNIT_ROUNDOFF
 
@@ -244,19 +246,30 @@ class AntisymmetricTest:
         self.made += 1
         return self.pre
 
+    def _contracts(self, iteration: IterationMatrix) -> bool:
+        """Whether a w > 0 with (an upper bound of) |M| w < w is found: then rho(|M|) < 1,
+        and every J of the interval matrix behind M = I - Y_A J is nonsingular."""
+        w = self.floor
+        for _ in range(NEUMANN_ROUNDS):
+            image = inflate(iteration.abs_times(w))
+            if not np.all(np.isfinite(image)):
+                return False
+            if np.all(image < w):
+                return True
+            w = image + self.floor
+        return False
+
     def __call__(self, tube: Tube) -> str | None:
         k, abs_k, relation, ct = self.halves.antisymmetric
         jac = interval_jacobian(tube.terms, k, abs_k, relation, ct, HALF_ROUNDING)
-        zero = np.zeros_like(self.floor)
         with np.errstate(over="ignore", invalid="ignore"):
             pre = self.pre
-            if pre is not None and contraction(pre.iteration(jac), zero, self.floor) is not None:
+            if pre is not None and self._contracts(pre.iteration(jac)):
                 return None
             if pre is None or not pre.made_at(tube.centre):
                 del pre
                 pre = self._fresh(tube.centre)
-                if pre is not None and contraction(pre.iteration(jac), zero,
-                                                   self.floor) is not None:
+                if pre is not None and self._contracts(pre.iteration(jac)):
                     return None
         return ("the antisymmetric half of the Jacobian is not proved nonsingular over the "
                 "box (a symmetry-breaking bifurcation is not excluded)")
