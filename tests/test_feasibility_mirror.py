@@ -209,3 +209,20 @@ def test_half_residual_carries_the_stiffness_radius():
         dataclasses.replace(data, stiffness_rel_rad=0.0), z, r)
     need = feasibility_mirror.HALF_ROUNDING * (data.abs_stiffness @ np.abs(z[:data.n]))
     assert np.all(rad[:data.n] - rad_exact_k[:data.n] >= 0.99 * need)
+
+
+def test_per_element_law_is_restricted_to_the_representatives():
+    """A law with one d_c per element (by depth: mirror symmetric) splits, its half holding
+    the representatives' values; one that differs across the mirror does not."""
+    p = _params(10)
+    depth_row = np.arange(p.n) // 10
+    d_c = 0.1 + 0.01 * depth_row
+    law = dataclasses.replace(p.friction, d_c=d_c)
+    halves = mirror_halves(_with(p, friction=law))
+    assert isinstance(halves, MirrorHalves)
+    assert np.array_equal(halves.symmetric.guide.friction.d_c, d_c[halves.elements])
+    assert [float(prm["d_c"].mid()) for prm in halves.symmetric.prm] == list(
+        d_c[halves.elements])
+    d_c = d_c.copy()
+    d_c[0] *= 1.5
+    assert "friction law" in mirror_halves(_with(p, friction=dataclasses.replace(law, d_c=d_c)))
