@@ -13,13 +13,10 @@ root), stopped where an element's effective stress sigma' - C_p p falls below
 pumps' bounds, or Newton fails.  Natural continuation can step across a fold onto another
 branch; the proof cannot.
 
-Proof: C_t x = w r is C_t' x = r 1 for C_p' = C_p diag(w) (C_t' = diag(w)^-1 C_t), with
-p' = diag(w)^-1 p: C_p' p' = C_p p, so every effective stress is the same, and with C_h = c I
-p_inf' = p_inf / w, so the pumps' bounds divided by w (rounded inwards) are the same
-condition.  C_p is binary, so C_p' holds the weights exactly.  ``pressure_feasibility`` on
-that set is the validated continuation of the per-well path; the largest proved d_max is found
-by bisection below the predicted reach.  The weights are NOT in the controller or the
-certificate: the law with per-well references is not implemented.
+Proof: ``pressure_feasibility`` of the set with ``reference.well_weights`` w, which proves the
+per-well path through the change of variables C_p' = C_p diag(w), p' = p / w
+(:mod:`passivity_cert.checks.per_well_reference`); the largest proved d_max is found by
+bisection below the predicted reach.
 
     python benchmarks/per_well_references.py [--params FILE] [--d-max M] [--steps N]
 """
@@ -84,17 +81,9 @@ def reach(params: ParameterSet, w: np.ndarray, d_max: float, steps: int) -> tupl
     return best, "reached"
 
 
-def per_well_set(params: ParameterSet, w: np.ndarray, d_max: float) -> ParameterSet:
-    """The set whose uniform-reference path is the per-well path C_t x = w r (module docstring)."""
-    if not np.array_equal(params.diffusion, params.diffusion[0, 0] * np.eye(params.q)):
-        raise SystemExit("per_well_references: the proof needs C_h = c I")
-    bounds = {}
-    if params.well_pressure_min is not None:
-        bounds["well_pressure_min"] = np.nextafter(params.well_pressure_min / w, np.inf)
-    if params.well_pressure_max is not None:
-        bounds["well_pressure_max"] = np.nextafter(params.well_pressure_max / w, -np.inf)
-    return dataclasses.replace(params, relation_matrix=params.relation_matrix * w[None, :],
-                               d_max=d_max, **bounds)
+def weighted(params: ParameterSet, w: np.ndarray, d_max: float) -> ParameterSet:
+    """``params`` with per-well references w and reference.d_max = d_max."""
+    return dataclasses.replace(params, well_weights=np.asarray(w, dtype=float), d_max=d_max)
 
 
 def proved_reach(params: ParameterSet, w: np.ndarray, predicted: float, steps: int = 6
@@ -102,11 +91,11 @@ def proved_reach(params: ParameterSet, w: np.ndarray, predicted: float, steps: i
     """The largest d_max <= predicted for which pressure_feasibility proves the per-well path
     (bisection), or the smallest one tried that failed when every trial fails."""
     lo, hi = 0.0, predicted
-    if check_pressure_feasibility(per_well_set(params, w, hi)).status is Status.PASS:
+    if check_pressure_feasibility(weighted(params, w, hi)).status is Status.PASS:
         return f"{hi:.4f}"
     for _ in range(steps):
         mid = 0.5 * (lo + hi)
-        ok = check_pressure_feasibility(per_well_set(params, w, mid)).status is Status.PASS
+        ok = check_pressure_feasibility(weighted(params, w, mid)).status is Status.PASS
         lo, hi = (mid, hi) if ok else (lo, mid)
     return f"{lo:.4f}" if lo > 0.0 else f"none (< {hi:.4g} fails)"
 
@@ -118,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=240, help="continuation steps up to --d-max")
     ap.add_argument("--evaluations", type=int, default=60, help="Nelder-Mead evaluations")
     args = ap.parse_args(argv)
-    params = load_parameters(args.params)
+    params = dataclasses.replace(load_parameters(args.params), well_weights=None)
     rows = _well_rows(params)
     depth = (rows - rows.mean()) / max(np.ptp(rows), 1)
     t0 = time.process_time()

@@ -285,8 +285,8 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
                 res.t, mean_slip, s["r"], s["xi"][-1], ramp_ratio(params), TRACKING_MODEL_TOL,
                 "the mean slip lags r(t) by the loop's predicted ramp error rho r(t), rho = "
                 "lambda_delta / (lambda_delta + lambda_xi), over the whole run, and the final "
-                f"integral error xi is rho r (both within {TRACKING_MODEL_TOL:.0%} of rho max "
-                "r)"),
+                f"integral error xi is rho r (rho w r with per-well references; both within "
+                f"{TRACKING_MODEL_TOL:.0%} of rho max r)", well_weights=params.well_weights),
             "pressure_error": _pressure_error(res.t, ptilde, p_scale, s, opts["observer"]),
             **{f"assumption_{name}": v for name, v in monitors.assumption_monitors(
                 params, res, s, observer=opts["observer"], peaking_window_s=peaking).items()},

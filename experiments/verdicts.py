@@ -138,15 +138,17 @@ def envelope_transient_end(initial: float, rate: float, gain: float, floor: floa
 
 def ramp_tracking(t: NDArray[np.float64], mean_slip: NDArray[np.float64],
                   r: NDArray[np.float64], xi_final: NDArray[np.float64], ramp_ratio: float,
-                  rel_tol: float, claim: str) -> dict[str, Any]:
+                  rel_tol: float, claim: str,
+                  well_weights: NDArray[np.float64] | None = None) -> dict[str, Any]:
     """The mean slip lags r(t) by the loop's predicted ramp error ``ramp_ratio r(t)``.
 
     With every element sliding forward the integral action balances the ramp
     -lambda_delta C_p^T x1 only with a constant rate error, lambda_xi e = lambda_delta
     (r3 - e) (docs/experiments.md, ``regulation``): the slip lags by ``rho r(t)``, rho =
-    lambda_delta / (lambda_delta + lambda_xi), and xi = int C_t (r3 - x3) ends at rho r.
-    Confirmed when ``|mean slip - r + rho r|`` over the whole run and ``|xi - rho r|`` at the
-    end stay within ``rel_tol`` x rho max r.
+    lambda_delta / (lambda_delta + lambda_xi), and xi = int C_t (r3 - x3) ends at rho r
+    (rho w r with per-well references ``well_weights`` w: each well lags its own w_i r).
+    Confirmed when ``|mean slip - r + rho r|`` over the whole run and ``|xi - rho w r|`` at
+    the end stay within ``rel_tol`` x rho max r.
     """
     r = np.asarray(r, dtype=float)
     predicted = ramp_ratio * r
@@ -154,7 +156,8 @@ def ramp_tracking(t: NDArray[np.float64], mean_slip: NDArray[np.float64],
     k = int(np.argmax(np.abs(deviation)))
     scale = ramp_ratio * float(np.max(np.abs(r)))
     tol = rel_tol * scale
-    xi_dev = float(np.max(np.abs(np.asarray(xi_final) - predicted[-1])))
+    weights = 1.0 if well_weights is None else np.asarray(well_weights, dtype=float)
+    xi_dev = float(np.max(np.abs(np.asarray(xi_final) - predicted[-1] * weights)))
     return verdict(bool(np.abs(deviation[k]) <= tol and xi_dev <= tol), claim,
                    ramp_ratio=ramp_ratio, predicted_final_lag_m=float(predicted[-1]),
                    final_lag_m=float(r[-1] - mean_slip[-1]),

@@ -266,7 +266,7 @@ class Actuator:
 class IntegralAction:
     """Integral state d(xi)/dt = C_t (r3 - x3), eq. (integral), with C_t of eq. (Ct).
 
-    ``step`` integrates r3 = rdot(t) 1 exactly (C_t (r(t1) - r(t0)) 1) and x3 by the
+    ``step`` integrates r3 = rdot(t) g exactly (C_t (r(t1) - r(t0)) g) and x3 by the
     theta-average of the step.
     """
 
@@ -283,9 +283,9 @@ class IntegralAction:
         """C_t (r3 - x3)."""
         return self.output_matrix @ (np.asarray(r3) - np.asarray(x3))
 
-    def step(self, xi0: NDArray[np.float64], r_increment: float,
+    def step(self, xi0: NDArray[np.float64], r_increment: NDArray[np.float64],
              x3_theta: NDArray[np.float64], h: float) -> NDArray[np.float64]:
-        """xi at t0 + h given r(t1) - r(t0) and the step's average x3."""
-        n = self.output_matrix.shape[1]
-        return (np.asarray(xi0) + self.output_matrix @ (np.full(n, r_increment)
-                                                        - h * np.asarray(x3_theta)))
+        """xi at t0 + h given the elements' reference increment (r(t1) - r(t0)) g and the
+        step's average x3."""
+        return np.asarray(xi0) + self.output_matrix @ (np.asarray(r_increment)
+                                                       - h * np.asarray(x3_theta))

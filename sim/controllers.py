@@ -10,7 +10,8 @@ coordinates and the controller converts):
   then follows the actuator dynamics dp/dt = C_h (p_inf - p), eq. (actdyn);
 
 with d(xi)/dt = C_t (r3 - x3), eq. (integral), C_t = (C_p^T C_p)^{-1} C_p^T, eq. (Ct), and
-the reference r3 = rdot(t) 1, r = d_max s^3 (10 - 15 s + 6 s^2), s = t / t_op, eq. (ref)
+the reference r3 = rdot(t) g, r = d_max s^3 (10 - 15 s + 6 s^2), s = t / t_op, eq. (ref), with
+g = C_p w for per-well references r_i = w_i r (``reference.well_weights``; g = 1 in the paper)
 (held at r = d_max after t_op).  Each law is fed either by the true state or by the estimate
 of the high-gain observer of eq. (observer) (appendix) built on the NOMINAL plant.
 
@@ -119,6 +120,8 @@ class ControlGains:
     mu_min: float
     d_max: float
     t_op: float
+    element_reference: NDArray[np.float64]
+    """g (n,): element i follows g_i r(t) (``ParameterSet.element_reference``)."""
     pump_bounds: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
     """(well_pressure_min, well_pressure_max) when the pumps saturate (``actuation.saturate``)."""
 
@@ -132,13 +135,19 @@ class ControlGains:
                    actuator=Actuator(params.diffusion), lambda_delta=params.lambda_delta,
                    lambda_v=params.lambda_v, lambda_xi=params.lambda_xi, mu_min=mu_min,
                    d_max=params.d_max, t_op=params.t_op,
+                   element_reference=params.element_reference,
                    pump_bounds=((params.well_pressure_min, params.well_pressure_max)
                                 if params.saturate else None))
 
-    def r3(self, t: float) -> tuple[float, float]:
-        """(rdot, rddot): every component of r3 and of dr3/dt."""
+    def r3(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(r3, dr3/dt) = (rdot g, rddot g), the elements' reference rates (eq. ref)."""
         _, rdot, rddot = reference(t, self.d_max, self.t_op)
-        return rdot, rddot
+        return rdot * self.element_reference, rddot * self.element_reference
+
+    def reference_increment(self, t0: float, t1: float) -> NDArray[np.float64]:
+        """(r(t1) - r(t0)) g: the elements' reference slip over [t0, t1] (eq. ref)."""
+        return ((reference(t1, self.d_max, self.t_op)[0] - reference(t0, self.d_max, self.t_op)[0])
+                * self.element_reference)
 
     # ------------------------------------------------------------------ laws
     def regulation(self, x1: NDArray, x3: NDArray, *, abs3: NDArray | None = None
@@ -155,7 +164,7 @@ class ControlGains:
         r3, _ = self.r3(t)
         return (-self.lambda_delta * (cp.T @ x1)
                 - self.lambda_v * (cp.T @ held_abs(x3 - r3, sign_e))
-                - self.lambda_v * (cp.T @ np.full(x3.size, abs(r3)))
+                - self.lambda_v * (cp.T @ np.abs(r3))
                 + self.lambda_xi * (cp.T @ (sign3 * (cp @ xi))))
 
     def well_pressure(self, t: float, x1: NDArray, x3: NDArray, xi: NDArray, dx3: NDArray,
@@ -169,14 +178,11 @@ class ControlGains:
         cp = self.relation_matrix
         ch = self.actuator.diffusion
         r3, dr3 = self.r3(t)
-        n = x3.size
-        ones = np.ones(n)
         abs3 = np.abs(x3) if abs3 is None else abs3
         rate = (-self.lambda_delta * (cp.T @ abs3)
                 - self.lambda_v * (cp.T @ (held_sign(x3 - r3, sign_e) * (dx3 - dr3)))
-                - self.lambda_v * (cp.T @ (np.sign(r3) * dr3 * ones))
-                + self.lambda_xi * (cp.T @ (sign3 * (cp @ self.integral.derivative(
-                    np.full(n, r3), x3)))))
+                - self.lambda_v * (cp.T @ (np.sign(r3) * dr3))
+                + self.lambda_xi * (cp.T @ (sign3 * (cp @ self.integral.derivative(r3, x3)))))
         p_bar_inf = (self.tracking(t, x1, x3, xi, sign3, sign_e=sign_e)
                      + np.linalg.solve(ch, rate))
         return p_bar_inf - self.mu_min * (cp.T @ abs3)
@@ -538,7 +544,7 @@ class PassivityController:
             dx3 = np.zeros_like(v)
         r3, _ = self.gains.r3(t)
         if xi is not None:
-            parts.append(self.gains.integral.derivative(np.full(x3.size, r3), x3))
+            parts.append(self.gains.integral.derivative(r3, x3))
         if p is not None:
             p_inf = self._command(t, x1, x3, xi, dx3, sign3, s_e, abs3)
             parts.append(self.gains.actuator.derivative(p, p_inf))
@@ -584,8 +590,7 @@ class PassivityController:
         g = self.gains
         xi1 = None
         if xi0 is not None:
-            r_inc = (reference(t1, g.d_max, g.t_op)[0] - reference(t0, g.d_max, g.t_op)[0])
-            xi1 = g.integral.step(xi0, r_inc, x3_theta, h)
+            xi1 = g.integral.step(xi0, g.reference_increment(t0, t1), x3_theta, h)
             parts.append(xi1)
         if p0 is None:
             command = self._command(t1, x1, x3, xi1, np.zeros_like(x3), sign3)

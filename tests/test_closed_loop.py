@@ -5,6 +5,7 @@ import pytest
 from scipy.linalg import expm
 
 from passivity_cert import parameters_from_dict
+from passivity_cert.model.errors import ParameterError
 from sim.closed_loop import Actuator, IntegralAction, PlantState
 from sim.controllers import build_closed_loop, filippov_sign, passivity_controller, reference
 from sim.system import FrictionSystem, shifted_origin
@@ -82,7 +83,9 @@ def test_control_laws_by_hand():
     # eq. (p): -ld (x1a + x1b) - lv (|x3a| + |x3b|)
     assert g.regulation(x1, x3)[0] == pytest.approx(-ld * 0.4 - lv * 0.02)
     t = 10.0
-    r3, dr3 = g.r3(t)
+    r3s, dr3s = g.r3(t)
+    assert np.all(r3s == r3s[0]) and np.all(dr3s == dr3s[0])   # one reference: g = 1
+    r3, dr3 = r3s[0], dr3s[0]
     assert r3 == pytest.approx(30 / 16 * 0.2 / 20.0)
     sign3 = filippov_sign(x3, None)                  # stuck element counts +1
     pt = -ld * 0.4 - lv * (abs(0.02 - r3) + abs(0.0 - r3)) - lv * 2 * r3 + lx * (1 + 1) * 0.05
@@ -93,6 +96,47 @@ def test_control_laws_by_hand():
             - lv * 2 * dr3 + lx * 2 * (r3 - 0.01))    # C_t (r3 - x3) = r3 - mean(x3)
     p_inf = pt + rate / ch - 0.5 * 0.02
     assert g.well_pressure(t, x1, x3, xi, dx3, sign3)[0] == pytest.approx(p_inf)
+
+
+def _two_wells(weights):
+    """params2 with one well per element (C_p = I, C_t = I) and per-well references."""
+    raw = dict(params2().raw)
+    raw["actuation"] = {"relation_matrix": [[1.0, 0.0], [0.0, 1.0]],
+                        "diffusion": [[0.5, 0.0], [0.0, 0.5]]}
+    raw["observer"] = {**raw["observer"], "L1": [[0.0], [0.0]], "L2": [[1.0], [1.0]]}
+    raw["reference"] = {**raw["reference"], "well_weights": list(weights)}
+    return parameters_from_dict(raw)
+
+
+def test_per_well_references_by_hand():
+    """r3_i = w_i rdot in eqs. (pt), (pinfnom) and the integral action, with C_p = C_t = I."""
+    w = np.array([0.5, 1.5])
+    params = _two_wells(w)
+    np.testing.assert_array_equal(params.element_reference, w)
+    g = passivity_controller(params, "tracking").gains
+    ld, lv, lx = LAM
+    t, x1, x3, xi = 10.0, np.array([0.1, 0.3]), np.array([0.02, 0.0]), np.array([0.05, -0.01])
+    rdot = 30 / 16 * 0.2 / 20.0
+    r3, _ = g.r3(t)
+    np.testing.assert_allclose(r3, w * rdot, rtol=1e-15)
+    sign3 = filippov_sign(x3, None)
+    pt = -ld * x1 - lv * np.abs(x3 - w * rdot) - lv * w * rdot + lx * sign3 * xi
+    np.testing.assert_allclose(g.tracking(t, x1, x3, xi, sign3), pt, rtol=1e-14)
+    np.testing.assert_allclose(g.integral.derivative(r3, x3), w * rdot - x3, rtol=1e-14)
+    inc = g.reference_increment(2.0, 10.0)
+    rise = 0.2 * np.array([s**3 * (10 - 15 * s + 6 * s**2) for s in (0.5, 0.1)])
+    np.testing.assert_allclose(inc, w * (rise[0] - rise[1]), rtol=1e-14)
+    np.testing.assert_allclose(g.integral.step(xi, inc, x3, 8.0), xi + inc - 8.0 * x3,
+                               rtol=1e-14)
+
+
+@pytest.mark.parametrize("weights, message", [((1.0, -1.0), "positive"),
+                                              ((1.0, 2.0), "element mean"),
+                                              ((1.0, 1.0, 1.0), "length 2")])
+def test_bad_well_weights(weights, message):
+    with pytest.raises(ParameterError, match=message) as err:
+        _two_wells(weights)
+    assert err.value.key == "reference.well_weights"
 
 
 def test_closed_loop_is_built_from_the_parameter_set_in_one_pass(monkeypatch):

@@ -126,6 +126,12 @@ def test_ramp_tracking_against_the_predicted_lag():
     assert exact["verdict"] == "not confirmed"
     wrong_xi = verdicts.ramp_tracking(t, (1 - rho) * r, r, 2 * xi, rho, 0.1, "lag")
     assert wrong_xi["verdict"] == "not confirmed"
+    w = np.array([0.5, 0.75, 1.25, 1.5])            # per-well references: xi_i = rho w_i r
+    weighted = verdicts.ramp_tracking(t, (1 - rho) * r, r, w * xi, rho, 0.1, "lag",
+                                      well_weights=w)
+    assert weighted["verdict"] == "confirmed"
+    assert verdicts.ramp_tracking(t, (1 - rho) * r, r, xi, rho, 0.1, "lag",
+                                  well_weights=w)["verdict"] == "not confirmed"
 
 
 def test_stop_monitor(paper):

@@ -19,7 +19,7 @@ REQUIRED = {"mass", "stiffness", "viscosity", "area", "normal_stress", "relation
 ARRAY_FIELDS = ("mass", "stiffness", "viscosity", "area", "normal_stress", "initial_slip",
                 "relation_matrix", "diffusion", "output", "L1", "L2", "nominal_mass",
                 "nominal_stiffness", "nominal_viscosity", "element_x", "element_z",
-                "well_pressure_min", "well_pressure_max", "output_noise")
+                "well_pressure_min", "well_pressure_max", "output_noise", "well_weights")
 SCALAR_FIELDS = ("lambda_delta", "lambda_v", "lambda_xi", "epsilon", "d_max", "t_op",
                  "mu_min", "l_delta", "l_v", "storage_weight", "effective_stress_margin",
                  "saturate")

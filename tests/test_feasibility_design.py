@@ -72,3 +72,17 @@ def test_cli_reference_needs_a_fault_section(tmp_path, capsys):
     code = main(["design", "tests/data/valid_two_block.toml", "--reference", "--out",
                  str(out)])
     assert code == 2 and "fault" in capsys.readouterr().err and not out.exists()
+
+
+def test_layouts_keep_the_per_well_references_of_their_own_layout_only():
+    text = resources.files("passivity_cert.data").joinpath("paper_fault_boreholes.toml")
+    doc = tomllib.loads(text.read_text())
+    doc["fault"]["kernel"] = str(resources.files("passivity_cert.data").joinpath(
+        doc["fault"]["kernel"]))
+    weights = doc["reference"]["well_weights"]
+    own = layout_document(doc, 5, 5, d_max=0.2)
+    assert own["reference"]["well_weights"] == weights and own["reference"]["d_max"] == 0.2
+    assert parameters_from_dict(own).well_weights.tolist() == weights
+    other = layout_document(doc, 2, 2)
+    assert "well_weights" not in other["reference"]
+    assert parameters_from_dict(other).well_weights is None

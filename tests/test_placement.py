@@ -242,7 +242,7 @@ def test_shipped_borehole_design_has_at_most_8_sensors_off_the_fault_and_a_margi
     assert {s.kind for s in p.sensors} <= {"surface_velocity", "borehole_strain"}
     assert all(s.component in ("strike", "normal", "up", "xx", "yy", "xy", "zz")
                for s in p.sensors)
-    assert p.q == 25 and 0.105 < p.d_max < 0.106      # the 5 x 5 layout's reach
+    assert p.q == 25 and p.d_max == 0.35 and p.well_weights is not None   # per-well reach
     assert finsler_margin(onset_stiffness(p), p.output) > 1e5
     mirror = np.arange(100).reshape(10, 10)[:, ::-1].ravel()
     assert not np.allclose(p.output[:, mirror], p.output)      # not mirror symmetric

@@ -18,7 +18,7 @@ UNITS: dict[str, str] = {
     "control.lambda_delta": "Pa/m", "control.lambda_v": "Pa s/m", "control.lambda_xi": "Pa/m",
     "control.mu_min": "", "control.l_delta": "Pa/m", "control.l_v": "Pa s/m",
     "control.storage_weight": "Pa/m",
-    "reference.d_max": "m", "reference.t_op": "s",
+    "reference.d_max": "m", "reference.t_op": "s", "reference.well_weights": "",
     "observer.output": "", "observer.output_noise": "", "observer.L1": "", "observer.L2": "1/s",
     "observer.epsilon": "s",
     "observer.nominal_mass": "kg/m^2", "observer.nominal_stiffness": "Pa/m",

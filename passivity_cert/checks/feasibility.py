@@ -29,6 +29,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -50,6 +51,7 @@ from passivity_cert.checks.feasibility_mirror import (
     MirrorHalves,
     mirror_halves,
 )
+from passivity_cert.checks.per_well_reference import per_well_check
 from passivity_cert.model.parameters import ParameterSet
 from passivity_cert.results import Check, Margin, Status
 from passivity_cert.verify.enclosure import lower, upper
@@ -296,6 +298,9 @@ def _uniform_guess(params: ParameterSet, ct: NDArray[np.float64], r: float
 
 def _equilibrium(params: ParameterSet) -> _Equilibrium:
     """The equilibrium's fixed data of a parameter set (floating point)."""
+    if params.well_weights is not None:
+        raise ValueError("the equilibrium here is C_t x = r 1_q: a set with per-well references "
+                         "goes through per_well_reference.per_well_set")
     cp = params.relation_matrix
     ct = np.linalg.solve(cp.T @ cp, cp.T)
     scale = np.concatenate([np.full(params.n, max(float(np.max(np.abs(
@@ -470,6 +475,9 @@ def check_pressure_feasibility(params: ParameterSet, points: int = PATH_POINTS,
     no limit) a set without that symmetry gets "not available" (the whole Jacobian's
     (n + q)^3 inverses are out of reach there).
     """
+    if params.well_weights is not None:
+        return per_well_check(params, partial(check_pressure_feasibility, points=points,
+                                              dense_limit=dense_limit))
     large = dense_limit is not None and params.n > dense_limit
     halves = mirror_halves(params) if params.n >= MIRROR_SIZE or large else None
     if isinstance(halves, str):
@@ -492,6 +500,12 @@ def check_pressure_feasibility_box(model: BoxModel) -> Check:
     at the box's centre guiding the boxes (:mod:`passivity_cert.box.certify` calls it).
     """
     ref = model.reference
+    if ref.well_weights is not None:
+        return Check(id=CHECK_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf, "Pa"),
+                     method="not available",
+                     detail="pressure_feasibility over a box does not take per-well references "
+                            "(reference.well_weights) yet: check the set without --box",
+                     witness={"not_available": "reference.well_weights with --box"})
     balls = {a.key: a.ball() for a in model.box.axes}
     margin = model.box.axis("actuation.effective_stress_margin").hi \
         if "actuation.effective_stress_margin" in model.box.keys else None

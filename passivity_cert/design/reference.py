@@ -80,6 +80,9 @@ def layout_document(document: Mapping[str, Any], wells_x: int, wells_z: int, *,
         Wells along strike and down dip (each at most the grid's nx, nz).
     d_max : float or None
         Replace ``reference.d_max`` (m).
+
+    The file's per-well references (``reference.well_weights``) are kept for its own layout
+    and dropped for another (one reference for every well).
     """
     spec = _fault(document)
     c = _diffusion(document)
@@ -93,8 +96,12 @@ def layout_document(document: Mapping[str, Any], wells_x: int, wells_z: int, *,
     out["actuation"] = {**out.get("actuation", {}), "diffusion": (c * np.eye(q)).tolist(),
                         "well_pressure_min": (WELL_GRADIENT[0] * depth).tolist(),
                         "well_pressure_max": (WELL_GRADIENT[1] * depth).tolist()}
+    reference = dict(out.get("reference", {}))
+    if (int(wells_x), int(wells_z)) != (_fault(document).wells_x, _fault(document).wells_z):
+        reference.pop("well_weights", None)     # one weight per well of the file's own layout
     if d_max is not None:
-        out["reference"] = {**out.get("reference", {}), "d_max": float(d_max)}
+        reference["d_max"] = float(d_max)
+    out["reference"] = reference
     return out
 
 

@@ -8,7 +8,8 @@ parameters under their file keys (``mu_res``, ``dmu``, ``d_c`` for ``slip_weaken
 name ``friction_law``, the scalars ``lambda_delta``, ``lambda_v``, ``lambda_xi``, ``epsilon``,
 ``d_max``, ``t_op``, ``storage_weight``, ``effective_stress_margin``, ``saturate`` (and
 ``mu_min``, ``l_delta``, ``l_v`` when declared), the pump bounds ``well_pressure_min``,
-``well_pressure_max`` and the sensors' noise ``output_noise`` when given, the element centres
+``well_pressure_max``, the sensors' noise ``output_noise`` and the per-well reference weights
+``well_weights`` when given, the element centres
 ``element_x``, ``element_z`` (m, z positive down) for a generated fault, and ``name``.
 ``[[observer.sensors]]`` are written as their rows ``output`` with their noise
 ``output_noise``: the archive read back has the same C_m and noise, and so the same
@@ -36,7 +37,7 @@ __all__ = ["export_arrays", "export_npz", "parameters_from_npz"]
 # parameter-file section of every exported array (the inverse is used to read an archive back)
 _SECTION_OF = {key: section for section, keys in SECTIONS.items() for key in keys}
 _OPTIONAL = ("L1", "L2", "mu_min", "l_delta", "l_v", "element_x", "element_z",
-             "well_pressure_min", "well_pressure_max", "output_noise")
+             "well_pressure_min", "well_pressure_max", "output_noise", "well_weights")
 _ALWAYS = ("mass", "stiffness", "viscosity", "area", "normal_stress", "initial_slip",
            "relation_matrix", "diffusion", "output", "nominal_mass", "nominal_stiffness",
            "nominal_viscosity", "lambda_delta", "lambda_v", "lambda_xi", "epsilon", "d_max",

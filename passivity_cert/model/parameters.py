@@ -52,7 +52,7 @@ SECTIONS: dict[str, tuple[str, ...]] = {
                   "effective_stress_margin", "saturate"),
     "control": ("lambda_delta", "lambda_v", "lambda_xi", "mu_min", "l_delta", "l_v",
                 "storage_weight"),
-    "reference": ("d_max", "t_op"),
+    "reference": ("d_max", "t_op", "well_weights"),
     "observer": ("output", "output_noise", "sensors", "L1", "L2", "epsilon", "nominal_mass",
                  "nominal_stiffness", "nominal_viscosity"),
     "geometry": ("element_x", "element_z"),
@@ -97,6 +97,9 @@ class ParameterSet:
     ``sensors`` are the ``[[observer.sensors]]`` instruments C_m was built from (empty when
     ``output`` was written as a matrix or a named layout) and ``output_noise`` (m,) the noise
     standard deviation of each row of C_m in its units (None without sensors).
+    ``well_weights`` (q,) give each well its own reference r_i(t) = w_i r(t) (C_t x = w r,
+    eqs. Ct, ref), with the element mean of C_p w equal to 1 so that r(t) stays the fault's
+    mean slip; None: the paper's one reference for every well (w = 1).
     ``operator_choice`` is the operator K_s was built with, why and how accurately
     (``fault.operator`` resolved; :data:`STORED_MATRICES` without a [fault] section; "dense
     (explicit plant.stiffness)" when the file gives K^or itself); ``operator`` is its kind.
@@ -137,6 +140,7 @@ class ParameterSet:
     element_z: NDArray[np.float64] | None = None
     sensors: tuple[Sensor, ...] = ()
     output_noise: NDArray[np.float64] | None = None
+    well_weights: NDArray[np.float64] | None = None
     operator_choice: OperatorChoice = STORED_MATRICES
     source: str = "<dict>"
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False)
@@ -160,6 +164,14 @@ class ParameterSet:
     def m(self) -> int:
         """Number of measured outputs."""
         return self.output.shape[0]
+
+    @property
+    def element_reference(self) -> NDArray[np.float64]:
+        """(n,) g = C_p w: element i follows g_i r(t) (r3 = g rdot in eqs. pt, pinfnom,
+        integral); all ones without ``well_weights``."""
+        if self.well_weights is None:
+            return np.ones(self.n)
+        return self.relation_matrix @ self.well_weights
 
     @property
     def equilibrium_friction(self) -> NDArray[np.float64]:
@@ -375,6 +387,7 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
         raise ParameterError("actuation.saturate", "the pumps saturate at their bounds: give "
                                                    "well_pressure_min and well_pressure_max")
     margin = _scalar(sec, "actuation", "effective_stress_margin", default=0.0)
+    well_weights = _well_weights(sec, relation_matrix)
     if not margin >= 0:
         raise ParameterError("actuation.effective_stress_margin",
                              f"expected a non-negative stress (Pa), got {margin:g}")
@@ -431,7 +444,7 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
         nominal_stiffness=stiffness if nominal["stiffness"] is None else nominal["stiffness"],
         nominal_viscosity=viscosity if nominal["viscosity"] is None else nominal["viscosity"],
         element_x=geometry["element_x"], element_z=geometry["element_z"],
-        sensors=sensors, output_noise=output_noise,
+        sensors=sensors, output_noise=output_noise, well_weights=well_weights,
         operator_choice=operator,
         source=source,
         raw=raw,
@@ -657,6 +670,22 @@ def _vector(sec: Mapping[str, Mapping[str, Any]], section: str, key: str, n: int
         raise ParameterError(full, f"expected a number or a vector of length {n}, "
                                    f"got shape {arr.shape}")
     return _frozen(arr)
+
+
+def _well_weights(sec: Mapping[str, Mapping[str, Any]], relation_matrix: NDArray[np.float64]
+                  ) -> NDArray[np.float64] | None:
+    """``reference.well_weights``: positive, one per well, element mean of C_p w equal to 1."""
+    w = _vector(sec, "reference", "well_weights", relation_matrix.shape[1], optional=True)
+    if w is None:
+        return None
+    if not np.all(np.isfinite(w) & (w > 0)):
+        raise ParameterError("reference.well_weights", "expected a positive weight per well")
+    mean = float(np.mean(relation_matrix @ w))
+    if abs(mean - 1.0) > 1e-12:
+        raise ParameterError("reference.well_weights",
+                             f"expected weights whose element mean mean(C_p w) is 1 (r(t) stays "
+                             f"the fault's mean slip), got {mean!r}: divide them by it")
+    return w
 
 
 def _scalar(sec: Mapping[str, Mapping[str, Any]], section: str, key: str,
