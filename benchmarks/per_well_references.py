@@ -29,56 +29,16 @@ import sys
 import time
 
 import numpy as np
-import scipy.optimize
 
-from passivity_cert.checks.feasibility import (
-    _equilibrium,
-    _solve,
-    check_pressure_feasibility,
-    reference_path,
+from passivity_cert.checks.feasibility import check_pressure_feasibility
+from passivity_cert.design.well_weights import (
+    best_row_weights,
+    depth_rows,
+    predicted_reach,
+    unit_mean,
 )
 from passivity_cert.model.parameters import ParameterSet, load_parameters
 from passivity_cert.results import Status
-
-
-def _well_rows(params: ParameterSet) -> np.ndarray:
-    """Depth row of each well (0 = shallowest), from its elements' mean normal stress."""
-    cp = params.relation_matrix
-    load = (cp.T @ params.normal_stress) / cp.sum(axis=0)
-    levels = np.unique(np.round(load, 6))
-    return np.searchsorted(levels, np.round(load, 6))
-
-
-def reach(params: ParameterSet, w: np.ndarray, d_max: float, steps: int) -> tuple[float, str]:
-    """Largest mean slip r on the grid d_max k / steps the path keeps every condition, and what
-    stops it there."""
-    eq = _equilibrium(params)
-    n, cp = params.n, params.relation_matrix
-    s_grid = np.linspace(0.0, 1.0, 2001)
-    _, r_grid, r3_grid = reference_path(params, s_grid)
-    scale = d_max / params.d_max
-    inv_ch = np.linalg.inv(params.diffusion)
-    low = -np.inf if params.well_pressure_min is None else params.well_pressure_min
-    high = np.inf if params.well_pressure_max is None else params.well_pressure_max
-    z, p_prev, best, lu = np.zeros(n + params.q), np.zeros(params.q), 0.0, None
-    for k in range(1, steps + 1):
-        r = d_max * k / steps
-        z_new, lu = _solve(eq, z, w * r, lu)
-        if z_new is None:
-            return best, f"no equilibrium at r = {r:.4g} m (fold)"
-        p = z_new[n:]
-        stress = params.normal_stress - cp @ p
-        if np.min(stress) < params.effective_stress_margin:
-            i = int(np.argmin(stress))
-            return best, f"element {i}: sigma' {stress[i] / 1e6:.3f} MPa at r = {r:.4g} m"
-        r3 = scale * np.interp(r / scale, r_grid, r3_grid)
-        p_inf = p + inv_ch @ ((p - p_prev) / (d_max / steps)) * r3
-        excess = np.maximum(low - p_inf, p_inf - high)
-        if np.any(excess > 0.0):
-            j = int(np.argmax(excess))
-            return best, f"well {j}: p_inf {p_inf[j] / 1e6:.2f} MPa at r = {r:.4g} m"
-        z, p_prev, best = z_new, p, r
-    return best, "reached"
 
 
 def weighted(params: ParameterSet, w: np.ndarray, d_max: float) -> ParameterSet:
@@ -108,18 +68,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--evaluations", type=int, default=60, help="Nelder-Mead evaluations")
     args = ap.parse_args(argv)
     params = dataclasses.replace(load_parameters(args.params), well_weights=None)
-    rows = _well_rows(params)
+    rows = depth_rows(params)
     depth = (rows - rows.mean()) / max(np.ptp(rows), 1)
     t0 = time.process_time()
 
-    def unit_mean(w: np.ndarray) -> np.ndarray:
-        return w / np.mean(params.relation_matrix @ w)
-
     def profile(w: np.ndarray) -> str:
         return " ".join(f"{w[rows == j][0]:.3f}" for j in range(rows.max() + 1))
-
-    def run(w: np.ndarray) -> tuple[float, str]:
-        return reach(params, w, args.d_max, args.steps)
 
     print(f"{params.name}: {params.q} wells in {rows.max() + 1} depth rows; floating-point "
           f"continuation to {args.d_max} m in {args.steps} steps (not a proof)")
@@ -127,23 +81,14 @@ def main(argv: list[str] | None = None) -> int:
           "proved d_max (m) |")
     print("|---|---|---|---|")
     for a in (0.0, 0.5, 1.0, 1.5):
-        w = unit_mean(1.0 + a * depth)
-        got, why = run(w)
+        w = unit_mean(params, 1.0 + a * depth)
+        got, why = predicted_reach(params, w, args.d_max, args.steps)
         print(f"| {profile(w)} (linear, a = {a}) | {got:.4f} | {why} | "
               f"{proved_reach(params, w, got)} |", flush=True)
-
-    def weights(v: np.ndarray) -> np.ndarray:
-        return unit_mean(np.exp(np.append(v, 0.0))[rows])
-
-    if rows.max() > 0:
-        v0 = np.log(np.linspace(0.5, 1.5, rows.max() + 1)[:-1] / 1.5)
-        best = scipy.optimize.minimize(lambda v: -run(weights(v))[0], v0, method="Nelder-Mead",
-                                       options={"maxfev": args.evaluations, "xatol": 0.02,
-                                                "fatol": args.d_max / args.steps})
-        w = weights(best.x)
-        got, why = run(w)
-        print(f"| {profile(w)} (Nelder-Mead, {best.nfev} evaluations) | {got:.4f} | {why} | "
-              f"{proved_reach(params, w, got)} |")
+    found = best_row_weights(params, args.d_max, args.steps, args.evaluations)
+    print(f"| {profile(found.weights)} (Nelder-Mead, {found.evaluations} evaluations) | "
+          f"{found.predicted:.4f} | {found.why} | "
+          f"{proved_reach(params, found.weights, found.predicted)} |")
     print(f"CPU {time.process_time() - t0:.1f} s")
     return 0
 

@@ -86,3 +86,22 @@ def test_layouts_keep_the_per_well_references_of_their_own_layout_only():
     other = layout_document(doc, 2, 2)
     assert "well_weights" not in other["reference"]
     assert parameters_from_dict(other).well_weights is None
+
+
+def test_per_well_references_carry_the_five_by_five_wells_further():
+    """design --reference's per-well step on the borehole file's 5 x 5 layout (one reference
+    for every well: 0.1052 m): weights rising with depth, proved to well past 0.3 m."""
+    from passivity_cert.design.reference import LayoutResult, _per_well
+
+    text = resources.files("passivity_cert.data").joinpath("paper_fault_boreholes.toml")
+    doc = tomllib.loads(text.read_text())
+    doc["fault"]["kernel"] = str(resources.files("passivity_cert.data").joinpath(
+        doc["fault"]["kernel"]))
+    del doc["reference"]["well_weights"]
+    lines = []
+    weighted_doc, result, rows = _per_well(doc, LayoutResult(5, 5, None), 0.5, lines.append)
+    assert len(rows) == 5 and list(rows) == sorted(rows) and rows[0] < 0.6 < 1.4 < rows[-1]
+    assert result.largest > 0.3 and result.largest_check.passed
+    assert not result.at_target.passed and result.failed_above <= 0.5
+    assert parameters_from_dict(weighted_doc).well_weights is not None
+    assert "per-well references on 5 x 5" in lines[0]

@@ -19,6 +19,7 @@ import per_well_references as pwr
 from passivity_cert.checks.feasibility import _equilibrium, _solve, check_pressure_feasibility
 from passivity_cert.checks.feasibility_enclosure import equilibrium_data
 from passivity_cert.checks.per_well_reference import per_well_set
+from passivity_cert.design.well_weights import depth_rows
 from passivity_cert.model.parameters import load_parameters
 from passivity_cert.results import Status
 
@@ -44,7 +45,7 @@ def _root(params, r, z0):
 
 
 def test_weights_are_rows_with_unit_mean(boreholes):
-    rows = pwr._well_rows(boreholes)
+    rows = depth_rows(boreholes)
     np.testing.assert_array_equal(rows, np.repeat(np.arange(5), 5))
     assert np.mean(boreholes.relation_matrix @ WEIGHTS) == pytest.approx(1.0, rel=1e-15)
 

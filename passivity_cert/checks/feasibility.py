@@ -298,7 +298,7 @@ def _uniform_guess(params: ParameterSet, ct: NDArray[np.float64], r: float
 
 def _equilibrium(params: ParameterSet) -> _Equilibrium:
     """The equilibrium's fixed data of a parameter set (floating point)."""
-    if params.well_weights is not None:
+    if getattr(params, "well_weights", None) is not None:
         raise ValueError("the equilibrium here is C_t x = r 1_q: a set with per-well references "
                          "goes through per_well_reference.per_well_set")
     cp = params.relation_matrix

@@ -16,12 +16,17 @@ every well pressure within its bounds.  This module
   is not monotone in d_max in general, since the well pressures scale with r3 ~ d_max: the
   reported value is proved, the one above it failed);
 * searches the layouts ``CANDIDATES`` (wells_x, wells_z in 1, 2, 5, 10 within the grid) by
-  number of wells for the fewest that reach the target (:func:`design_reference`).
+  number of wells for the fewest that reach the target (:func:`design_reference`);
+* when none does, gives the ``PER_WELL`` layouts with the largest reaches per-well references
+  r_i = w_i r(t), one weight per depth row (:mod:`passivity_cert.design.well_weights`: the
+  profile with the largest predicted reach), and writes the one with the largest proved d_max
+  when it beats one reference for every well.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import itertools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -30,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from passivity_cert.checks.feasibility import check_pressure_feasibility
+from passivity_cert.design.well_weights import best_row_weights, depth_rows
 from passivity_cert.model.errors import ParameterError
 from passivity_cert.model.fault import FaultSpec, relation_matrix_blocks
 from passivity_cert.model.kernel import element_centres
@@ -46,6 +52,8 @@ TARGET = 0.5
 CANDIDATES = (1, 2, 5, 10)
 """Wells along strike and down dip tried by the search (those within the grid)."""
 BISECTION_STEPS = 7
+PER_WELL = 3
+"""Layouts (the largest uniform reaches) on which per-well references are tried."""
 
 
 def _fault(document: Mapping[str, Any]) -> FaultSpec:
@@ -190,6 +198,9 @@ class ReferenceDesign:
     document: dict[str, Any]
     operator: str
     """How K_s was built (``OperatorChoice.statement``; the same for every layout)."""
+    row_weights: tuple[float, ...] | None = None
+    """Per-well reference weights of the written layout, one per depth row (shallowest
+    first), or None: one reference for every well."""
 
     @property
     def reached(self) -> bool:
@@ -208,8 +219,11 @@ class ReferenceDesign:
                if self.reached else
                f"no layout tried reaches d_max = {self.target:g} m; this one has the largest "
                f"proved d_max")
+        weights = ("" if self.row_weights is None else
+                   "\nper-well references r_i = w_i r(t), weights by depth row (shallowest "
+                   "first): " + ", ".join(f"{v:.4g}" for v in self.row_weights) + ",")
         return (f"Well layout from `passivity-cert design --reference`: {wx} x {wz} wells "
-                f"({why}),\nwell bounds {WELL_GRADIENT[0] / 1e3:g} / "
+                f"({why}),{weights}\nwell bounds {WELL_GRADIENT[0] / 1e3:g} / "
                 f"+{WELL_GRADIENT[1] / 1e3:g} MPa per km of each well's depth, d_max = "
                 f"{d_max:.6g} m.\npressure_feasibility is proved on it (`passivity-cert "
                 f"check` on this file).")
@@ -228,9 +242,12 @@ class ReferenceDesign:
                          f"wrote {path}")
         else:
             tried = ", ".join(f"{r.wells_x}x{r.wells_z}" for r in self.tried)
+            with_weights = ("" if self.row_weights is None else
+                            " and per-well references (weights by depth row "
+                            + ", ".join(f"{v:.4g}" for v in self.row_weights) + ")")
             lines.append(f"no layout of {tried} reaches d_max = {self.target:g} m; wrote "
-                         f"{path} with {wx} x {wz} wells at the largest proved d_max = "
-                         f"{d_max:.4g} m")
+                         f"{path} with {wx} x {wz} wells{with_weights} at the largest proved "
+                         f"d_max = {d_max:.4g} m")
         return "\n".join(lines)
 
 
@@ -291,7 +308,40 @@ def design_reference(document: Mapping[str, Any], *, target: float = TARGET,
         say("largest reach: " + best.line(target))
     if best.largest is None:
         best = own
+    per_well = [found for found in (_per_well(document, r, target, say) for r in
+                                    sorted(tried, key=lambda r: -_reach(r.at_target))[:PER_WELL])
+                if found is not None and found[1].largest is not None]
+    if per_well:
+        weighted_doc, result, rows = max(per_well, key=lambda found: found[1].largest)
+        if result.at_target.passed or best.largest is None or result.largest > best.largest:
+            return ReferenceDesign(
+                target, own, tuple(tried), result if result.at_target.passed else None,
+                layout_document(weighted_doc, result.wells_x, result.wells_z,
+                                d_max=result.largest), operator, rows)
     d_max = best.largest if best.largest is not None else target
     return ReferenceDesign(target, own, tuple(tried), None,
                            layout_document(document, best.wells_x, best.wells_z, d_max=d_max),
                            operator)
+
+
+def _per_well(document: Mapping[str, Any], best: LayoutResult, target: float,
+              say: Callable[[str], None]
+              ) -> tuple[dict[str, Any], LayoutResult, tuple[float, ...]] | None:
+    """``best``'s layout with the per-well weights of the largest predicted reach, and the
+    largest d_max proved with them (None for a layout with one depth row)."""
+    base = dataclasses.replace(_layout_set(document, best.wells_x, best.wells_z, target),
+                               well_weights=None)
+    if depth_rows(base).max() == 0:
+        return None
+    found = best_row_weights(base, d_max=1.2 * target)
+    weighted_doc = layout_document(document, best.wells_x, best.wells_z)
+    weighted_doc["reference"] = {**weighted_doc["reference"],
+                                 "well_weights": found.weights.tolist()}
+    result = largest_feasible_d_max(weighted_doc, best.wells_x, best.wells_z,
+                                    _check(weighted_doc, best.wells_x, best.wells_z, target),
+                                    target)
+    rows = tuple(found.rows(base))
+    say(f"per-well references on {best.wells_x} x {best.wells_z}, weights by depth row "
+        + ", ".join(f"{v:.4g}" for v in rows) + f" (predicted reach {found.predicted:.4g} m, "
+        f"{found.evaluations} evaluations): " + result.line(target))
+    return weighted_doc, result, rows
