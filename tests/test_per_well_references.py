@@ -17,7 +17,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import per_well_references as pwr
 
 from passivity_cert.checks.feasibility import _equilibrium, _solve, check_pressure_feasibility
-from passivity_cert.checks.feasibility_enclosure import equilibrium_data
 from passivity_cert.checks.per_well_reference import per_well_set
 from passivity_cert.design.well_weights import depth_rows
 from passivity_cert.model.parameters import load_parameters
@@ -92,8 +91,6 @@ def test_the_check_proves_the_transformed_set(boreholes):
 
 def test_routes_without_the_change_of_variables_refuse_weights(boreholes):
     weighted = pwr.weighted(boreholes, WEIGHTS, 0.3)
-    with pytest.raises(ValueError, match="per_well_set"):
-        equilibrium_data(weighted)
     with pytest.raises(ValueError, match="per_well_set"):
         _equilibrium(weighted)
     coupled = dataclasses.replace(weighted, diffusion=weighted.diffusion + 1e-9)

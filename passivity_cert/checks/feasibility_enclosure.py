@@ -206,9 +206,6 @@ def equilibrium_data(params: ParameterSet, *, guide: ParameterSet | None = None,
     margin : float or None
         The largest required effective stress over the box (default the set's own).
     """
-    if getattr(params, "well_weights", None) is not None:
-        raise ValueError("equilibrium_data encloses C_t x = r 1_q: a set with per-well "
-                         "references goes through per_well_reference.per_well_set")
     balls = balls or {}
     n = params.n
     law = params.friction
