@@ -22,10 +22,13 @@ Cases:
   ``sim.mirror``) or on every element (``full``); with ``--operator fft`` on an even grid
   (``mirror``) the folded plant built from the FFT operator's blocks
   (``benchmarks/quake_folded.py``, nothing n x n; plant and quake both counted);
-* ``loop NX NZ [DAYS] [observer|full]``: the actuated closed loop of the ``controlled``
-  experiment (its options: rtol 1e-3, per-block atol, h_max 2e4 s), DAYS days (360); the
-  warm-up (``compile_s``) is one second of the loop on a 4 x 4 fault (compilation only), so
-  the timed run pays every step operator and factorisation of the full size itself.
+* ``loop NX NZ [DAYS] [observer|full] [mirror|unfolded]``: the actuated closed loop of the
+  ``controlled`` experiment (its options: rtol 1e-3, per-block atol, h_max 2e4 s), DAYS days
+  (360), folded onto one element of each mirror pair as the experiment does
+  (``sim.mirror_loop``, from 400 elements; ``unfolded``: every element); the warm-up
+  (``compile_s``) is one second of the loop on a 4 x 4 fault (compilation only), so the
+  timed run (``cpu_s``: the fold, every step operator and factorisation of the full size,
+  the integration) pays them itself; ``model_cpu_s`` is the parameter set's build before it.
   ``--cap S``: the run stops itself after S wall seconds of integration (status "stopped",
   the day reached and the counters so far reported); ``--progress FILE``: a JSON line of
   day, accepted steps, CPU and wall seconds appended about every minute (kept if the
@@ -260,41 +263,56 @@ class LoopMonitor:
 
 
 def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
-              feedback: str = "observer", operator: str | None = None,
+              feedback: str = "observer", fold: str = "mirror", operator: str | None = None,
               cap: float | None = None, progress: str | None = None) -> dict[str, Any]:
-    from sim.controllers import passivity_controller, reference
-    from sim.system import FrictionSystem, shifted_origin
+    from sim.controllers import reference
+    from sim.mirror_loop import expand_loop_result, mirrored_closed_loop
     from sim.timestepping import integrate
 
+    if fold not in ("mirror", "unfolded"):
+        raise SystemExit(f"loop: expected mirror or unfolded after the feedback, got {fold!r}")
+    observer = feedback == "observer"
+
     def first_second(params: Any) -> Any:
-        return integrate(FrictionSystem.from_parameters(params), (0.0, 1.0),
-                         shifted_origin(params), rtol=1e-3, atol=dict(ATOL), h0=1.0,
-                         controller=passivity_controller(params, "actuated",
-                                                         observer=feedback == "observer"))
+        loop, _ = mirrored_closed_loop(params, "actuated", observer=observer)
+        return integrate(loop.plant, (0.0, 1.0), loop.initial_state, rtol=1e-3,
+                         atol=dict(ATOL), h0=1.0, controller=loop.controller)
 
     # the warm-up only compiles: one second of the same loop on a 4 x 4 fault (numba's
     # kernels do not depend on n); the full-size run below pays its own first steps
     compile_s = _first_run(lambda: first_second(fault_parameters(4, 4, operator)))
+    cpu = time.process_time()
     params = fault_parameters(nx, nz, operator)
-    system = FrictionSystem.from_parameters(params)
-    x0 = shifted_origin(params)
-    ctrl = passivity_controller(params, "actuated", observer=feedback == "observer")
+    model_cpu = time.process_time() - cpu
     t, cpu = time.perf_counter(), time.process_time()
+    # the loop the controlled experiment runs: folded onto one element of each mirror pair
+    # when it is mirror symmetric (sim.mirror_loop), unless "unfolded"
+    loop, reduction = mirrored_closed_loop(params, "actuated", observer=observer,
+                                           mirror=fold == "mirror")
+    keys = {"n": params.n, "d_max": params.d_max, "t_op": params.t_op,
+            **_operator_keys(params, operator)}
+    x0 = loop.initial_state
+    delta0 = np.array(params.initial_slip)
+    del params          # the folded loop holds its own (n/2) matrices
     monitor = LoopMonitor(cap, progress)
-    res = integrate(system, (0.0, days * DAY), x0, controller=ctrl, rtol=1e-3, atol=dict(ATOL),
-                    h0=1.0, h_max=2e4, stop=monitor)
+    res = integrate(loop.plant, (0.0, days * DAY), x0, controller=loop.controller, rtol=1e-3,
+                    atol=dict(ATOL), h0=1.0, h_max=2e4, stop=monitor)
+    res = expand_loop_result(res, reduction, loop.controller)
     wall, cpu = time.perf_counter() - t, time.process_time() - cpu
-    mean_slip = np.mean(res.slip - x0[0], axis=1)
-    ref = np.array([reference(tk, params.d_max, params.t_op)[0] for tk in res.t])
+    mean_slip = np.mean(res.slip - delta0, axis=1)
+    ref = np.array([reference(tk, keys["d_max"], keys["t_op"])[0] for tk in res.t])
     value, when = _peak(res)
-    return {"wall_s": wall, "cpu_s": cpu, "compile_s": compile_s,
-            "n": params.n, "status": res.status, "message": res.message, "days": days,
+    return {"wall_s": wall, "cpu_s": cpu, "model_cpu_s": model_cpu, "compile_s": compile_s,
+            "mirror": ("not used" if reduction is None else
+                       f"{reduction.status}{': ' + reduction.reason if reduction.reason else ''}"),
+            "status": res.status, "message": res.message, "days": days,
             "t_end_days": float(res.t[-1] / DAY),
             "steps": res.counters["steps"], "rejected": res.counters["rejected"],
             "evaluations": res.counters["rhs_evals"], "lcp_solves": res.counters["lcp_solves"],
             "final_mean_slip": float(mean_slip[-1]),
             "worst_tracking": float(np.max(np.abs(mean_slip - ref))),
-            "peak_rate": value, "peak_time_days": when / DAY, **_operator_keys(params, operator)}
+            "peak_rate": value, "peak_time_days": when / DAY,
+            **{k: v for k, v in keys.items() if k not in ("d_max", "t_op")}}
 
 
 CASES = {"kernel": case_kernel, "operator": case_operator, "certify": case_certify,

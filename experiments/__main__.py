@@ -49,6 +49,8 @@ perturbations of controlled and observer_discrimination (--set KEY=VALUE, docs/e
                             or 1e-11 m/s (default false); noise_seed=N (default 0)
   stop_slip_error=REL       stop the run once an element's slip error passes REL x d_max
                             (default 0: never; observer_discrimination: 1e-3)
+  mirror=false              run every element of a mirror-symmetric loop (default true: the
+                            unperturbed loop on a uniform grid runs folded, sim.mirror_loop)
 """
 
 

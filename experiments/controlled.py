@@ -95,12 +95,15 @@ def options(quick: bool) -> dict[str, Any]:
     unstable sliding mode), ``asymmetry`` (relative antisymmetric heterogeneity of sigma' and
     d_c) with ``asymmetry_seed``, ``sensor_noise`` with ``noise_seed``; ``stop_slip_error``
     (relative to d_max, 0: never) ends the run once an element's slip error passes it.
+    ``mirror``: a mirror-symmetric loop (the unperturbed start on a uniform grid, wells in
+    pairs, symmetric sensors) runs on one element of each pair (``sim.mirror_loop``: the same
+    solution at about 1/4 of the cost per product); false runs every element.
     """
     return {"t_end_days": 2.0 if quick else 360.0, "rtol": 1e-3, "atol": dict(ATOL),
             "h0": 1.0, "h_max_s": 2e4, "method": "timestepping",
             "law": "actuated", "observer": True, "initial_estimate_error": 0.0,
             "asymmetry": 0.0, "asymmetry_seed": 0, "sensor_noise": False, "noise_seed": 0,
-            "stop_slip_error": 0.0}
+            "stop_slip_error": 0.0, "mirror": True}
 
 
 def run_parameters(params: ParameterSet, opts: dict[str, Any]) -> ParameterSet:
@@ -126,7 +129,7 @@ def closed_loop(params: ParameterSet, opts: dict[str, Any], context: RunContext,
     estimate error (default the run's own; :func:`experiments.perturbations.initial_estimate`).
     Returns ``(result, extras)``, extras describing the initial error and the noise.
     """
-    from sim.controllers import build_closed_loop
+    from sim.mirror_loop import expand_loop_result, expand_stop, mirrored_closed_loop
 
     p = run_parameters(params, opts)
     size = float(opts["initial_estimate_error"])
@@ -153,15 +156,18 @@ def closed_loop(params: ParameterSet, opts: dict[str, Any], context: RunContext,
     stop = None
     if opts["stop_slip_error"] and opts["observer"]:
         stop = monitors.estimate_error_stop(p, float(opts["stop_slip_error"]) * p.d_max)
-    loop = build_closed_loop(p, opts["law"], observer=opts["observer"],
-                             initial_estimate=None if error is None else error.estimate(),
-                             sensor_noise=noise)
+    loop, reduction = mirrored_closed_loop(
+        p, opts["law"], observer=opts["observer"],
+        initial_estimate=None if error is None else error.estimate(), sensor_noise=noise,
+        mirror=bool(opts["mirror"]) and opts["method"] == "timestepping")
+    stop = expand_stop(stop, reduction, loop.controller)
     extra = {"stop": stop} if stop is not None else {}
     res = integrate(loop.plant, (0.0, opts["t_end_days"] * DAY), loop.initial_state,
                     controller=loop.controller, method=opts["method"],
                     rtol=opts["rtol"], atol=opts["atol"], h0=opts["h0"],
                     h_max=opts["h_max_s"], **extra, **context.timestepping_options())
-    return res, extras
+    extras["mirror"] = {"status": "not used"} if reduction is None else reduction.summary()
+    return expand_loop_result(res, reduction, loop.controller), extras
 
 
 def simulate(params: ParameterSet, opts: dict[str, Any], context: RunContext):
@@ -253,6 +259,7 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
                                                             + params.diffusion.T)))
     return {
         "feedback": feedback_label(opts),
+        "mirror": extras.get("mirror", {"status": "not used"}),
         "t_end_days": float(res.t[-1] / DAY),
         "max_slip_rate_time_days": float(res.t[k] / DAY),
         "max_slip_rate_element": int(elem),

@@ -419,6 +419,15 @@ class PassivityController:
         z[self.n_states - self._sel:] = 1.0
         return z
 
+    def state_spaces(self) -> tuple[tuple[str, int], ...]:
+        """The blocks of z in order, each as (index space, size): ``"element"`` (n) for xhat1,
+        xhat2, xhat3 and sel, ``"well"`` (q) for xi and p (what ``sim.mirror_loop`` folds and
+        expands)."""
+        blocks = ([("element", self.n)] * 3 if self._obs else []) + (
+            [("well", self.q)] if self._xi else []) + ([("well", self.q)] if self._p else []) + (
+            [("element", self.n)] if self._sel else [])
+        return tuple(blocks)
+
     def _split(self, z: NDArray) -> tuple[NDArray | None, NDArray | None, NDArray | None,
                                           NDArray | None]:
         """(xhat, xi, p, sel), None for what the controller does not have."""
@@ -629,8 +638,8 @@ class ClosedLoop:
 def build_closed_loop(params: ParameterSet, law: str = "actuated", *,
                       observer: bool = False,
                       initial_estimate: NDArray[np.float64] | None = None,
-                      sensor_noise: Callable[[float], NDArray[np.float64]] | None = None
-                      ) -> ClosedLoop:
+                      sensor_noise: Callable[[float], NDArray[np.float64]] | None = None,
+                      pressure_scale: float | None = None) -> ClosedLoop:
     """The plant, nominal model, controller and actuator of a parameter set, in one place.
 
     Parameters
@@ -643,6 +652,9 @@ def build_closed_loop(params: ParameterSet, law: str = "actuated", *,
     initial_estimate : xhat(0) (3n,), shifted coordinates (observer only; default 0)
     sensor_noise : ``t -> (m,)`` noise added to the observer's measurement y_m = C_m x3
         (observer only; default none)
+    pressure_scale : the scale (Pa) of the fault pressure's error tolerance, ``atol
+        ["controller"]`` times it (default max K_ii; the folded loop of ``sim.mirror_loop``
+        passes the full loop's, so that both control the same error)
 
     Returns
     -------
@@ -660,7 +672,8 @@ def build_closed_loop(params: ParameterSet, law: str = "actuated", *,
     origin = shifted_origin(params)
     gains = ControlGains.from_parameters(params)
     n, q = params.n, params.q
-    k_scale = float(np.max(np.diag(params.stiffness)))
+    k_scale = (float(np.max(np.diag(params.stiffness))) if pressure_scale is None
+               else float(pressure_scale))
     scale = ([np.ones(3 * n)] if observer else []) + (
         [np.ones(q)] if law != "regulation" else []) + (
         [np.full(q, k_scale)] if law == "actuated" else []) + (

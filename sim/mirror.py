@@ -27,7 +27,7 @@ otherwise; an element on the mirror axis (odd nx) is not folded (such grids are 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,8 +36,8 @@ from passivity_cert.model.mirror import mirror_partner
 from sim.result import PeakRate, SimulationResult
 from sim.system import FrictionSystem
 
-__all__ = ["MirrorReduction", "expand_result", "mirror_partner", "mirror_reduction",
-           "simulate_mirrored"]
+__all__ = ["Fold", "MirrorReduction", "expand_result", "mirror_partner", "mirror_reduction",
+           "relative_deviation", "simulate_mirrored"]
 
 TOLERANCE = 1e-10
 """Largest relative deviation from mirror symmetry (max |P A P - A| / max |A|) accepted."""
@@ -77,7 +77,8 @@ class MirrorReduction:
         return self.tolerance - self.asymmetry
 
 
-def _deviation(a: NDArray, b: NDArray) -> float:
+def relative_deviation(a: NDArray, b: NDArray) -> float:
+    """max |a - b| / max |a| (0 for a = 0): the deviation of ``b`` (a mirrored) from ``a``."""
     scale = float(np.max(np.abs(a), initial=0.0))
     return 0.0 if scale == 0.0 else float(np.max(np.abs(a - b))) / scale
 
@@ -103,10 +104,10 @@ def mirror_reduction(system: FrictionSystem, x0: tuple[ArrayLike, ArrayLike, Arr
     vectors = {"normal_stress": system.normal_stress, "area": system.area,
                **{f"friction.{k}": v for k, v in system.friction.parameter_columns(n).items()},
                "x0.slip": x0[0], "x0.displacement": x0[1], "x0.velocity": x0[2]}
-    deviations = {key: _deviation(v, v[p]) for key, v in vectors.items()}
+    deviations = {key: relative_deviation(v, v[p]) for key, v in vectors.items()}
     for key in ("mass", "stiffness", "viscosity"):
         a = getattr(system, key)
-        deviations[key] = _deviation(a, a[np.ix_(p, p)])
+        deviations[key] = relative_deviation(a, a[np.ix_(p, p)])
     worst = max(deviations, key=deviations.get)  # type: ignore[arg-type]
     if deviations[worst] > tolerance:
         return MirrorReduction(reason=f"{worst} is not mirror symmetric (relative deviation "
@@ -130,7 +131,14 @@ def mirror_reduction(system: FrictionSystem, x0: tuple[ArrayLike, ArrayLike, Arr
                            tolerance=tolerance)
 
 
-def expand_result(res: SimulationResult, reduction: MirrorReduction) -> SimulationResult:
+class Fold(Protocol):
+    """A fold onto the representatives: ``MirrorReduction``, ``sim.mirror_loop.LoopReduction``."""
+
+    representatives: NDArray
+    partner: NDArray
+
+
+def expand_result(res: SimulationResult, reduction: Fold) -> SimulationResult:
     """The full system's result from the folded run's: states on both elements of each pair,
     each folded event as the pair's two events, energies doubled (module docstring)."""
     rep, pr = reduction.representatives, reduction.partner[reduction.representatives]
