@@ -211,6 +211,10 @@ def detail(record: dict[str, Any]) -> str:
     elif stage == "loop":
         words.append(f"{res['t_end_days']:.0f} days, {res['steps']} steps, "
                      f"{res['evaluations']} joint-step evaluations, {res['status']}")
+    if stage == "loop" and "mirror" in res:
+        words.append(f"mirror {res['mirror']}"
+                     + (f" (parameter set {res['model_cpu_s']:.3g} CPU s before it, the model "
+                        f"row)" if "model_cpu_s" in res else ""))
     if stage == "certify":
         words.append("certified" if res["certified"] else
                      "not certified: " + ", ".join(res["failed"]))
