@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
 
 __all__ = ["FactorCache", "LCPResult", "solve_box_lcp", "solve_warm", "warm_up"]
 
@@ -395,13 +396,16 @@ class FactorCache:
     inverse : (n, n) or None
         W^{-1} when known.
     max_entries : sets kept (least recently used dropped first)
-    max_bytes : memory bound of the kept inverses
+    max_bytes : memory bound of the kept inverses (None: ``FACTOR_BYTES`` of them, at least
+        ``FACTOR_W_MULTIPLE`` times W's own: a bound fixed in bytes would keep ever fewer of the
+        larger systems' blocks, and at n = 5000 it kept only 2-4 of the 2500 x 2500 inverses
+        that consecutive LCPs share, so that each LCP inverted afresh)
     symmetric : True when the caller knows W to be exactly symmetric (W == W^T bit for bit,
         as ``sim.timestepping.step.StepOperator`` builds it); None tests it
     """
 
     def __init__(self, W: NDArray, inverse: NDArray | None = None, *, max_entries: int = 32,
-                 max_bytes: float = 2e8, symmetric: bool | None = None) -> None:
+                 max_bytes: float | None = None, symmetric: bool | None = None) -> None:
         self.W = np.ascontiguousarray(W, dtype=float)
         self.inverse = None if inverse is None else np.ascontiguousarray(inverse, dtype=float)
         self.diag = np.ascontiguousarray(np.diag(self.W))
@@ -409,7 +413,8 @@ class FactorCache:
         self._entries: dict[bytes, tuple[NDArray, bool, NDArray, int]] = {}
         self._bytes = 0.0
         self.max_entries = max_entries
-        self.max_bytes = max_bytes
+        self.max_bytes = (max(FACTOR_BYTES, FACTOR_W_MULTIPLE * self.W.nbytes)
+                          if max_bytes is None else max_bytes)
         self.factorisations = 0
 
     def block_inverse(self, state: NDArray) -> tuple[NDArray, bool]:
@@ -432,8 +437,9 @@ class FactorCache:
             source = self.inverse if primal else self.W
             hit = self._updated(source, idx, primal)
             if hit is None:
-                inverse = (np.linalg.inv(source[np.ix_(idx, idx)]) if idx.size
-                           else np.zeros((0, 0)))
+                block = source[np.ix_(idx, idx)]
+                inverse = (_spd_inverse(block) if self.symmetric and idx.size >= _SPD_MIN
+                           else np.linalg.inv(block) if idx.size else np.zeros((0, 0)))
                 hit = (inverse, primal, idx, 0)
             self.factorisations += 1
             self._bytes += hit[0].nbytes
@@ -478,6 +484,31 @@ class FactorCache:
             order = np.argsort(np.concatenate([kept, added]), kind="stable")
             inv_kk = full[np.ix_(order, order)]
         return inv_kk, primal, idx, generation + 1
+
+
+FACTOR_BYTES = 2e8
+"""Default memory bound of a ``FactorCache``'s kept inverses (bytes), for W up to 50 MB."""
+
+FACTOR_W_MULTIPLE = 4.0
+"""For a larger W the bound is this many times W's bytes (n = 5000: 800 MB, 12 of the
+2500 x 2500 blocks of a half-stuck fault)."""
+
+_SPD_MIN = 512
+"""Smallest free-set block of a symmetric W inverted through its Cholesky factor
+(``_spd_inverse``, about half the flops of ``numpy.linalg.inv``'s LU: 0.33 against 0.72 CPU s
+at 2000); smaller blocks keep their baseline arithmetic."""
+
+
+def _spd_inverse(block: NDArray) -> NDArray:
+    """The inverse of a symmetric positive definite block by LAPACK's dpotrf + dpotri,
+    exactly symmetric; ``numpy.linalg.inv`` when the Cholesky factorisation fails."""
+    factor, info = lapack.dpotrf(block, lower=False, clean=False)
+    if info == 0:
+        inverse, info = lapack.dpotri(factor, lower=False)
+    if info != 0:
+        return np.linalg.inv(block)
+    upper = np.triu(inverse)
+    return upper + np.triu(upper, 1).T
 
 
 _UPDATE_MIN = 64

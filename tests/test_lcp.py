@@ -157,3 +157,41 @@ def test_a_finisher_returning_a_wrong_free_value_is_reported_failed(monkeypatch)
     monkeypatch.setattr(sim.lcp, "_primal_active_set", wrong_primal)
     res = solve_box_lcp(W, b, lo, hi, max_sweeps=0)
     assert res.status == "failed" and res.residual > 1e-6
+
+
+def test_large_free_sets_use_the_cholesky_inverse_and_stay_exact(monkeypatch):
+    """A free set of >= 512 entries of a symmetric W is inverted through dpotrf + dpotri: the
+    same solution as with numpy's inverse, exact to rounding on the free set (KKT), the kept
+    block equal to numpy's inverse to rounding; an indefinite block falls back to it."""
+    rng = np.random.default_rng(11)
+    n = 900
+    A = rng.normal(size=(n, n))
+    W = A @ A.T / n + 0.05 * np.eye(n)
+    b = rng.normal(size=n)
+    lo, hi = -4.0 * np.ones(n), 4.0 * np.ones(n)
+    res = solve_box_lcp(W, b, lo, hi, factors=sim.lcp.FactorCache(W))
+    free = res.active == 0
+    assert res.solved and free.sum() >= sim.lcp._SPD_MIN and res.residual < 1e-13
+    assert np.max(np.abs(res.w[free])) < 1e-12
+    with monkeypatch.context() as patch:
+        patch.setattr(sim.lcp, "_SPD_MIN", n + 1)
+        plain = solve_box_lcp(W, b, lo, hi, factors=sim.lcp.FactorCache(W))
+    np.testing.assert_array_equal(plain.active, res.active)
+    np.testing.assert_allclose(res.lam, plain.lam, rtol=0, atol=1e-10)
+    block = W[np.ix_(free, free)]
+    inverse = sim.lcp._spd_inverse(block)
+    np.testing.assert_array_equal(inverse, inverse.T)
+    np.testing.assert_allclose(inverse @ block, np.eye(block.shape[0]), atol=1e-11)
+    indefinite = np.array(block)
+    indefinite[0, 0] = -10.0
+    np.testing.assert_allclose(sim.lcp._spd_inverse(indefinite) @ indefinite,
+                               np.eye(block.shape[0]), atol=1e-10)
+
+
+def test_factor_cache_budget_grows_with_w():
+    """The kept inverses' bound: 200 MB up to a 50 MB W, four W's beyond."""
+    assert sim.lcp.FactorCache(np.eye(100)).max_bytes == sim.lcp.FACTOR_BYTES
+    assert sim.lcp.FactorCache(np.eye(2500)).max_bytes == sim.lcp.FACTOR_BYTES
+    big = sim.lcp.FactorCache(np.eye(3000))
+    assert big.max_bytes == sim.lcp.FACTOR_W_MULTIPLE * 8 * 3000 * 3000
+    assert sim.lcp.FactorCache(np.eye(3), max_bytes=1.0).max_bytes == 1.0
