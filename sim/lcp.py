@@ -455,13 +455,19 @@ class FactorCache:
         if idx.size < _UPDATE_MIN:
             return None
         best = None
-        for inverse, kind, old, generation in list(self._entries.values())[-4:]:
+        # a large block (>= _SPD_MIN) looks at every kept block and takes up to k / 8 changes
+        # (an update of d rows costs about 4 k^2 d against k^3 afresh); smaller ones keep the
+        # baseline rule (the last four kept, at most 16 changes)
+        large = idx.size >= _SPD_MIN
+        limit = idx.size // 8 if large else min(16, idx.size // 8)
+        kept_blocks = list(self._entries.values())
+        for inverse, kind, old, generation in (kept_blocks if large else kept_blocks[-4:]):
             if kind != primal or generation >= _UPDATE_GENERATIONS or old.size < _UPDATE_MIN:
                 continue
             removed = ~np.isin(old, idx, assume_unique=True)
             added = idx[~np.isin(idx, old, assume_unique=True)]
             d = int(np.count_nonzero(removed)) + added.size
-            if d <= min(16, idx.size // 8) and (best is None or d < best[0]):
+            if d <= limit and (best is None or d < best[0]):
                 best = (d, inverse, old, removed, added, generation)
         if best is None:
             return None
@@ -507,8 +513,9 @@ def _spd_inverse(block: NDArray) -> NDArray:
         inverse, info = lapack.dpotri(factor, lower=False)
     if info != 0:
         return np.linalg.inv(block)
-    upper = np.triu(inverse)
-    return upper + np.triu(upper, 1).T
+    lower = np.tril_indices(block.shape[0], -1)
+    inverse[lower] = inverse.T[lower]
+    return inverse
 
 
 _UPDATE_MIN = 64

@@ -195,3 +195,32 @@ def test_factor_cache_budget_grows_with_w():
     big = sim.lcp.FactorCache(np.eye(3000))
     assert big.max_bytes == sim.lcp.FACTOR_W_MULTIPLE * 8 * 3000 * 3000
     assert sim.lcp.FactorCache(np.eye(3), max_bytes=1.0).max_bytes == 1.0
+
+
+def test_large_blocks_are_updated_from_any_kept_block():
+    """A block of >= 512 whose set differs from a kept one's in up to k / 8 entries (here 60
+    of 640, more than the small blocks' 16) comes from a rank-60 update of it, equal to the
+    fresh inverse to rounding; with the small blocks' rule it would be inverted afresh."""
+    rng = np.random.default_rng(5)
+    n = 800
+    A = rng.normal(size=(n, n))
+    W = A @ A.T / n + 0.1 * np.eye(n)
+    cache = sim.lcp.FactorCache(W)
+    state = np.zeros(n, dtype=np.int64)
+    state[640:] = 1                           # free set: the first 640 entries
+    first, _ = cache.block_inverse(state)
+    for other in range(3):                    # three more kept blocks, far from the next set
+        scratch = np.zeros(n, dtype=np.int64)
+        scratch[rng.choice(n, 300, replace=False)] = 1
+        cache.block_inverse(scratch)
+    moved = state.copy()
+    moved[:30] = 1                            # 30 removed ...
+    moved[640:670] = 0                        # ... and 30 added: d = 60 > 16
+    before = cache.factorisations
+    inverse, _ = cache.block_inverse(moved)
+    free = np.flatnonzero(moved == 0)
+    fresh = np.linalg.inv(W[np.ix_(free, free)])
+    np.testing.assert_allclose(inverse, fresh, rtol=0, atol=1e-10 * np.abs(fresh).max())
+    assert cache.factorisations == before + 1
+    assert cache._entries[(moved == 0).tobytes()][3] == 1      # one generation: an update
+    np.testing.assert_allclose(first, np.linalg.inv(W[:640, :640]), atol=1e-10)
