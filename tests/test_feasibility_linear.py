@@ -190,3 +190,37 @@ def test_stiffness_radius_is_enclosed(seed):
         assert contains(mid, rad, exact_matmul(m, exact(v)[:, None])[:, 0])
         it = np.abs(eye - exact_matmul(y, m))
         assert np.all(exact_matmul(it, exact(np.abs(v))[:, None])[:, 0] <= bound)
+
+
+def test_a_refused_single_precision_inverse_is_not_tried_for_the_next_ones(monkeypatch):
+    """After a refusal (forced: the bar at 0) the next REFUSAL_MEMORY preconditioners are
+    the double-precision inverse without a single-precision attempt; then it is tried again
+    and kept.  Every Y's C is the exact I - Y J_ref within residual_bound (the bound holds
+    whichever inverse Y is)."""
+    jac = structured(2)
+    fresh = StructuredJacobian(jac.k, jac.abs_k, (jac.d[0], np.zeros(N)),
+                               (jac.b[0], np.zeros((N, Q))), jac.ct)
+    attempts = []
+    real = feasibility_linear._single_precision_inverse
+
+    def counted(*args):
+        attempts.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(feasibility_linear, "_single_precision_inverse", counted)
+    source = feasibility_linear.PreconditionerSource(SCALES)
+    accept = feasibility_linear.SINGLE_PRECISION_ACCEPT
+    monkeypatch.setattr(feasibility_linear, "SINGLE_PRECISION_ACCEPT", 0.0)
+    made = [source.fresh(fresh, np.zeros(N + Q))]
+    monkeypatch.setattr(feasibility_linear, "SINGLE_PRECISION_ACCEPT", accept)
+    made += [source.fresh(fresh, np.zeros(N + Q))
+             for _ in range(feasibility_linear.REFUSAL_MEMORY + 1)]
+    assert [p.single for p in made] == [False] * (feasibility_linear.REFUSAL_MEMORY + 1) + [True]
+    assert len(attempts) == 2 and source.made == len(made)
+    v = np.abs(vector(np.random.default_rng(2)))
+    eye = np.eye(N + Q, dtype=object) * Fraction(1)
+    for pre in (made[0], made[-1]):
+        c_exact = eye - exact_matmul(exact(pre.y), exact(fresh.dense()))
+        gap = np.abs(c_exact - exact(pre.c)) + np.abs(exact(pre.c))
+        assert np.all(exact_matmul(gap, exact(v)[:, None])[:, 0]
+                      <= exact(pre.residual_bound(v)))

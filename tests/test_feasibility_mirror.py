@@ -226,3 +226,30 @@ def test_per_element_law_is_restricted_to_the_representatives():
     d_c = d_c.copy()
     d_c[0] *= 1.5
     assert "friction law" in mirror_halves(_with(p, friction=dataclasses.replace(law, d_c=d_c)))
+
+
+class _Bound:
+    """An iteration matrix's |M| w bound given by a nonnegative matrix (rounds counted)."""
+
+    def __init__(self, matrix):
+        self.matrix, self.rounds = np.asarray(matrix, dtype=float), 0
+
+    def abs_times(self, w):
+        self.rounds += 1
+        return self.matrix @ w
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_antisymmetric_search_proves_only_spectral_radius_below_one(seed):
+    """The search for w with |M| w < w succeeds for rho(|M|) = 0.9 and never for 1 or 1.05
+    (no such w exists); where |M| w >= w everywhere it gives up after that round."""
+    rng = np.random.default_rng(seed)
+    test = object.__new__(feasibility_mirror.AntisymmetricTest)
+    test.floor = np.full(6, 1e-6)
+    base = rng.random((6, 6))
+    base /= np.max(np.abs(np.linalg.eigvals(base)))
+    assert test._contracts(_Bound(0.9 * base))
+    for rho in (1.0, 1.05):
+        assert not test._contracts(_Bound(rho * base))
+    growth = _Bound(np.eye(6) + base)
+    assert not test._contracts(growth) and growth.rounds == 1

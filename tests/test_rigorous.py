@@ -315,3 +315,48 @@ def test_shared_verifications_answers_only_the_same_question_from_memory():
         wide = verify_positive_definite(A, radius=np.full((5, 5), 0.5))
         assert not wide.passed and first.passed          # the radius is part of the question
     assert verify_positive_definite(A) is not first      # the memory ends with the block
+
+
+def _ldexp_scaling(B):
+    """The power-of-two scaling entry by entry (``ldexp``), None when a nonzero entry's
+    result is not a normal number (subnormal, flushed to zero or overflowing)."""
+    d = np.diag(B)
+    if not np.all((d > 0) & np.isfinite(d)):
+        return None
+    e = -np.ceil(0.5 * np.log2(d)).astype(np.int64)
+    S = np.ldexp(B, e[:, None] + e[None, :])
+    normal = np.isfinite(S) & (np.abs(S) >= np.finfo(float).tiny)
+    return S if np.all(normal | (B == 0)) else None
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(2, 9), st.integers(0, 2**32 - 1), st.integers(-1070, 960),
+       st.one_of(st.integers(-40, 40), st.integers(-1065, 1015)))
+def test_power_of_two_scaling_is_exact_or_refused(n, seed, e_off, e_diag):
+    """The scaling D B D equals ldexp's, bit for bit, or is refused exactly when some entry
+    would not be the exact product (subnormal, flushed to zero or overflowing): entries from
+    2^-1074 to 2^1020, zeros, and diagonals whose factors 2^(e_i + e_j) are normal and not."""
+    from passivity_cert.verify.rigorous import _power_of_two_scaling
+
+    rng = np.random.default_rng(seed)
+    B = np.ldexp(rng.uniform(0.5, 1.0, (n, n)) * rng.choice([-1.0, 1.0], (n, n)),
+                 rng.integers(e_off, e_off + 60, (n, n)))
+    B[rng.random((n, n)) < 0.2] = 0.0
+    np.fill_diagonal(B, np.ldexp(rng.uniform(0.5, 1.0, n), e_diag + rng.integers(-3, 4, n)))
+    S, ref = _power_of_two_scaling(B), _ldexp_scaling(B)
+    assert (S is None) == (ref is None)
+    if S is not None:
+        assert np.array_equal(S, ref) and np.all(np.diag(S) <= 1.0)
+
+
+@pytest.mark.parametrize("e", [-1060, -1000, -600, 0, 600, 1000])
+def test_power_of_two_scaling_of_a_matrix_at_any_scale(e):
+    """A well-scaled matrix times 2^e (down to subnormal entries) is scaled exactly, like
+    ldexp's: its factors 2^(e_i + e_j) overflow or underflow near the ends of the range."""
+    from passivity_cert.verify.rigorous import _power_of_two_scaling
+
+    rng = np.random.default_rng(7)
+    g = rng.standard_normal((6, 6))
+    B = np.ldexp(g @ g.T + 6 * np.eye(6), e)
+    S, ref = _power_of_two_scaling(B), _ldexp_scaling(B)
+    assert S is not None and ref is not None and np.array_equal(S, ref)

@@ -60,6 +60,7 @@ from numpy.typing import NDArray
 from passivity_cert.checks.feasibility_linear import (
     IterationMatrix,
     Preconditioner,
+    PreconditionerSource,
     StructuredJacobian,
     elementwise,
     interval_product,
@@ -85,9 +86,11 @@ MAX_BISECTIONS = 8
 REUSE_SIZE = 300
 # Segments proved at one depth of bisection before the walk tries one level shallower.
 COARSEN_AFTER = 4
-# Epsilon-inflation rounds (Rump) on one segment before it is bisected.
+# Epsilon-inflation rounds (Rump) on one segment before it is bisected; with a Y made elsewhere
+# the rounds stop once the excess fails to shrink by STALE_RATE (a fresh Y is made instead).
 INFLATION_ROUNDS = 6
 INFLATION = 0.1
+STALE_RATE = 0.5
 # Working precision of the per-element closed forms (results are rounded outwards to floats).
 BITS = 80
 
@@ -419,12 +422,11 @@ class Tube:
 class _Preconditioners:
     """The preconditioner Y of the tubes: with ``reuse`` the last one made, reused while it
     proves segments and made afresh at a segment's centre when the test fails with one made
-    elsewhere; without, a fresh one for every segment."""
+    elsewhere; without, a fresh one (double precision) for every segment."""
 
     def __init__(self, reuse: bool, scale: Vector) -> None:
-        self.reuse, self.scale = reuse, scale
+        self.reuse, self.source = reuse, PreconditionerSource(scale if reuse else None)
         self.last: Preconditioner | None = None
-        self.made = 0
 
     @property
     def current(self) -> Preconditioner | None:
@@ -435,12 +437,10 @@ class _Preconditioners:
         """A fresh Y at ``centre`` (it becomes the current one), or why there is none."""
         self.last = None
         try:
-            pre = Preconditioner(float_jacobian(data, centre), centre,
-                                 self.scale if self.reuse else None)
+            self.last = self.source.fresh(float_jacobian(data, centre), centre)
         except np.linalg.LinAlgError:
             return "the Jacobian at the segment's midpoint is singular"
-        self.last, self.made = pre, self.made + 1
-        return pre
+        return self.last
 
 
 def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
@@ -495,6 +495,7 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: f
         return "the Jacobian at the segment's midpoint is singular"
     f_mid, f_rad = _residual(data, centre, point(r_c))
     worst, previous = -1, math.inf
+    rate = 1.0 if pre.made_at(centre) else STALE_RATE
     for _ in range(INFLATION_ROUNDS):
         lo, hi = _box_ends(centre, radius + inflate(np.abs(tangent) * rho))
         terms = jacobian_terms(data, lo, hi)
@@ -524,8 +525,8 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: f
             return Tube(centre, tangent, r_c, rho, radius, image, slope, terms)
         excess = np.maximum(image, offset) / radius - 1.0
         worst = int(np.argmax(excess))
-        if excess[worst] > previous:
-            break                       # no contraction: a shorter segment is needed
+        if excess[worst] > rate * previous:
+            break                       # no contraction: a shorter segment (or fresh Y)
         previous = float(excess[worst])
         radius = (1.0 + INFLATION) * np.maximum(np.maximum(image, offset), radius) + floor
     n = data.n

@@ -39,8 +39,8 @@ from numpy.typing import NDArray
 
 from passivity_cert.verify.rigorous import UNDERFLOW_FLOOR, UNIT_ROUNDOFF, gamma_bound, inflate
 
-__all__ = ["IterationMatrix", "Preconditioner", "StructuredJacobian", "elementwise",
-           "interval_product", "product", "rounded", "upper_product"]
+__all__ = ["IterationMatrix", "Preconditioner", "PreconditionerSource", "StructuredJacobian",
+           "elementwise", "interval_product", "product", "rounded", "upper_product"]
 
 Vector = NDArray[np.float64]
 
@@ -173,6 +173,7 @@ class Preconditioner:
     (:func:`_single_precision_inverse`) and keep it when max_i (|C| scale)_i / scale_i <=
     ``SINGLE_PRECISION_ACCEPT``; otherwise, and without ``scale``, the double-precision
     inverse.  Raises ``numpy.linalg.LinAlgError`` when J_ref is singular to working precision.
+    ``single``: whether Y is the single-precision inverse.
     """
 
     def __init__(self, ref: StructuredJacobian, at: Vector, scale: Vector | None = None
@@ -184,6 +185,7 @@ class Preconditioner:
             if c is not None and not (np.all(np.isfinite(c)) and float(np.max(
                     upper_product(np.abs(c), scale) / scale)) <= SINGLE_PRECISION_ACCEPT):
                 y = c = None
+            self.single = y is not None
             if y is None:
                 y = np.linalg.inv(jac)
                 if not np.all(np.isfinite(y)):
@@ -226,6 +228,32 @@ class Preconditioner:
     def iteration(self, jac: StructuredJacobian) -> IterationMatrix:
         """I - Y J for every J of the interval matrix ``jac`` (same K and C_t midpoint)."""
         return IterationMatrix(self, jac)
+
+
+# Fresh preconditioners made in double precision at once after a single-precision inverse was
+# refused (near a fold J_ref is badly conditioned and every attempt is refused there: an inverse
+# and a product for nothing each); then the single-precision inverse is tried again.
+REFUSAL_MEMORY = 4
+
+
+class PreconditionerSource:
+    """Fresh preconditioners of one walk (or one mirror half): with the unknowns' ``scale``
+    the single-precision inverse is tried first (:class:`Preconditioner`), except for the
+    ``REFUSAL_MEMORY`` ones after it was refused; without, the double-precision inverse.
+    Which inverse is tried never changes what a test proves with the Y it gets."""
+
+    def __init__(self, scale: Vector | None) -> None:
+        self.scale, self.made, self.doubles_ahead = scale, 0, 0
+
+    def fresh(self, ref: StructuredJacobian, at: Vector) -> Preconditioner:
+        """A fresh Preconditioner of ``ref`` made at ``at`` (LinAlgError when singular)."""
+        single = self.scale is not None and self.doubles_ahead == 0
+        self.doubles_ahead = max(self.doubles_ahead - 1, 0)
+        pre = Preconditioner(ref, at, self.scale if single else None)
+        if single and not pre.single:
+            self.doubles_ahead = REFUSAL_MEMORY
+        self.made += 1
+        return pre
 
 
 class IterationMatrix:

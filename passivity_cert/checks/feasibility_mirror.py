@@ -53,7 +53,11 @@ from passivity_cert.checks.feasibility_enclosure import (
     interval_jacobian,
     left_inverse,
 )
-from passivity_cert.checks.feasibility_linear import IterationMatrix, Preconditioner
+from passivity_cert.checks.feasibility_linear import (
+    IterationMatrix,
+    Preconditioner,
+    PreconditionerSource,
+)
 from passivity_cert.model.friction import FrictionLaw
 from passivity_cert.model.mirror import mirror_partner
 from passivity_cert.model.parameters import ParameterSet
@@ -233,22 +237,22 @@ class AntisymmetricTest:
         self.halves = halves
         self.floor = floors(halves.symmetric)
         self.pre: Preconditioner | None = None
-        self.made = 0
+        self.source = PreconditionerSource(self.floor)
 
     def _fresh(self, centre: Vector) -> Preconditioner | None:
         self.pre = None
         try:
-            self.pre = Preconditioner(float_jacobian(self.halves.symmetric, centre,
-                                                     self.halves.antisymmetric),
-                                      centre, self.floor)
+            self.pre = self.source.fresh(float_jacobian(self.halves.symmetric, centre,
+                                                        self.halves.antisymmetric), centre)
         except np.linalg.LinAlgError:
             return None
-        self.made += 1
         return self.pre
 
     def _contracts(self, iteration: IterationMatrix) -> bool:
         """Whether a w > 0 with (an upper bound of) |M| w < w is found: then rho(|M|) < 1,
-        and every J of the interval matrix behind M = I - Y_A J is nonsingular."""
+        and every J of the interval matrix behind M = I - Y_A J is nonsingular.  The search
+        gives up once the bound B w >= w everywhere (min_i (B w)_i / w_i bounds the spectral
+        radius of a nonnegative B from below, Collatz-Wielandt: no w would pass)."""
         w = self.floor
         for _ in range(NEUMANN_ROUNDS):
             image = inflate(iteration.abs_times(w))
@@ -256,6 +260,8 @@ class AntisymmetricTest:
                 return False
             if np.all(image < w):
                 return True
+            if np.all(image >= w):
+                return False
             w = image + self.floor
         return False
 

@@ -199,7 +199,7 @@ def rump_constant(diagonal: NDArray[np.float64]) -> float:
 CHOLESKY_BLOCK = 64
 
 
-def floating_cholesky_succeeds(B: NDArray[np.float64]) -> bool:
+def floating_cholesky_succeeds(B: NDArray[np.float64], overwrite: bool = False) -> bool:
     """Run the floating-point Cholesky factorisation ``B = R^T R`` and report success.
 
     Row ``j`` of ``R``: ``r_jj = sqrt(b_jj - sum_k r_kj^2)`` and
@@ -210,10 +210,12 @@ def floating_cholesky_succeeds(B: NDArray[np.float64]) -> bool:
     particular order of evaluating ``b_ji - sum_k r_kj r_ki`` (a partial sum subtracted, then
     the remaining terms), which Rump's theorem allows: it rests on Higham's Lemma 8.4, valid
     for any order of evaluation, with or without FMA.  Success means every radicand was
-    positive (the hypothesis "runs to completion" of Rump's theorem) and every entry finite.
+    positive (the hypothesis "runs to completion" of Rump's theorem) and every entry of R
+    finite.  ``overwrite``: B (a float64 array) may be used as the work space.
     """
     n = B.shape[0]
-    W = np.array(B, dtype=float)             # row j becomes row j of R (columns >= j)
+    # row j becomes row j of R (columns >= j)
+    W = B if overwrite and B.dtype == np.float64 else np.array(B, dtype=float)
     for k0 in range(0, n, CHOLESKY_BLOCK):
         k1 = min(k0 + CHOLESKY_BLOCK, n)
         if k0:
@@ -228,7 +230,11 @@ def floating_cholesky_succeeds(B: NDArray[np.float64]) -> bool:
             W[j, j] = r
             if j + 1 < n:
                 W[j, j + 1:] = (W[j, j + 1:] - col @ W[k0:j, j + 1:]) / r
-    return bool(np.all(np.isfinite(np.triu(W))))
+        # the panel's rows of R are final (later panels change only rows >= k1)
+        if not (np.all(np.isfinite(np.triu(W[k0:k1, k0:k1])))
+                and np.all(np.isfinite(W[k0:k1, k1:]))):
+            return False
+    return True
 
 
 def lambda_min_estimate(A: NDArray[np.float64], mass: NDArray[np.float64] | None = None,
@@ -305,29 +311,39 @@ def _power_of_two_scaling(B: NDArray[np.float64]) -> NDArray[np.float64] | None:
     [1/4, 1]), or None when some product would leave the normal range (and so be rounded).
 
     Scaling also keeps huge or tiny matrices away from overflow in Rump's constant and from the
-    underflow floor of the bounds, which would otherwise reject them.
+    underflow floor of the bounds, which would otherwise reject them.  When every 2^(e_i + e_j)
+    is a normal number the scaling is one product b_ij 2^(e_i + e_j) per entry (exact unless
+    the result leaves the normal range: then the test below rejects it, as ``ldexp``'s).
     """
     d = np.diag(B)
     if not np.all((d > 0) & np.isfinite(d)):
         return None
     exps = -np.ceil(0.5 * np.log2(d)).astype(np.int64)
-    S = np.ldexp(B, exps[:, None] + exps[None, :])      # exact unless under- or overflow
     tiny = np.finfo(float).tiny
+    if 2 * int(exps.max()) <= 1023 and 2 * int(exps.min()) >= -1022:
+        factors = np.ldexp(1.0, exps)
+        S = np.multiply.outer(factors, factors)       # exact: normal powers of two
+        S *= B
+        size = np.abs(S)
+        exact = (size >= tiny) & (size <= np.finfo(float).max)
+        if not np.all(exact):
+            exact |= B == 0                  # 0 * 2^k = 0 exactly
+        return S if np.all(exact) else None
+    S = np.ldexp(B, exps[:, None] + exps[None, :])      # exact unless under- or overflow
     inexact = ((S != 0) & (np.abs(S) < tiny)) | ((S == 0) & (B != 0)) | ~np.isfinite(S)
     return None if np.any(inexact) else S
 
 
 def _rump_test(B: NDArray[np.float64]) -> tuple[bool, float, bool]:
-    """Rump's test on ``B``: returns (proved B > 0, c used, scaled)."""
+    """Rump's test on ``B`` (overwritten): returns (proved B > 0, c used, scaled)."""
     if np.any(np.diag(B) <= 0):
         return False, math.nan, False
     scaled = _power_of_two_scaling(B)
     use = B if scaled is None else scaled
     c = rump_constant(np.diag(use))
-    Bt = use.copy()
     diag = np.diag(use) - c
-    Bt[np.diag_indices_from(Bt)] = np.nextafter(diag, -np.inf)
-    return floating_cholesky_succeeds(Bt), c, scaled is not None
+    use[np.diag_indices_from(use)] = np.nextafter(diag, -np.inf)
+    return floating_cholesky_succeeds(use, overwrite=True), c, scaled is not None
 
 
 def _witness(A: NDArray[np.float64], radius: NDArray[np.float64] | None,
