@@ -464,12 +464,14 @@ def verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
     if memory is None:
         return _verify_positive_definite(A, shift=shift, radius=radius, symmetrize=symmetrize,
                                          refine=refine)
-    arr = np.ascontiguousarray(A, dtype=float) if not np.iscomplexobj(A) else np.asarray(A)
-    digest = hashlib.blake2b(repr((arr.shape, arr.dtype.str, float(shift), symmetrize, refine,
-                                   None if radius is None else np.shape(radius))).encode())
-    digest.update(arr.tobytes())
+    arr = np.ascontiguousarray(A, dtype=float) if not np.iscomplexobj(A) \
+        else np.ascontiguousarray(A)
+    # SHA-256 (collision resistant, hardware-accelerated) of the bytes, read without a copy
+    digest = hashlib.sha256(repr((arr.shape, arr.dtype.str, float(shift), symmetrize, refine,
+                                  None if radius is None else np.shape(radius))).encode())
+    digest.update(arr.reshape(-1).view(np.uint8))
     if radius is not None:
-        digest.update(np.ascontiguousarray(radius, dtype=float).tobytes())
+        digest.update(np.ascontiguousarray(radius, dtype=float).reshape(-1).view(np.uint8))
     key = digest.digest()
     if key not in memory:
         memory[key] = _verify_positive_definite(arr, shift=shift, radius=radius,
