@@ -343,7 +343,8 @@ def test_power_of_two_scaling_is_exact_or_refused(n, seed, e_off, e_diag):
                  rng.integers(e_off, e_off + 60, (n, n)))
     B[rng.random((n, n)) < 0.2] = 0.0
     np.fill_diagonal(B, np.ldexp(rng.uniform(0.5, 1.0, n), e_diag + rng.integers(-3, 4, n)))
-    S, ref = _power_of_two_scaling(B), _ldexp_scaling(B)
+    with np.errstate(over="ignore", under="ignore"):
+        S, ref = _power_of_two_scaling(B), _ldexp_scaling(B)
     assert (S is None) == (ref is None)
     if S is not None:
         assert np.array_equal(S, ref) and np.all(np.diag(S) <= 1.0)
