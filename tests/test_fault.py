@@ -224,7 +224,11 @@ def test_expand_sections_contract():
     ({"kernel": "cutde", "nz": 50, "depth": 1.0}, "fault.length", "1000:1"),
     ({"kernel": "cutde", "length": 1e-6}, "fault.depth", "1000:1"),
 ])
-def test_invalid_generator_keys(section, key, message):
+def test_invalid_generator_keys(section, key, message, monkeypatch):
+    # the messages must not depend on this machine's free memory (the memory guard of a big
+    # grid would otherwise answer first where less than its estimate is available)
+    for module in ("passivity_cert.model.operator_base", "passivity_cert.model.operators"):
+        monkeypatch.setattr(f"{module}.available_memory", lambda *a, **k: 10**15)
     with pytest.raises(ParameterError, match=re.escape(message)) as info:
         expand_fault_section(section)
     assert info.value.key == key

@@ -209,7 +209,7 @@ def test_large_blocks_are_updated_from_any_kept_block():
     state = np.zeros(n, dtype=np.int64)
     state[640:] = 1                           # free set: the first 640 entries
     first, _ = cache.block_inverse(state)
-    for other in range(3):                    # three more kept blocks, far from the next set
+    for _ in range(3):                        # three more kept blocks, far from the next set
         scratch = np.zeros(n, dtype=np.int64)
         scratch[rng.choice(n, 300, replace=False)] = 1
         cache.block_inverse(scratch)
