@@ -17,17 +17,17 @@ of the high-gain observer of eq. (observer) (appendix) built on the NOMINAL plan
 
 Decisions (documented in the report and ``docs/simulator.md``):
 
-* sign(x3_i) at x3_i = 0 (a stuck element; |x3_i| <= ``REST_SPEED`` counts as rest) is set-valued.
-  With sign(0) = 0 the integral term vanishes at rest and can never start the motion; the
-  time-stepping controller uses the selection sign(x3_i) := the sign of the element's last motion,
-  +1 (the loading direction of the paper's forward-loaded fault) before it has moved, kept as a
-  controller state (``PassivityController``); the event-driven integrator passes its own Filippov
-  direction (the sign of the force a stuck element carries).  Either makes the law continuous across
-  stick <-> slip in one direction, so stick/slip is a switching surface of the plant only and the
-  implicit step converges instead of chattering; a selection that followed the stuck force's sign
-  inside the joint Newton flipped back and forth and left the residual without a root
-  (``docs/paper_notes.md`` #28).  sign(x3 - r3) and sign(r3) use the ordinary sign (they multiply
-  terms that vanish with their argument).
+* sign(x3_i) at x3_i = 0 (a stuck element) is set-valued.  With sign(0) = 0 the integral term
+  vanishes at rest and can never start the motion; the time-stepping controller uses the
+  selection sign(x3_i) := the sign of the element's last motion, +1 (the loading direction of
+  the paper's forward-loaded fault) before it has moved, kept as a controller state
+  (``PassivityController``); the event-driven integrator passes its own Filippov direction
+  (the sign of the force a stuck element carries).  Either makes the law continuous across
+  stick <-> slip in one direction, so stick/slip is a switching surface of the plant only and
+  the implicit step converges instead of chattering; a selection that followed the stuck
+  force's sign inside the joint Newton flipped back and forth and left the residual without
+  a root (``docs/paper_notes.md`` #28).  sign(x3 - r3) and sign(r3) use the ordinary sign
+  (they multiply terms that vanish with their argument).
 * eq. (pinfnom) needs d(p_bar)/dt, with dx3/dt inside it.  In the implicit step the held well
   pressure is the sampled-data form of eq. (pinfnom): the input that carries p_bar of eq.
   (ptnom) from the start of the step to its end (``ControlGains.sampled_well_pressure``), so
@@ -59,7 +59,6 @@ if TYPE_CHECKING:
 
 __all__ = [
     "LAWS",
-    "REST_SPEED",
     "ClosedLoop",
     "ControlGains",
     "HighGainObserver",
@@ -83,27 +82,11 @@ def reference(t: float, d_max: float, t_op: float) -> tuple[float, float, float]
     return r, rdot, rddot
 
 
-REST_SPEED = 1e-12
-"""m/s: an element slower than this is at rest for the laws' sign(x3) (``filippov_sign``: the
-selection applies).  Where the estimated fault comes to rest (the n = 900 observer loop at
-day 358.69) the estimates' speeds are 1e-13..1e-11 m/s and their signs flip under a 0.6 Pa
-change of the joint step's trial pressure, each flip a jump of 2 lambda_xi (C_p^T C_p xi)_i
-in eq. (ptnom): the pressure residual had no root within the Newton tolerance for any step
-above ~1e-2 s, and how long the steps crawled was decided by rounding (a reordered BLAS sum
-left the year's run crawling there after 2817 steps, against 2226 for the whole year
-before it: ``docs/simulator.md``).  The band lies far below the speeds the loop resolves
-(velocity atol 1e-6 m/s) and tracks (d_max / t_op = 1.6e-8 m/s)."""
-
-
 def filippov_sign(x3: NDArray[np.float64], direction: NDArray[np.float64] | None
                   ) -> NDArray[np.float64]:
-    """sign(x3) with the stuck-element selection (``direction``, default +1) at rest.
-
-    At rest means |x3| <= ``REST_SPEED``: below it the sign of a speed is rounding, not
-    motion, and the selection (the sign of the last motion) is kept.
-    """
+    """sign(x3) with the stuck-element selection (``direction``, default +1) at x3 = 0."""
     fallback = np.ones_like(x3) if direction is None else np.asarray(direction, dtype=float)
-    return np.where(np.abs(x3) > REST_SPEED, np.sign(x3), fallback)
+    return np.where(x3 != 0.0, np.sign(x3), fallback)
 
 
 def held_abs(x: NDArray[np.float64], selection: NDArray[np.float64] | None

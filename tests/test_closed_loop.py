@@ -7,13 +7,7 @@ from scipy.linalg import expm
 from passivity_cert import parameters_from_dict
 from passivity_cert.model.errors import ParameterError
 from sim.closed_loop import Actuator, IntegralAction, PlantState
-from sim.controllers import (
-    REST_SPEED,
-    build_closed_loop,
-    filippov_sign,
-    passivity_controller,
-    reference,
-)
+from sim.controllers import build_closed_loop, filippov_sign, passivity_controller, reference
 from sim.system import FrictionSystem, shifted_origin
 from sim.timestepping import integrate
 
@@ -80,41 +74,6 @@ def test_filippov_sign_selection():
                                   [-1.0, -1.0, 1.0, 1.0])
     np.testing.assert_array_equal(filippov_sign(np.array([0.0]), None), [1.0])
 
-
-
-def test_filippov_sign_keeps_the_selection_below_the_rest_speed():
-    tiny = 0.1 * REST_SPEED
-    np.testing.assert_array_equal(filippov_sign(np.array([-tiny, tiny, -10 * REST_SPEED]),
-                                                np.array([1.0, -1.0, 1.0])),
-                                  [1.0, -1.0, -1.0])
-
-
-def test_implicit_step_command_continuous_through_rest():
-    """A speed of either sign below REST_SPEED leaves the actuated command as at rest (the
-    selection +1), instead of the jump 2 lambda_xi C_p^T C_p xi of sign(x3) flipping; a speed
-    beyond it flips the sign: the pressure residual of the joint step keeps its root where
-    the estimates pass through rest (n = 900 loop, day 358.69)."""
-    params = params2()
-    ctrl = passivity_controller(params, "actuated")
-    delta0, u0, _ = shifted_origin(params)
-    z0 = np.array([0.01, 2.0, 1.0, 1.0])       # xi, p, the sign selection of both elements
-    slip, u, h = delta0 + 0.01, u0 + 0.001, 1e-3
-    p0 = PlantState(5.0, slip, u, np.zeros(2), np.ones(2), np.zeros(2))
-
-    def command(v1):
-        p1 = PlantState(5.0 + h, slip, u, np.array([v1, 0.0]), np.ones(2), np.zeros(2))
-        z1, p_cmd = ctrl.implicit_step(5.0, h, 1.0, z0, p0, p1, z0[1:2])
-        return p_cmd, z1[-2]
-
-    at_rest, sel = command(0.0)
-    assert sel == 1.0
-    for v1 in (-0.5 * REST_SPEED, 0.5 * REST_SPEED):
-        p_cmd, sel = command(v1)
-        assert sel == 1.0
-        np.testing.assert_allclose(p_cmd, at_rest, rtol=1e-9)
-    p_cmd, sel = command(-2.0 * REST_SPEED)
-    assert sel == -1.0
-    assert abs(p_cmd[0] - at_rest[0]) > 1e-6 * abs(at_rest[0])
 
 def test_control_laws_by_hand():
     params = params2()
