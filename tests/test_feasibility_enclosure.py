@@ -248,9 +248,9 @@ def test_reused_preconditioners_and_the_step_memory_keep_the_verdicts(monkeypatc
     made = []
     real = feasibility_enclosure._Preconditioners.at
 
-    def counted(self, data, centre):
+    def counted(self, data, centre, r_c):
         made.append(1)
-        return real(self, data, centre)
+        return real(self, data, centre, r_c)
 
     monkeypatch.setattr(feasibility_enclosure, "REUSE_SIZE", 0)
     monkeypatch.setattr(feasibility_enclosure._Preconditioners, "at", counted)

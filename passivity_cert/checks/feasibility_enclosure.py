@@ -49,7 +49,7 @@ import dataclasses
 import functools
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -57,13 +57,26 @@ import numpy as np
 from flint import arb, arb_mat
 from numpy.typing import NDArray
 
+from passivity_cert.checks.feasibility_drift import (
+    BITS,
+    SLOPES,
+    Drift,
+    LinearIteration,
+    TubeSlice,
+    law_balls,
+    linear_iteration,
+    make_drift,
+)
 from passivity_cert.checks.feasibility_linear import (
     IterationMatrix,
     Preconditioner,
     PreconditionerSource,
     StructuredJacobian,
+    ball_mid_rad,
     elementwise,
+    ends,
     interval_product,
+    mid_rad,
     product,
     rounded,
     upper_product,
@@ -91,8 +104,6 @@ COARSEN_AFTER = 4
 INFLATION_ROUNDS = 6
 INFLATION = 0.1
 STALE_RATE = 0.5
-# Working precision of the per-element closed forms (results are rounded outwards to floats).
-BITS = 80
 
 
 @dataclass(frozen=True)
@@ -141,33 +152,22 @@ class EquilibriumData:
     @functools.cached_property
     def area_mid_rad(self) -> tuple[Vector, Vector]:
         """A as floats (mid, rad)."""
-        return _ball_mid_rad(self.area)
+        return ball_mid_rad(self.area)
 
     @functools.cached_property
     def stress_mid_rad(self) -> tuple[Vector, Vector]:
         """sigma' as floats (mid, rad)."""
-        return _ball_mid_rad(self.stress)
+        return ball_mid_rad(self.stress)
 
     @property
     def q(self) -> int:
         return self.relation.shape[1]
 
 
-def _ball_mid_rad(values: Sequence[arb]) -> tuple[Vector, Vector]:
-    """Floats (mid, rad) with [mid - rad, mid + rad] containing each ball: the midpoint
-    rounded to nearest (off by at most half an ulp, covered by one ulp) and the radius, a
-    30-bit number exact in binary64 (normal range), rounded up."""
-    mid = np.array([float(v.mid()) for v in values])
-    rad = np.array([float(v.rad()) for v in values])
-    finite = np.array([v.is_finite() for v in values], dtype=bool)
-    rad = np.where(finite, inflate(rad + np.spacing(np.abs(mid))), np.inf)
-    return mid, rad
-
-
 def _arb_matrix_mid_rad(matrix: arb_mat) -> tuple[Vector, Vector]:
     rows, cols = matrix.nrows(), matrix.ncols()
     entries = [matrix[i, j] for i in range(rows) for j in range(cols)]
-    mid, rad = _ball_mid_rad(entries)
+    mid, rad = ball_mid_rad(entries)
     return mid.reshape(rows, cols), rad.reshape(rows, cols)
 
 
@@ -242,47 +242,12 @@ def equilibrium_data(params: ParameterSet, *, guide: ParameterSet | None = None,
         starts_at_rest=at_rest)
 
 
-# ------------------------------------------------------------------ friction slopes
-def _slope_weakening(prm: dict[str, arb], delta: arb) -> arb:
-    return prm["dmu"] / prm["d_c"] * (-delta / prm["d_c"]).exp()
-
-
-def _slope_linear(prm: dict[str, arb], delta: arb) -> arb:
-    slope = -(prm["mu_s"] - prm["mu_d"]) / prm["d_c"]
-    if delta < prm["d_c"]:
-        return slope
-    if delta > prm["d_c"]:
-        return arb(0)
-    return slope.union(arb(0))      # the kink: every divided difference lies in the hull
-
-
-SLOPES: dict[str, Callable[[dict[str, arb], arb], arb]] = {
-    "coulomb": lambda prm, delta: arb(0),
-    "static_kinetic": lambda prm, delta: arb(0),
-    "slip_weakening": _slope_weakening,
-    "linear_slip_weakening": _slope_linear,
-}
-"""Per law: a ball containing every divided difference (mu(a) - mu(b)) / (a - b), a, b in the
-ball ``delta`` (the range of mu' where mu is smooth)."""
-
-
-# ------------------------------------------------------------------ mid-rad arithmetic
-def _ends(mid: Vector, rad: Vector) -> tuple[Vector, Vector]:
-    """Float ends below and above [mid - rad, mid + rad]."""
-    return np.nextafter(mid - rad, -np.inf), np.nextafter(mid + rad, np.inf)
-
-
-def _mid_rad(lo: Vector, hi: Vector) -> tuple[Vector, Vector]:
-    mid = 0.5 * (lo + hi)
-    return mid, inflate(np.maximum(mid - lo, hi - mid))
-
-
 # ------------------------------------------------------------------ the Krawczyk test
 def _element_terms(data: EquilibriumData, x_lo: Vector, x_hi: Vector, s_mid: Vector,
                    s_rad: Vector) -> tuple[Vector, Vector, Vector, Vector]:
     """mu(delta_0 + x) A and mu'(delta_0 + x) A (sigma' - C_p p) over the box, (mid, rad)."""
     slope = SLOPES[data.law.name]
-    x_mid, x_rad = _mid_rad(x_lo, x_hi)
+    x_mid, x_rad = mid_rad(x_lo, x_hi)
     enclose = data.law.mu_enclosure
     with precision(BITS):
         deltas = [d0 + arb(m, w) for d0, m, w in zip(data.delta0, x_mid.tolist(),
@@ -290,8 +255,8 @@ def _element_terms(data: EquilibriumData, x_lo: Vector, x_hi: Vector, s_mid: Vec
         mus = [enclose(prm, d) for prm, d in zip(data.prm, deltas, strict=True)]
         slopes = [slope(prm, d) for prm, d in zip(data.prm, deltas, strict=True)]
     area = data.area_mid_rad
-    a_mid, a_rad = elementwise(*_ball_mid_rad(mus), *area)
-    d_mid, d_rad = elementwise(*elementwise(*_ball_mid_rad(slopes), *area), s_mid, s_rad)
+    a_mid, a_rad = elementwise(*ball_mid_rad(mus), *area)
+    d_mid, d_rad = elementwise(*elementwise(*ball_mid_rad(slopes), *area), s_mid, s_rad)
     return a_mid, a_rad, d_mid, d_rad
 
 
@@ -325,7 +290,7 @@ def jacobian_terms(data: EquilibriumData, lo: Vector, hi: Vector
                    ) -> tuple[Vector, Vector, Vector, Vector]:
     """mu(delta_0 + x) A and the diagonal d over the box X = [lo, hi] (mid, rad each)."""
     n = data.n
-    p_mid, p_rad = _mid_rad(lo[n:], hi[n:])
+    p_mid, p_rad = mid_rad(lo[n:], hi[n:])
     s_mid, s_rad = _stress_interval(data, p_mid, p_rad)
     return _element_terms(data, lo[:n], hi[:n], s_mid, s_rad)
 
@@ -364,15 +329,15 @@ def _residual(data: EquilibriumData, z: Vector, r: arb) -> tuple[Vector, Vector]
                for prm, d0, v, a in zip(data.prm, data.delta0, slips, data.area, strict=True)]
         drops = [law.drop_enclosure(prm, d0, v) * a * sig for prm, d0, v, a, sig
                  in zip(data.prm, data.delta0, slips, data.area, data.stress, strict=True)]
-    mp_mid, mp_rad = elementwise(*_ball_mid_rad(mus), cpp_mid, cpp_rad)
-    dr_mid, dr_rad = _ball_mid_rad(drops)
+    mp_mid, mp_rad = elementwise(*ball_mid_rad(mus), cpp_mid, cpp_rad)
+    dr_mid, dr_rad = ball_mid_rad(drops)
     f1 = kx_mid - dr_mid
     f1_rad = rounded(f1, kx_rad + dr_rad)
     f1_mid = f1 - mp_mid
     f1_rad = rounded(f1_mid, f1_rad + mp_rad)
     ct_mid, ct_rad = data.ct
     cx_mid, cx_rad = interval_product(ct_mid, ct_rad, x, np.zeros_like(x))
-    (r_mid,), (r_rad,) = _ball_mid_rad([r])
+    (r_mid,), (r_rad,) = ball_mid_rad([r])
     f2_mid = cx_mid - r_mid
     f2_rad = rounded(f2_mid, cx_rad + r_rad)
     return np.concatenate([f1_mid, f2_mid]), np.concatenate([f1_rad, f2_rad])
@@ -386,7 +351,7 @@ def _unit(size: int, q: int) -> Vector:
 
 
 def _box_ends(centre: Vector, spread: Vector) -> tuple[Vector, Vector]:
-    return _ends(centre, rounded(centre, spread))
+    return ends(centre, rounded(centre, spread))
 
 
 @dataclass(frozen=True)
@@ -408,7 +373,7 @@ class Tube:
     def slice(self, r: arb, spread: str = "root") -> tuple[Vector, Vector]:
         """Float ends of the tube's cross-section over the ball r (``spread``: "root" the
         root enclosure, "radius" the uniqueness box)."""
-        (d_mid,), (d_rad,) = _ball_mid_rad([r - point(self.r_c)])
+        (d_mid,), (d_rad,) = ball_mid_rad([r - point(self.r_c)])
         mid = self.centre + self.tangent * d_mid
         width = getattr(self, spread) + inflate(np.abs(self.tangent) * d_rad)
         return _box_ends(mid, width + UNIT_ROUNDOFF * np.abs(self.tangent * d_mid))
@@ -422,24 +387,34 @@ class Tube:
 class _Preconditioners:
     """The preconditioner Y of the tubes: with ``reuse`` the last one made, reused while it
     proves segments and made afresh at a segment's centre when the test fails with one made
-    elsewhere; without, a fresh one (double precision) for every segment."""
+    elsewhere, and linear in r about the centre it was made at (its ``drift``,
+    :mod:`passivity_cert.checks.feasibility_drift`); without, a fresh one (double precision,
+    constant) for every segment."""
 
     def __init__(self, reuse: bool, scale: Vector) -> None:
         self.reuse, self.source = reuse, PreconditionerSource(scale if reuse else None)
         self.last: Preconditioner | None = None
+        self.drift: Drift | None = None
 
     @property
     def current(self) -> Preconditioner | None:
         """The preconditioner to try first (None: make one)."""
         return self.last if self.reuse else None
 
-    def at(self, data: EquilibriumData, centre: Vector) -> Preconditioner | str:
-        """A fresh Y at ``centre`` (it becomes the current one), or why there is none."""
-        self.last = None
+    def at(self, data: EquilibriumData, centre: Vector, r_c: float) -> Preconditioner | str:
+        """A fresh Y at ``centre`` of r_c (it becomes the current one), or why there is
+        none."""
+        self.last = self.drift = None
         try:
             self.last = self.source.fresh(float_jacobian(data, centre), centre)
         except np.linalg.LinAlgError:
             return "the Jacobian at the segment's midpoint is singular"
+        if self.reuse:
+            n = data.n
+            self.drift = make_drift(
+                data.law.name, data.prm, data.delta0, data.area_mid_rad, data.law.mu_enclosure,
+                _stress_interval(data, centre[n:], np.zeros(data.q)), data.relation, centre,
+                r_c, self.last.solve(_unit(centre.size, data.q)))
         return self.last
 
 
@@ -452,14 +427,25 @@ def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
     with np.errstate(over="ignore", invalid="ignore"):
         pre = preconditioners.current
         if pre is not None:
-            tube = _krawczyk(data, pre, centre, r_c, rho, need, floor)
+            tube = _krawczyk(data, pre, preconditioners.drift, centre, r_c, rho, need, floor)
             if not isinstance(tube, str) or pre.made_at(centre):
                 return tube
             del pre                         # freed before its successor is made (memory)
-        pre = preconditioners.at(data, centre)
+        pre = preconditioners.at(data, centre, r_c)
         if isinstance(pre, str):
             return pre
-        return _krawczyk(data, pre, centre, r_c, rho, need, floor)
+        return _krawczyk(data, pre, preconditioners.drift, centre, r_c, rho, need, floor)
+
+
+def _slice(data: EquilibriumData, drift: Drift, centre: Vector, tangent: Vector, r_c: float,
+           rho: float, radius: Vector, terms: tuple[Vector, Vector, Vector, Vector],
+           lo: Vector, hi: Vector) -> TubeSlice:
+    """The tube of one inflation round as the drift's enclosure of Delta needs it."""
+    n, x0 = data.n, drift.z0[:data.n]
+    balls = law_balls(data.law.name, data.prm, data.delta0, data.area_mid_rad,
+                      np.minimum(lo[:n], x0), np.maximum(hi[:n], x0))
+    return TubeSlice(centre, tangent, r_c, rho, radius, terms,
+                     _stress_interval(data, *mid_rad(lo[n:], hi[n:])), balls)
 
 
 def _tangent(data: EquilibriumData, pre: Preconditioner, centre: Vector, unit: Vector
@@ -475,8 +461,8 @@ def _tangent(data: EquilibriumData, pre: Preconditioner, centre: Vector, unit: V
     return tangent
 
 
-def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: float,
-              rho: float, need: tuple[arb, Vector, Vector] | None, floor: Vector
+def _krawczyk(data: EquilibriumData, pre: Preconditioner, drift: Drift | None, centre: Vector,
+              r_c: float, rho: float, need: tuple[arb, Vector, Vector] | None, floor: Vector
               ) -> Tube | str:
     """The Krawczyk test on the tube around the linear predictor ``centre + t (r - r_c)``.
 
@@ -502,16 +488,18 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: f
         jac = interval_jacobian(terms, data.stiffness, data.abs_stiffness, data.relation,
                                 data.ct, data.stiffness_rel_rad)
         jt_mid, jt_rad = jac.times(tangent)
-        drift = jt_mid - unit
-        g_rad = rounded(f_mid, f_rad + inflate((np.abs(drift) + rounded(drift, jt_rad))
+        moving = jt_mid - unit
+        g_rad = rounded(f_mid, f_rad + inflate((np.abs(moving) + rounded(moving, jt_rad))
                                                * rho))
-        yg_mid, yg_rad = pre.apply(f_mid, g_rad)
-        iteration = pre.iteration(jac)
+        iteration = (pre.iteration(jac) if drift is None else linear_iteration(
+            pre, drift, jac, _slice(data, drift, centre, tangent, r_c, rho, radius, terms,
+                                    lo, hi)))
+        yg_mid, yg_rad = iteration.apply(f_mid, g_rad)
         image = rounded(yg_mid, np.abs(yg_mid) + yg_rad + iteration.abs_times(radius))
         offset = np.zeros(size)
         if need is not None:
             r_need, n_lo, n_hi = need
-            (d_mid,), (d_rad,) = _ball_mid_rad([r_need - point(r_c)])
+            (d_mid,), (d_rad,) = ball_mid_rad([r_need - point(r_c)])
             pred = centre + tangent * d_mid
             offset = rounded(pred, np.maximum(n_hi - pred, pred - n_lo)
                              + inflate(np.abs(tangent) * d_rad
@@ -519,7 +507,7 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: f
         if not (np.all(np.isfinite(image)) and np.all(np.isfinite(offset))):
             return "the Krawczyk image is not finite"
         if np.all(image < radius) and np.all(offset < radius):
-            slope = _slope_enclosure(pre, iteration, jt_mid, jt_rad, unit, floor)
+            slope = _slope_enclosure(iteration, jt_mid, jt_rad, unit, floor)
             if slope is None:
                 return "the tangent dz/dr is not enclosed (J(X) badly conditioned)"
             return Tube(centre, tangent, r_c, rho, radius, image, slope, terms)
@@ -536,17 +524,18 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, centre: Vector, r_c: f
     return f"the Krawczyk image is not inside the box ({where})"
 
 
-def _slope_enclosure(pre: Preconditioner, iteration: IterationMatrix, jt_mid: Vector,
+def _slope_enclosure(iteration: IterationMatrix | LinearIteration, jt_mid: Vector,
                      jt_rad: Vector, unit: Vector, floor: Vector) -> Vector | None:
     """A bound w of |dz/dr - t| for dz/dr = J^-1 e, J in J(Z): W = [-w, w] with
     Y (e - J(Z) t) + M W inside its interior (the linear Krawczyk test: J (t + v) = e iff
     v = Y (e - J t) + (I - Y J) v), ``jt`` = J(Z) t enclosed."""
     rest = unit - jt_mid
-    y_mid, y_rad = pre.apply(rest, rounded(rest, jt_rad))
+    y_mid, y_rad = iteration.apply(rest, rounded(rest, jt_rad))
     return contraction(iteration, inflate(np.abs(y_mid) + y_rad), floor)
 
 
-def contraction(iteration: IterationMatrix, base: Vector, floor: Vector) -> Vector | None:
+def contraction(iteration: IterationMatrix | LinearIteration, base: Vector, floor: Vector
+                ) -> Vector | None:
     """A vector w > 0 with ``base + |M| w < w`` (``M`` = ``iteration``, base >= 0) by
     epsilon-inflation, or None.  Such a w proves rho(|M|) < 1: every matrix J of the interval
     matrix behind M = I - Y J(Z) is nonsingular (and W = [-w, w] contains the solution of the
@@ -613,19 +602,19 @@ def _bounds(data: EquilibriumData, tube: Tube, s_lo: float, s_hi: float, r: arb
     n = data.n
     z_mid, z_rad = tube.hull()
     s_mid, s_rad = _stress_interval(data, z_mid[n:], z_rad[n:])
-    stress_lo, stress_hi = _ends(s_mid, s_rad)
+    stress_lo, stress_hi = ends(s_mid, s_rad)
     rate = _reference_rate(data, s_lo, s_hi)
     with precision(BITS):
         rates = [arb(float(m), float(w)) * rate
                  for m, w in zip(tube.tangent[n:], tube.slope[n:], strict=True)]
-    dt_mid, dt_rad = _ball_mid_rad(rates)
+    dt_mid, dt_rad = ball_mid_rad(rates)
     ci_mid, ci_rad = data.ch_inv
     w_mid, w_rad = interval_product(ci_mid, ci_rad, dt_mid, dt_rad)
     well_mid = z_mid[n:] + w_mid
-    well_lo, well_hi = _ends(well_mid, rounded(well_mid, z_rad[n:] + w_rad))
+    well_lo, well_hi = ends(well_mid, rounded(well_mid, z_rad[n:] + w_rad))
     return SegmentBounds(s_lo=s_lo, s_hi=s_hi, r_lo=lower(r), r_hi=upper(r),
                          stress_lo=stress_lo, stress_hi=stress_hi, well_lo=well_lo,
-                         well_hi=well_hi, slip_lo=_ends(z_mid[:n], z_rad[:n])[0])
+                         well_hi=well_hi, slip_lo=ends(z_mid[:n], z_rad[:n])[0])
 
 
 def floors(data: EquilibriumData) -> Vector:
@@ -638,7 +627,7 @@ def floors(data: EquilibriumData) -> Vector:
 
 def _centre(r: arb) -> tuple[float, float]:
     """(r_c, rho) with the ball r inside [r_c - rho, r_c + rho]."""
-    (r_c,), (rho,) = _ball_mid_rad([r])
+    (r_c,), (rho,) = ball_mid_rad([r])
     return float(r_c), float(rho)
 
 

@@ -31,16 +31,19 @@ after the relative factor ``1 + 2 gamma_k`` of its own sum), as in ``passivity_c
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from flint import arb
 from numpy.typing import NDArray
 
 from passivity_cert.verify.rigorous import UNDERFLOW_FLOOR, UNIT_ROUNDOFF, gamma_bound, inflate
 
 __all__ = ["IterationMatrix", "Preconditioner", "PreconditionerSource", "StructuredJacobian",
-           "elementwise", "interval_product", "product", "rounded", "upper_product"]
+           "ball_mid_rad", "elementwise", "ends", "interval_product", "mid_rad", "plus",
+           "product", "rounded", "upper_product"]
 
 Vector = NDArray[np.float64]
 
@@ -48,6 +51,35 @@ Vector = NDArray[np.float64]
 def rounded(mid: Vector, rad: Vector) -> Vector:
     """The radius of a sum or difference just rounded to ``mid`` (one rounding each)."""
     return inflate(rad + UNIT_ROUNDOFF * np.abs(mid))
+
+
+def plus(a_mid: Vector, a_rad: Vector, b_mid: Vector, b_rad: Vector
+         ) -> tuple[Vector, Vector]:
+    """The sum of two mid-rad vectors (one rounding)."""
+    mid = a_mid + b_mid
+    return mid, rounded(mid, a_rad + b_rad)
+
+
+def ball_mid_rad(values: Sequence[arb]) -> tuple[Vector, Vector]:
+    """Floats (mid, rad) with [mid - rad, mid + rad] containing each ball: the midpoint
+    rounded to nearest (off by at most half an ulp, covered by one ulp) and the radius, a
+    30-bit number exact in binary64 (normal range), rounded up."""
+    mid = np.array([float(v.mid()) for v in values])
+    rad = np.array([float(v.rad()) for v in values])
+    finite = np.array([v.is_finite() for v in values], dtype=bool)
+    rad = np.where(finite, inflate(rad + np.spacing(np.abs(mid))), np.inf)
+    return mid, rad
+
+
+def ends(mid: Vector, rad: Vector) -> tuple[Vector, Vector]:
+    """Float ends below and above [mid - rad, mid + rad]."""
+    return np.nextafter(mid - rad, -np.inf), np.nextafter(mid + rad, np.inf)
+
+
+def mid_rad(lo: Vector, hi: Vector) -> tuple[Vector, Vector]:
+    """(mid, rad) with [mid - rad, mid + rad] containing [lo, hi]."""
+    mid = 0.5 * (lo + hi)
+    return mid, inflate(np.maximum(mid - lo, hi - mid))
 
 
 def upper_product(abs_a: Vector, b: Vector) -> Vector:
@@ -227,7 +259,15 @@ class Preconditioner:
 
     def iteration(self, jac: StructuredJacobian) -> IterationMatrix:
         """I - Y J for every J of the interval matrix ``jac`` (same K and C_t midpoint)."""
-        return IterationMatrix(self, jac)
+        ref, n = self.ref, jac.n
+        if not np.array_equal(ref.ct[0], jac.ct[0]):
+            raise ValueError("the preconditioner's C_t differs from the Jacobian's")
+        # diagonal: (K_ii + d) - fl(K_ii + d_ref,i), the float part exactly enclosed
+        base = np.diag(jac.k) - self.ref_diag
+        dd = base + jac.d[0]
+        db = jac.b[0] - ref.b[0]
+        return IterationMatrix(self, (dd, rounded(dd, rounded(base, np.zeros(n)) + jac.d[1])),
+                               (db, rounded(db, jac.b[1])), jac)
 
 
 # Fresh preconditioners made in double precision at once after a single-precision inverse was
@@ -258,27 +298,25 @@ class PreconditionerSource:
 
 class IterationMatrix:
     """The interval matrix M = I - Y J(Z) = (I - Y J_ref) - Y Delta (module docstring),
-    applied to vectors only."""
+    applied to vectors only: Delta = J(Z) - J_ref given by its diagonal ``dd`` and its n x q
+    block ``db`` (mid, rad), the radii of ``jac``'s C_t and stiffness (``k_rel``) added."""
 
-    def __init__(self, pre: Preconditioner, jac: StructuredJacobian) -> None:
-        ref, n = pre.ref, jac.n
-        if not np.array_equal(ref.ct[0], jac.ct[0]):
-            raise ValueError("the preconditioner's C_t differs from the Jacobian's")
-        # diagonal: (K_ii + d) - fl(K_ii + d_ref,i), the float part exactly enclosed
-        base = np.diag(jac.k) - pre.ref_diag
-        base_rad = rounded(base, np.zeros(n))
-        dd = base + jac.d[0]
-        self.dd = dd, rounded(dd, base_rad + jac.d[1])
-        db = jac.b[0] - ref.b[0]
-        self.db = db, rounded(db, jac.b[1])
+    def __init__(self, pre: Preconditioner, dd: tuple[Vector, Vector],
+                 db: tuple[Vector, Vector], jac: StructuredJacobian) -> None:
+        n = jac.n
+        self.dd, self.db = dd, db
         self.ct_rad = jac.ct[1]
         self.k_rel, self.abs_k = jac.k_rel, jac.abs_k
         self.pre, self.n = pre, n
         # Y Delta's q block columns: Y[:, :n] Delta_B, its bound |fl(Y_x dB)| + gamma |Y_x||dB|
         y_x = pre.y[:, :n]
-        self.ydb = y_x @ db
+        self.ydb = y_x @ db[0]
         self.abs_ydb = inflate(np.abs(self.ydb)) + upper_product(
-            pre.abs_y[:, :n], gamma_bound(n + 2) * np.abs(db))
+            pre.abs_y[:, :n], gamma_bound(n + 2) * np.abs(db[0]))
+
+    def apply(self, mid: Vector, rad: Vector | None = None) -> tuple[Vector, Vector]:
+        """Y [mid -+ rad] enclosed (the preconditioner of M)."""
+        return self.pre.apply(mid, rad)
 
     def _delta_radius(self, v: Vector) -> Vector:
         """An upper bound of |Delta - mid(Delta)| v for v >= 0 (Delta's radii, the stiffness's
