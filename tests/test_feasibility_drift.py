@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from passivity_cert.checks import feasibility, feasibility_enclosure
-from passivity_cert.checks.feasibility_drift import LinearIteration, linear_iteration, make_drift
+from passivity_cert.checks.feasibility_drift import LinearIteration, linear_iteration
 from passivity_cert.checks.feasibility_enclosure import (
     equilibrium_data,
     float_jacobian,
@@ -54,18 +54,15 @@ def _setup(data, z0, z1, width=1e-3):
     r0, r_c = _r(data, 0.02), _r(data, 0.0225)
     rho = 0.5 * (_r(data, 0.02375) - _r(data, 0.02125))
     pre = Preconditioner(float_jacobian(data, z0), z0)
-    drift = make_drift(data.law.name, data.prm, data.delta0, data.area_mid_rad,
-                       data.law.mu_enclosure,
-                       feasibility_enclosure._stress_interval(data, z0[n:], np.zeros(q)),
-                       data.relation, z0, r0, pre.solve(unit))
+    drift = feasibility_enclosure.drift_at(data, z0, r0, pre.solve(unit))
     tangent = np.linalg.solve(float_jacobian(data, z1).dense(), unit)
     radius = width * np.abs(tangent) * rho + feasibility_enclosure.floors(data)
     lo, hi = feasibility_enclosure._box_ends(z1, radius + np.abs(tangent) * rho)
     terms = jacobian_terms(data, lo, hi)
     jac = interval_jacobian(terms, data.stiffness, data.abs_stiffness, data.relation,
                             data.ct, data.stiffness_rel_rad)
-    tube = feasibility_enclosure._slice(data, drift, z1, tangent, r_c, rho, radius, terms,
-                                        lo, hi)
+    tube = feasibility_enclosure.drift_slice(data, drift, z1, tangent, np.zeros_like(tangent),
+                                             r_c, rho, radius, terms)
     return (pre, drift, linear_iteration(pre, drift, jac, tube),
             (z1, tangent, r_c, rho, radius), jac)
 

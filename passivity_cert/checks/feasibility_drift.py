@@ -131,8 +131,10 @@ def law_balls(law: str, prm: Sequence[dict[str, arb]], delta0: Sequence[arb],
 class Drift:
     """J' = [[diag(j), -diag(beta) C_p], [0, 0]] of a preconditioner made at (z0, r0) (module
     docstring), with the exact terms at z0 the enclosure of Delta starts from: g(x0) =
-    mu'(delta_0 + x0) A, d(z0) = g(x0) (sigma' - C_p p0) and a(x0) = mu(delta_0 + x0) A, each
-    (mid, rad)."""
+    mu'(delta_0 + x0) A, d(z0) = g(x0) (sigma' - C_p,sigma p0) and a(x0) = mu(delta_0 + x0) A,
+    each (mid, rad).  ``relation`` is the C_p of the Jacobian's block, ``stress_relation`` the
+    C_p,sigma of the stress (the same matrix but for a mirror half's antisymmetric Jacobian,
+    :mod:`passivity_cert.checks.feasibility_mirror`)."""
 
     r0: float
     z0: Vector
@@ -140,6 +142,7 @@ class Drift:
     beta: Vector
     relation: Vector
     abs_relation: Vector
+    stress_relation: Vector
     g0: MidRad
     d0: MidRad
     a0: MidRad
@@ -166,10 +169,13 @@ class Drift:
 
 
 def make_drift(law: str, prm: Sequence[dict[str, arb]], delta0: Sequence[arb], area: MidRad,
-               mu: Callable[[dict[str, arb], arb], arb], stress: MidRad, relation: Vector,
-               z0: Vector, r0: float, tangent: Vector) -> Drift:
+               mu: Callable[[dict[str, arb], arb], arb], stress: MidRad,
+               relations: tuple[Vector, Vector], z0: Vector, r0: float, tangent: Vector
+               ) -> Drift:
     """The drift of a preconditioner made at the root z0 of r0 (floats) along ``tangent``;
-    ``stress`` = sigma' - C_p p0 enclosed, ``mu`` the law's ball enclosure of mu."""
+    ``stress`` = sigma' - C_p,sigma p0 enclosed, ``mu`` the law's ball enclosure of mu,
+    ``relations`` = (C_p of the block, C_p,sigma of the stress)."""
+    relation, stress_relation = relations
     n = area[0].size
     x0 = z0[:n]
     with precision(BITS):
@@ -180,9 +186,10 @@ def make_drift(law: str, prm: Sequence[dict[str, arb]], delta0: Sequence[arb], a
     g0 = elementwise(*ball_mid_rad(slopes), *area)
     curve = np.array([0.0 if c is None else float(c.mid()) for c in curves]) * area[0]
     t_x, t_p = tangent[:n], tangent[n:]
-    j = curve * stress[0] * t_x - g0[0] * (relation @ t_p)
+    j = curve * stress[0] * t_x - g0[0] * (stress_relation @ t_p)
     return Drift(r0=r0, z0=z0.copy(), j=j, beta=g0[0] * t_x, relation=relation,
-                 abs_relation=np.abs(relation), g0=g0, d0=elementwise(*g0, *stress),
+                 abs_relation=np.abs(relation), stress_relation=stress_relation, g0=g0,
+                 d0=elementwise(*g0, *stress),
                  a0=elementwise(*ball_mid_rad(mus), *area))
 
 
@@ -244,8 +251,8 @@ def linear_iteration(pre: Preconditioner, drift: Drift, jac: StructuredJacobian,
     t_x, t_p = t[:n], t[n:]
     a1, g1, smooth = tube.balls
     a_box, d_box = (tube.terms[0], tube.terms[1]), (tube.terms[2], tube.terms[3])
-    cp_t = product(drift.relation, t_p, abs_a=drift.abs_relation)
-    cp_u = product(drift.relation, *u_p, abs_a=drift.abs_relation)
+    cp_t = product(drift.stress_relation, t_p)
+    cp_u = product(drift.stress_relation, *u_p)
     # d(z) - d(z0) - s j: centred (where mu' has divided differences) and plain
     bracket = plus(*plus(*elementwise(*_times(g1, t_x), *tube.stress),
                          *_negated(elementwise(*drift.g0, *cp_t))), -drift.j, zero)
@@ -300,3 +307,42 @@ class LinearIteration:
         inner = inflate(inflate(s * drift.abs_times(m0v))
                         + inflate(inflate(s * s) * drift.abs_times(yjv)))
         return inflate(m0v + upper_product(abs_y, inner))
+
+
+def second_derivative(g1: MidRad, a1: MidRad, smooth: NDArray[np.bool_], stress: MidRad,
+                      relation: Vector, v: MidRad, q: int) -> MidRad:
+    """1/2 F''(Z)[v, v] for v in [v_mid -+ v_rad] (mid, rad): per element 1/2 g'(X) h(P)
+    v_x^2 - g(X) v_x (C_p v_p), g = mu' A (``a1``), g' = mu'' A (``g1``, infinite radius where
+    the law has no second derivative, ``smooth`` False); the rows of C_t are linear (0)."""
+    n = relation.shape[0]
+    vx, vp = (v[0][:n], v[1][:n]), (v[0][n:], v[1][n:])
+    square = elementwise(*vx, *vx)
+    half = elementwise(0.5 * g1[0], 0.5 * g1[1], *stress)
+    cross = elementwise(*elementwise(*a1, *vx), *product(relation, *vp))
+    top = plus(*elementwise(*half, *square), -cross[0], cross[1])
+    top_rad = np.where(smooth, top[1], np.inf)
+    return np.concatenate([top[0], np.zeros(q)]), np.concatenate([top_rad, np.zeros(q)])
+
+
+def residual_enclosure(residual: MidRad, moving: MidRad, moving_box: MidRad, curve_box: MidRad,
+                       half_second: MidRad, rho: float) -> MidRad:
+    """G(0, r) = F(z~(r), r) over |r - r_c| <= rho for the quadratic predictor z~(r) = c + t d +
+    a d^2, d = r - r_c, as the intersection of two enclosures valid per component:
+
+    * mean value: F(c, r_c) + (J(Z) t - e) d + J(Z) a d^2 (``moving_box`` = J(Z) t - e,
+      ``curve_box`` = J(Z) a);
+    * Taylor with the Lagrange remainder of phi(d) = F(z~(d), r_c + d): F(c, r_c) + (J(c) t - e)
+      d + 1/2 phi''(theta) d^2 with 1/2 phi'' = 1/2 F''(Z)[t + 2 a d, t + 2 a d] + J(Z) a
+      (``moving`` = J(c) t - e, ``half_second`` = 1/2 F''(Z)[v, v] over those v): third order
+      when a = -1/2 J(c)^-1 F''(c)[t, t], where F is twice differentiable (else infinite).
+    """
+    f_mid, f_rad = residual
+    sq = inflate(rho * rho)
+    first = inflate(f_rad + inflate(inflate(np.abs(moving_box[0]) + moving_box[1]) * rho)
+                    + inflate(inflate(np.abs(curve_box[0]) + curve_box[1]) * sq))
+    phi = plus(*half_second, *curve_box)
+    mid = f_mid + 0.5 * sq * phi[0]
+    second = rounded(mid, f_rad + inflate(inflate(np.abs(moving[0]) + moving[1]) * rho)
+                     + inflate(0.5 * sq * inflate(np.abs(phi[0]) + 2.0 * phi[1])))
+    second = np.where(np.isfinite(second), second, np.inf)
+    return _intersection((mid, second), (f_mid, rounded(f_mid, first)))

@@ -66,6 +66,8 @@ from passivity_cert.checks.feasibility_drift import (
     law_balls,
     linear_iteration,
     make_drift,
+    residual_enclosure,
+    second_derivative,
 )
 from passivity_cert.checks.feasibility_linear import (
     IterationMatrix,
@@ -354,15 +356,29 @@ def _box_ends(centre: Vector, spread: Vector) -> tuple[Vector, Vector]:
     return ends(centre, rounded(centre, spread))
 
 
+def _predicted(centre: Vector, tangent: Vector, curve: Vector, d: arb
+               ) -> tuple[Vector, Vector]:
+    """The predictor centre + t d + a d^2 over the ball d as (mid, rad): rad bounds the
+    change over the ball and the roundings of the products (not of the final sum with the
+    centre, which the callers' ``rounded`` adds)."""
+    (d_mid,), (d_rad,) = ball_mid_rad([d])
+    step = tangent + curve * d_mid
+    move = step * d_mid
+    change = np.abs(tangent) * d_rad + np.abs(curve) * ((2.0 * abs(d_mid) + d_rad) * d_rad)
+    roundings = 2.0 * UNIT_ROUNDOFF * (np.abs(curve) * (d_mid * d_mid) + 2.0 * np.abs(move))
+    return centre + move, inflate(change + roundings)
+
+
 @dataclass(frozen=True)
 class Tube:
     """A proved tube: for every r in [r_c - rho, r_c + rho] the equilibrium has exactly one
-    root in ``centre + tangent (r - r_c) + [-radius, radius]`` and it lies in
-    ``centre + tangent (r - r_c) + [-root, root]``; ``slope`` bounds |dz/dr - tangent|;
+    root in ``z~(r) + [-radius, radius]`` and it lies in ``z~(r) + [-root, root]``, z~(r) =
+    centre + tangent (r - r_c) + curve (r - r_c)^2; ``slope`` bounds |dz/dr - tangent|;
     ``terms`` (:func:`jacobian_terms`) enclose mu A and d over that uniqueness box."""
 
     centre: Vector
     tangent: Vector
+    curve: Vector
     r_c: float
     rho: float
     radius: Vector
@@ -373,15 +389,18 @@ class Tube:
     def slice(self, r: arb, spread: str = "root") -> tuple[Vector, Vector]:
         """Float ends of the tube's cross-section over the ball r (``spread``: "root" the
         root enclosure, "radius" the uniqueness box)."""
-        (d_mid,), (d_rad,) = ball_mid_rad([r - point(self.r_c)])
-        mid = self.centre + self.tangent * d_mid
-        width = getattr(self, spread) + inflate(np.abs(self.tangent) * d_rad)
-        return _box_ends(mid, width + UNIT_ROUNDOFF * np.abs(self.tangent * d_mid))
+        mid, width = _predicted(self.centre, self.tangent, self.curve, r - point(self.r_c))
+        return _box_ends(mid, getattr(self, spread) + width)
 
     def hull(self) -> tuple[Vector, Vector]:
         """(mid, rad) of the root enclosure over the whole segment."""
-        return self.centre, rounded(self.centre, self.root
-                                     + inflate(np.abs(self.tangent) * self.rho))
+        return self.centre, rounded(self.centre, self.root + _spread(self.tangent, self.curve,
+                                                                     self.rho))
+
+
+def _spread(tangent: Vector, curve: Vector, rho: float) -> Vector:
+    """An upper bound of |t d + a d^2| over |d| <= rho."""
+    return inflate(np.abs(tangent) * rho + inflate(np.abs(curve) * inflate(rho * rho)))
 
 
 class _Preconditioners:
@@ -410,12 +429,21 @@ class _Preconditioners:
         except np.linalg.LinAlgError:
             return "the Jacobian at the segment's midpoint is singular"
         if self.reuse:
-            n = data.n
-            self.drift = make_drift(
-                data.law.name, data.prm, data.delta0, data.area_mid_rad, data.law.mu_enclosure,
-                _stress_interval(data, centre[n:], np.zeros(data.q)), data.relation, centre,
-                r_c, self.last.solve(_unit(centre.size, data.q)))
+            self.drift = drift_at(data, centre, r_c, self.last.solve(_unit(centre.size,
+                                                                           data.q)))
         return self.last
+
+
+def drift_at(data: EquilibriumData, centre: Vector, r_c: float, tangent: Vector,
+             relation: Vector | None = None) -> Drift:
+    """The drift of a preconditioner made at the root ``centre`` of r_c along ``tangent``
+    (:func:`~passivity_cert.checks.feasibility_drift.make_drift`); ``relation``: the C_p of
+    the Jacobian's block when it is not the data's (a mirror half's antisymmetric one)."""
+    n = data.n
+    return make_drift(data.law.name, data.prm, data.delta0, data.area_mid_rad,
+                      data.law.mu_enclosure, _stress_interval(data, centre[n:], np.zeros(data.q)),
+                      (data.relation if relation is None else relation, data.relation), centre,
+                      r_c, tangent)
 
 
 def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
@@ -437,14 +465,17 @@ def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
         return _krawczyk(data, pre, preconditioners.drift, centre, r_c, rho, need, floor)
 
 
-def _slice(data: EquilibriumData, drift: Drift, centre: Vector, tangent: Vector, r_c: float,
-           rho: float, radius: Vector, terms: tuple[Vector, Vector, Vector, Vector],
-           lo: Vector, hi: Vector) -> TubeSlice:
-    """The tube of one inflation round as the drift's enclosure of Delta needs it."""
+def drift_slice(data: EquilibriumData, drift: Drift, centre: Vector, tangent: Vector,
+                curve: Vector, r_c: float, rho: float, radius: Vector,
+                terms: tuple[Vector, Vector, Vector, Vector]) -> TubeSlice:
+    """A tube (its predictor, half-length rho about r_c and box radius) as the drift's
+    enclosure of Delta needs it, ``terms`` enclosing mu A and d over its hull."""
     n, x0 = data.n, drift.z0[:data.n]
+    lo, hi = _box_ends(centre, radius + _spread(tangent, curve, rho))
     balls = law_balls(data.law.name, data.prm, data.delta0, data.area_mid_rad,
                       np.minimum(lo[:n], x0), np.maximum(hi[:n], x0))
-    return TubeSlice(centre, tangent, r_c, rho, radius, terms,
+    moved = inflate(radius + inflate(np.abs(curve) * inflate(rho * rho)))
+    return TubeSlice(centre, tangent, r_c, rho, moved, terms,
                      _stress_interval(data, *mid_rad(lo[n:], hi[n:])), balls)
 
 
@@ -461,63 +492,94 @@ def _tangent(data: EquilibriumData, pre: Preconditioner, centre: Vector, unit: V
     return tangent
 
 
+def _curve(data: EquilibriumData, pre: Preconditioner, centre: Vector, tangent: Vector
+           ) -> tuple[Vector, tuple[Vector, Vector]]:
+    """The predictor's curvature a ~ -1/2 J(c)^-1 F''(c)[t, t] (Y applied, refined twice with
+    J(c) when Y was made elsewhere; any a is valid) and J(c) t - e enclosed at the centre."""
+    n = data.n
+    point_terms = jacobian_terms(data, centre, centre)
+    at_centre = interval_jacobian(point_terms, data.stiffness, data.abs_stiffness,
+                                  data.relation, data.ct, data.stiffness_rel_rad)
+    a1, g1, smooth = law_balls(data.law.name, data.prm, data.delta0, data.area_mid_rad,
+                               centre[:n], centre[:n])
+    stress = _stress_interval(data, centre[n:], np.zeros(data.q))
+    zero = np.zeros_like(tangent)
+    half = second_derivative((np.where(smooth, g1[0], 0.0), g1[1]), a1, np.ones(n, bool),
+                             stress, data.relation, (tangent, zero), data.q)[0]
+    curve = -pre.solve(half)
+    if not pre.made_at(centre):
+        jac = float_jacobian(data, centre)
+        for _ in range(2):
+            curve = curve - pre.solve(half + jac.times(curve)[0])
+    jt_mid, jt_rad = at_centre.times(tangent)
+    moving = jt_mid - _unit(centre.size, data.q)
+    return curve, (moving, rounded(moving, jt_rad))
+
+
 def _krawczyk(data: EquilibriumData, pre: Preconditioner, drift: Drift | None, centre: Vector,
               r_c: float, rho: float, need: tuple[arb, Vector, Vector] | None, floor: Vector
               ) -> Tube | str:
-    """The Krawczyk test on the tube around the linear predictor ``centre + t (r - r_c)``.
+    """The Krawczyk test on the tube around the quadratic predictor z~(r) = centre + t d +
+    a d^2, d = r - r_c.
 
-    With w = z - centre - t (r - r_c), G(w, r) = F(centre + t (r - r_c) + w, r) and for every
-    r in R: K(E) = -Y G(0, R) + (I - Y J(Z)) E, Z the tube's hull, G(0, R) enclosed by the
-    mean-value form F(centre, r_c) + (J(Z) t - e) (R - r_c) (second order in the segment's
-    length).  K(E) inside the interior of E proves the tube (Neumaier 1990, Thm 5.1.7 per r).
+    With w = z - z~(r), G(w, r) = F(z~(r) + w, r) and for every r in R: K(E) = -Y G(0, R) +
+    (I - Y J(Z)) E, Z the tube's hull, G(0, R) enclosed to third order in the segment's length
+    (:func:`~passivity_cert.checks.feasibility_drift.residual_enclosure`), Y linear in r with a
+    ``drift``.  K(E) inside the interior of E proves the tube (Neumaier 1990, Thm 5.1.7 per r).
     ``need`` = (r, lo, hi): a box that must lie inside the uniqueness box at r (the chaining).
     Returns the tube, or what failed.
     """
-    size, q = centre.size, data.q
+    size, q, n = centre.size, data.q, data.n
     unit = _unit(size, q)
     radius = floor.copy()
     tangent = _tangent(data, pre, centre, unit)
     if not np.all(np.isfinite(tangent)):
         return "the Jacobian at the segment's midpoint is singular"
-    f_mid, f_rad = _residual(data, centre, point(r_c))
+    curve, moving = _curve(data, pre, centre, tangent)
+    if not np.all(np.isfinite(curve)):
+        return "the Jacobian at the segment's midpoint is singular"
+    f = _residual(data, centre, point(r_c))
+    spread = _spread(tangent, curve, rho)
+    velocity = (tangent, inflate(2.0 * np.abs(curve) * rho))
     worst, previous = -1, math.inf
     rate = 1.0 if pre.made_at(centre) else STALE_RATE
     for _ in range(INFLATION_ROUNDS):
-        lo, hi = _box_ends(centre, radius + inflate(np.abs(tangent) * rho))
+        lo, hi = _box_ends(centre, radius + spread)
         terms = jacobian_terms(data, lo, hi)
         jac = interval_jacobian(terms, data.stiffness, data.abs_stiffness, data.relation,
                                 data.ct, data.stiffness_rel_rad)
         jt_mid, jt_rad = jac.times(tangent)
-        moving = jt_mid - unit
-        g_rad = rounded(f_mid, f_rad + inflate((np.abs(moving) + rounded(moving, jt_rad))
-                                               * rho))
+        moving_box = jt_mid - unit
+        a1, g1, smooth = law_balls(data.law.name, data.prm, data.delta0, data.area_mid_rad,
+                                   lo[:n], hi[:n])
+        stress = _stress_interval(data, *mid_rad(lo[n:], hi[n:]))
+        g_mid, g_rad = residual_enclosure(
+            f, moving, (moving_box, rounded(moving_box, jt_rad)), jac.times(curve),
+            second_derivative(g1, a1, smooth, stress, data.relation, velocity, q), rho)
         iteration = (pre.iteration(jac) if drift is None else linear_iteration(
-            pre, drift, jac, _slice(data, drift, centre, tangent, r_c, rho, radius, terms,
-                                    lo, hi)))
-        yg_mid, yg_rad = iteration.apply(f_mid, g_rad)
+            pre, drift, jac, drift_slice(data, drift, centre, tangent, curve, r_c, rho, radius,
+                                         terms)))
+        yg_mid, yg_rad = iteration.apply(g_mid, g_rad)
         image = rounded(yg_mid, np.abs(yg_mid) + yg_rad + iteration.abs_times(radius))
         offset = np.zeros(size)
         if need is not None:
             r_need, n_lo, n_hi = need
-            (d_mid,), (d_rad,) = ball_mid_rad([r_need - point(r_c)])
-            pred = centre + tangent * d_mid
+            pred, width = _predicted(centre, tangent, curve, r_need - point(r_c))
             offset = rounded(pred, np.maximum(n_hi - pred, pred - n_lo)
-                             + inflate(np.abs(tangent) * d_rad
-                                       + UNIT_ROUNDOFF * np.abs(pred)))
+                             + inflate(width + UNIT_ROUNDOFF * np.abs(pred)))
         if not (np.all(np.isfinite(image)) and np.all(np.isfinite(offset))):
             return "the Krawczyk image is not finite"
         if np.all(image < radius) and np.all(offset < radius):
             slope = _slope_enclosure(iteration, jt_mid, jt_rad, unit, floor)
             if slope is None:
                 return "the tangent dz/dr is not enclosed (J(X) badly conditioned)"
-            return Tube(centre, tangent, r_c, rho, radius, image, slope, terms)
+            return Tube(centre, tangent, curve, r_c, rho, radius, image, slope, terms)
         excess = np.maximum(image, offset) / radius - 1.0
         worst = int(np.argmax(excess))
         if excess[worst] > rate * previous:
             break                       # no contraction: a shorter segment (or fresh Y)
         previous = float(excess[worst])
         radius = (1.0 + INFLATION) * np.maximum(np.maximum(image, offset), radius) + floor
-    n = data.n
     elements, wells = data.labels or (np.arange(n), np.arange(data.q))
     where = (f"element {elements[worst]}'s slip" if worst < n
              else f"well {wells[worst - n]}'s pressure")
