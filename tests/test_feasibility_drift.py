@@ -14,12 +14,12 @@ import pytest
 
 from passivity_cert.checks import feasibility, feasibility_enclosure
 from passivity_cert.checks.feasibility_drift import LinearIteration, linear_iteration
-from passivity_cert.checks.feasibility_enclosure import (
+from passivity_cert.checks.feasibility_enclosure import reference_slip
+from passivity_cert.checks.feasibility_equilibrium import (
     equilibrium_data,
     float_jacobian,
     interval_jacobian,
     jacobian_terms,
-    reference_slip,
 )
 from passivity_cert.checks.feasibility_linear import Preconditioner, ends
 

@@ -14,7 +14,8 @@ from passivity_cert.checks.feasibility import (
     prove_path,
     reference_path,
 )
-from passivity_cert.checks.feasibility_enclosure import enclose_path, equilibrium_data
+from passivity_cert.checks.feasibility_enclosure import enclose_path
+from passivity_cert.checks.feasibility_equilibrium import equilibrium_data
 from passivity_cert.model.parameters import load_parameters
 from passivity_cert.report import render_certificate
 from passivity_cert.results import Status

@@ -14,8 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from passivity_cert.checks import feasibility, feasibility_enclosure, feasibility_mirror
-from passivity_cert.checks.feasibility_enclosure import equilibrium_data, float_jacobian
+from passivity_cert.checks import (
+    feasibility,
+    feasibility_enclosure,
+    feasibility_equilibrium,
+    feasibility_mirror,
+)
+from passivity_cert.checks.feasibility_equilibrium import equilibrium_data, float_jacobian
 from passivity_cert.checks.feasibility_mirror import MirrorHalves, mirror_halves
 from passivity_cert.results import Status
 
@@ -204,8 +209,8 @@ def test_half_residual_carries_the_stiffness_radius():
     rng = np.random.default_rng(3)
     z = np.concatenate([0.01 * rng.random(data.n), 1e5 * rng.standard_normal(data.q)])
     r = feasibility_enclosure.reference_slip(data, 0.1)
-    _, rad = feasibility_enclosure._residual(data, z, r)
-    _, rad_exact_k = feasibility_enclosure._residual(
+    _, rad = feasibility_equilibrium.residual(data, z, r)
+    _, rad_exact_k = feasibility_equilibrium.residual(
         dataclasses.replace(data, stiffness_rel_rad=0.0), z, r)
     need = feasibility_mirror.HALF_ROUNDING * (data.abs_stiffness @ np.abs(z[:data.n]))
     assert np.all(rad[:data.n] - rad_exact_k[:data.n] >= 0.99 * need)

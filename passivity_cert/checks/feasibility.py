@@ -39,12 +39,11 @@ from numpy.typing import NDArray
 
 from passivity_cert.checks.feasibility_enclosure import (
     MAX_BISECTIONS,
-    EquilibriumData,
     PathEnclosure,
     SegmentBounds,
     enclose_path,
-    equilibrium_data,
 )
+from passivity_cert.checks.feasibility_equilibrium import EquilibriumData, equilibrium_data
 from passivity_cert.checks.feasibility_mirror import (
     MIRROR_SIZE,
     AntisymmetricTest,

@@ -131,10 +131,8 @@ def law_balls(law: str, prm: Sequence[dict[str, arb]], delta0: Sequence[arb],
 class Drift:
     """J' = [[diag(j), -diag(beta) C_p], [0, 0]] of a preconditioner made at (z0, r0) (module
     docstring), with the exact terms at z0 the enclosure of Delta starts from: g(x0) =
-    mu'(delta_0 + x0) A, d(z0) = g(x0) (sigma' - C_p,sigma p0) and a(x0) = mu(delta_0 + x0) A,
-    each (mid, rad).  ``relation`` is the C_p of the Jacobian's block, ``stress_relation`` the
-    C_p,sigma of the stress (the same matrix but for a mirror half's antisymmetric Jacobian,
-    :mod:`passivity_cert.checks.feasibility_mirror`)."""
+    mu'(delta_0 + x0) A, d(z0) = g(x0) (sigma' - C_p p0) and a(x0) = mu(delta_0 + x0) A,
+    each (mid, rad)."""
 
     r0: float
     z0: Vector
@@ -142,7 +140,6 @@ class Drift:
     beta: Vector
     relation: Vector
     abs_relation: Vector
-    stress_relation: Vector
     g0: MidRad
     d0: MidRad
     a0: MidRad
@@ -169,13 +166,10 @@ class Drift:
 
 
 def make_drift(law: str, prm: Sequence[dict[str, arb]], delta0: Sequence[arb], area: MidRad,
-               mu: Callable[[dict[str, arb], arb], arb], stress: MidRad,
-               relations: tuple[Vector, Vector], z0: Vector, r0: float, tangent: Vector
-               ) -> Drift:
+               mu: Callable[[dict[str, arb], arb], arb], stress: MidRad, relation: Vector,
+               z0: Vector, r0: float, tangent: Vector) -> Drift:
     """The drift of a preconditioner made at the root z0 of r0 (floats) along ``tangent``;
-    ``stress`` = sigma' - C_p,sigma p0 enclosed, ``mu`` the law's ball enclosure of mu,
-    ``relations`` = (C_p of the block, C_p,sigma of the stress)."""
-    relation, stress_relation = relations
+    ``stress`` = sigma' - C_p p0 enclosed, ``mu`` the law's ball enclosure of mu."""
     n = area[0].size
     x0 = z0[:n]
     with precision(BITS):
@@ -186,10 +180,9 @@ def make_drift(law: str, prm: Sequence[dict[str, arb]], delta0: Sequence[arb], a
     g0 = elementwise(*ball_mid_rad(slopes), *area)
     curve = np.array([0.0 if c is None else float(c.mid()) for c in curves]) * area[0]
     t_x, t_p = tangent[:n], tangent[n:]
-    j = curve * stress[0] * t_x - g0[0] * (stress_relation @ t_p)
+    j = curve * stress[0] * t_x - g0[0] * (relation @ t_p)
     return Drift(r0=r0, z0=z0.copy(), j=j, beta=g0[0] * t_x, relation=relation,
-                 abs_relation=np.abs(relation), stress_relation=stress_relation, g0=g0,
-                 d0=elementwise(*g0, *stress),
+                 abs_relation=np.abs(relation), g0=g0, d0=elementwise(*g0, *stress),
                  a0=elementwise(*ball_mid_rad(mus), *area))
 
 
@@ -197,7 +190,7 @@ def make_drift(law: str, prm: Sequence[dict[str, arb]], delta0: Sequence[arb], a
 class TubeSlice:
     """What the enclosure of Delta needs of a tube: its centre c and tangent t at r_c, the
     half-length rho, the radius E of w, the plain enclosures ``terms`` = (a(Z), d(Z)) over
-    its hull Z (``feasibility_enclosure.jacobian_terms``: mu A and d, mid and rad each),
+    its hull Z (``feasibility_equilibrium.jacobian_terms``: mu A and d, mid and rad each),
     h(P) = sigma' - C_p p over its pressures and the law's divided differences over the
     hull of x0 and its slips (:func:`law_balls`)."""
 
@@ -251,8 +244,8 @@ def linear_iteration(pre: Preconditioner, drift: Drift, jac: StructuredJacobian,
     t_x, t_p = t[:n], t[n:]
     a1, g1, smooth = tube.balls
     a_box, d_box = (tube.terms[0], tube.terms[1]), (tube.terms[2], tube.terms[3])
-    cp_t = product(drift.stress_relation, t_p)
-    cp_u = product(drift.stress_relation, *u_p)
+    cp_t = product(drift.relation, t_p, abs_a=drift.abs_relation)
+    cp_u = product(drift.relation, *u_p, abs_a=drift.abs_relation)
     # d(z) - d(z0) - s j: centred (where mu' has divided differences) and plain
     bracket = plus(*plus(*elementwise(*_times(g1, t_x), *tube.stress),
                          *_negated(elementwise(*drift.g0, *cp_t))), -drift.j, zero)

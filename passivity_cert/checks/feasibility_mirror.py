@@ -43,16 +43,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from passivity_cert.checks.feasibility_drift import Drift, LinearIteration, linear_iteration
-from passivity_cert.checks.feasibility_enclosure import (
+from passivity_cert.checks.feasibility_enclosure import SegmentBounds, Tube, floors
+from passivity_cert.checks.feasibility_equilibrium import (
     EquilibriumData,
-    SegmentBounds,
-    Tube,
-    drift_at,
-    drift_slice,
     equilibrium_data,
     float_jacobian,
-    floors,
     interval_jacobian,
     left_inverse,
 )
@@ -60,7 +55,6 @@ from passivity_cert.checks.feasibility_linear import (
     IterationMatrix,
     Preconditioner,
     PreconditionerSource,
-    StructuredJacobian,
 )
 from passivity_cert.model.friction import FrictionLaw
 from passivity_cert.model.mirror import mirror_partner
@@ -85,7 +79,7 @@ HALF_ROUNDING = 2.0 * UNIT_ROUNDOFF
 @dataclass(frozen=True)
 class EquilibriumModel:
     """The floating-point data of the equilibrium a ParameterSet gives the feasibility check
-    (:func:`~passivity_cert.checks.feasibility_enclosure.equilibrium_data`, the guides), here
+    (:func:`~passivity_cert.checks.feasibility_equilibrium.equilibrium_data`, the guides), here
     of the symmetric half (n/2 elements, q/2 wells)."""
 
     stiffness: Vector
@@ -235,30 +229,24 @@ def mirror_halves(params: ParameterSet) -> MirrorHalves | str:
 class AntisymmetricTest:
     """On each tube of the symmetric half: every matrix of J_A over the tube's box is
     nonsingular (module docstring), with Y_A reused while it proves and made afresh at the
-    tube's centre when it does not, linear in r about where it was made
-    (:mod:`passivity_cert.checks.feasibility_drift`: J_A moves along the symmetric path as J_S
-    does).  Call it on a tube: None when proved, else what failed."""
+    tube's centre when it does not.  Call it on a tube: None when proved, else what failed."""
 
     def __init__(self, halves: MirrorHalves) -> None:
         self.halves = halves
         self.floor = floors(halves.symmetric)
         self.pre: Preconditioner | None = None
-        self.drift: Drift | None = None
         self.source = PreconditionerSource(self.floor)
 
-    def _fresh(self, tube: Tube) -> Preconditioner | None:
-        self.pre = self.drift = None
-        data = self.halves.symmetric
+    def _fresh(self, centre: Vector) -> Preconditioner | None:
+        self.pre = None
         try:
-            self.pre = self.source.fresh(float_jacobian(data, tube.centre,
-                                                        self.halves.antisymmetric), tube.centre)
+            self.pre = self.source.fresh(float_jacobian(self.halves.symmetric, centre,
+                                                        self.halves.antisymmetric), centre)
         except np.linalg.LinAlgError:
             return None
-        self.drift = drift_at(data, tube.centre, tube.r_c, tube.tangent,
-                              self.halves.antisymmetric[2])
         return self.pre
 
-    def _contracts(self, iteration: IterationMatrix | LinearIteration) -> bool:
+    def _contracts(self, iteration: IterationMatrix) -> bool:
         """Whether a w > 0 with (an upper bound of) |M| w < w is found: then rho(|M|) < 1,
         and every J of the interval matrix behind M = I - Y_A J is nonsingular.  The search
         gives up once the bound B w >= w everywhere (min_i (B w)_i / w_i bounds the spectral
@@ -275,25 +263,17 @@ class AntisymmetricTest:
             w = image + self.floor
         return False
 
-    def _iteration(self, pre: Preconditioner, jac: StructuredJacobian, tube: Tube
-                   ) -> IterationMatrix | LinearIteration:
-        if self.drift is None:
-            return pre.iteration(jac)
-        return linear_iteration(pre, self.drift, jac, drift_slice(
-            self.halves.symmetric, self.drift, tube.centre, tube.tangent, tube.curve, tube.r_c,
-            tube.rho, tube.radius, tube.terms))
-
     def __call__(self, tube: Tube) -> str | None:
         k, abs_k, relation, ct = self.halves.antisymmetric
         jac = interval_jacobian(tube.terms, k, abs_k, relation, ct, HALF_ROUNDING)
         with np.errstate(over="ignore", invalid="ignore"):
             pre = self.pre
-            if pre is not None and self._contracts(self._iteration(pre, jac, tube)):
+            if pre is not None and self._contracts(pre.iteration(jac)):
                 return None
             if pre is None or not pre.made_at(tube.centre):
                 del pre
-                pre = self._fresh(tube)
-                if pre is not None and self._contracts(self._iteration(pre, jac, tube)):
+                pre = self._fresh(tube.centre)
+                if pre is not None and self._contracts(pre.iteration(jac)):
                     return None
         return ("the antisymmetric half of the Jacobian is not proved nonsingular over the "
                 "box (a symmetry-breaking bifurcation is not excluded)")
