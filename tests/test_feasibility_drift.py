@@ -13,15 +13,22 @@ import numpy as np
 import pytest
 
 from passivity_cert.checks import feasibility, feasibility_enclosure
-from passivity_cert.checks.feasibility_drift import LinearIteration, linear_iteration
+from passivity_cert.checks.feasibility_drift import (
+    LinearIteration,
+    law_balls,
+    linear_iteration,
+    residual_enclosure,
+    second_derivative,
+)
 from passivity_cert.checks.feasibility_enclosure import reference_slip
 from passivity_cert.checks.feasibility_equilibrium import (
     equilibrium_data,
     float_jacobian,
     interval_jacobian,
     jacobian_terms,
+    stress_interval,
 )
-from passivity_cert.checks.feasibility_linear import Preconditioner, ends
+from passivity_cert.checks.feasibility_linear import Preconditioner, ends, mid_rad, rounded
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from fault_cases import fault_parameters
@@ -163,6 +170,9 @@ def test_iteration_bound_holds_at_points_of_the_tube(fault):
             bound = iteration.abs_times(v)
             assert np.all(np.abs(m) @ v <= bound * (1 + 1e-9)), np.max(np.abs(m) @ v / bound)
         assert np.all(np.abs(y_r @ g - apply_mid) <= apply_rad * (1 + 1e-9) + 1e-300)
+        at_r = LinearIteration(iteration.constant, drift, (s, 0.0)).apply(g)
+        assert np.all(np.abs(y_r @ g - at_r[0]) <= at_r[1] * (1 + 1e-9) + 1e-300)
+        assert np.max(at_r[1]) < 1e-6 * np.max(np.abs(y_r @ g - pre.y @ g))
         w = vs[-1]
         worst_linear = max(worst_linear, float(np.max(np.abs(m) @ w / w)))
         worst_constant = max(worst_constant, float(np.max(
@@ -205,3 +215,60 @@ def test_the_walk_makes_fewer_preconditioners_with_the_drift(monkeypatch):
                    - fresh.values["path_to_reference_slip_m"]) \
             <= 1e-3 * fresh.values["path_to_reference_slip_m"]
     assert with_drift < len(made), (with_drift, len(made))
+
+
+def _exact_residual(params, data, z, r):
+    """F(z, r) in mpmath: K x + mu(delta_0 + x) A (sigma' - C_p p) - mu(delta_0) A sigma' and
+    C_t x - r, C_t = (C_p^T C_p)^-1 C_p^T exactly."""
+    n, q = params.n, params.q
+    zs = [mpmath.mpf(float(v)) for v in z]
+    cp = mpmath.matrix([[mpmath.mpf(float(v)) for v in row] for row in params.relation_matrix])
+    ct = (cp.T * cp) ** -1 * cp.T
+    zero = np.zeros(n + q)
+    _, a = _exact_terms(params, z)
+    _, a0 = _exact_terms(params, zero)
+    sig = np.broadcast_to(params.normal_stress, (n,))
+    top = []
+    for i in range(n):
+        kx = mpmath.fsum(mpmath.mpf(float(data.stiffness[i, j])) * zs[j] for j in range(n))
+        stress = mpmath.mpf(float(sig[i])) - mpmath.fsum(cp[i, k] * zs[n + k] for k in range(q))
+        top.append(kx + a[i] * stress - a0[i] * mpmath.mpf(float(sig[i])))
+    bottom = [mpmath.fsum(ct[k, j] * zs[j] for j in range(n)) - mpmath.mpf(r) for k in range(q)]
+    return top + bottom
+
+
+def test_the_quadratic_predictors_residual_is_enclosed_and_third_order(fault):
+    """G(0, r) = F(c + t d + a d^2, r_c + d) in mpmath at d = -rho, 0, rho/2, rho lies inside the
+    enclosure of the Krawczyk test, and on the fault's slips that enclosure is far tighter
+    than the linear predictor's mean-value one (measured 20x)."""
+    params, data, _, z1 = fault
+    n, q = data.n, data.q
+    unit = np.concatenate([np.zeros(n), np.ones(q)])
+    r_c = _r(data, 0.0225)
+    rho = 0.5 * (_r(data, 0.02375) - _r(data, 0.02125))
+    pre = Preconditioner(float_jacobian(data, z1), z1)
+    tangent = pre.solve(unit)
+    curve, moving = feasibility_enclosure._curve(data, pre, z1, tangent)
+    radius = feasibility_enclosure.floors(data)
+    lo, hi = feasibility_enclosure._box_ends(
+        z1, radius + feasibility_enclosure._spread(tangent, curve, rho))
+    terms = jacobian_terms(data, lo, hi)
+    jac = interval_jacobian(terms, data.stiffness, data.abs_stiffness, data.relation, data.ct,
+                            data.stiffness_rel_rad)
+    jt_mid, jt_rad = jac.times(tangent)
+    moving_box = jt_mid - unit
+    a1, g1, smooth = law_balls(data.law.name, data.prm, data.delta0, data.area_mid_rad,
+                               lo[:n], hi[:n])
+    stress = stress_interval(data, *mid_rad(lo[n:], hi[n:]))
+    velocity = (tangent, 2.0 * np.abs(curve) * rho * (1 + 1e-12))
+    f = feasibility_enclosure.residual(data, z1, feasibility_enclosure.point(r_c))
+    g_mid, g_rad = residual_enclosure(
+        f, moving, (moving_box, rounded(moving_box, jt_rad)), jac.times(curve),
+        second_derivative(g1, a1, smooth, stress, data.relation, velocity, q), rho)
+    for frac in (-1.0, 0.0, 0.5, 1.0):
+        d = frac * rho
+        exact = _exact_residual(params, data, z1 + tangent * d + curve * d * d, r_c + d)
+        for i, value in enumerate(exact):
+            assert _inside(value, g_mid[i], g_rad[i]), (frac, i, value, g_mid[i], g_rad[i])
+    first = rounded(f[0], f[1] + (np.abs(moving_box) + jt_rad) * rho)
+    assert np.max(g_rad[:n]) < 0.1 * np.max(first[:n])
