@@ -1,9 +1,21 @@
-"""A preconditioner linear in r for the Krawczyk test of ``pressure_feasibility``.
+"""How a tube of ``pressure_feasibility`` follows r: the quadratic predictor and a Y linear in r.
 
-With a constant preconditioner Y0 ~ J(z0)^-1, made at the root z0 of r0, the iteration matrix
-of a tube around r has the first-order term Y0 (J(z(r)) - J(z0)) ~ (r - r0) Y0 J': it limits
-how long a tube can be and how far a Y serves (benchmarks/certificate_scaling.md: |I - Y J| E
-/ E is 0.25-0.6 with a Y made at the tube's centre, 0.6-1.4 with the previous tube's).  The
+Both lengthen the segments of the validated continuation
+(:mod:`passivity_cert.checks.feasibility_enclosure`) and let a preconditioner serve more of
+them: each (n + q)^3 inverse and product is what a segment costs at n = 10,000.
+
+**Quadratic predictor.**  The tube follows z~(r) = c + t d + a d^2, d = r - r_c, with
+a ~ -1/2 J(c)^-1 F''(c)[t, t] (the root curve's second derivative; any a is valid), and
+G(0, r) = F(z~(r), r) is enclosed to third order in the segment's length
+(:func:`residual_enclosure`): the Taylor form with the Lagrange remainder needs F'' over the
+box, per element 1/2 mu'' A h v_x^2 - mu' A v_x (C_p v_p) (:func:`second_derivative`, mu'' as
+the divided differences of mu', ``CURVATURES``), intersected with the mean-value form.
+
+**Preconditioner linear in r** (above ``feasibility_enclosure.REUSE_SIZE`` unknowns, where a
+Y serves several segments).  With a constant Y0 ~ J(z0)^-1, made at the root z0 of r0, the
+iteration matrix of a tube around r has the first-order term Y0 (J(z(r)) - J(z0)) ~ (r - r0)
+Y0 J': it limits how far a Y serves (benchmarks/certificate_scaling.md: |I - Y J| E / E is
+0.25-0.6 with a Y made at the tube's centre, 0.6-1.4 with the previous tube's).  The
 Krawczyk operator of each r may take its own matrix (Neumaier 1990, Thm 5.1.7 holds per r for
 any), so here it takes
 
@@ -21,9 +33,9 @@ bounds it on vectors by products with |Y0|, |C| and the sparse |J'| (M0 as the c
 iteration matrix does, :class:`~passivity_cert.checks.feasibility_linear.IterationMatrix`).
 
 Delta's entries (diagonal and n x q block) are enclosed per element in centred form about z0:
-on the tube z = c + t (r - r_c) + w, |w| <= E, so z - z0 = t s + u with the exact
-u = c - z0 - t (r_c - r0) + w, and with g = mu'(delta_0 + x) A, a = mu(delta_0 + x) A,
-h = sigma' - C_p p,
+on the tube z = c + t (r - r_c) + w, |w| <= E (the predictor's a (r - r_c)^2 included in E),
+so z - z0 = t s + u with the exact u = c - z0 - t (r_c - r0) + w, and with
+g = mu'(delta_0 + x) A, a = mu(delta_0 + x) A, h = sigma' - C_p p,
 
     d(z) - d(z0) - s j  = s (g'(H) t_x h(P) - g(x0) (C_p t_p) - j) + g'(H) h(P) u_x
                           - g(x0) (C_p u_p),
