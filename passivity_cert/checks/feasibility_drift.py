@@ -9,7 +9,7 @@ a ~ -1/2 J(c)^-1 F''(c)[t, t] (the root curve's second derivative; any a is vali
 G(0, r) = F(z~(r), r) is enclosed to third order in the segment's length
 (:func:`residual_enclosure`): the Taylor form with the Lagrange remainder needs F'' over the
 box, per element 1/2 mu'' A h v_x^2 - mu' A v_x (C_p v_p) (:func:`second_derivative`, mu'' as
-the divided differences of mu', ``CURVATURES``), intersected with the mean-value form.
+the divided differences of mu', ``DERIVATIVES``), intersected with the mean-value form.
 
 **Preconditioner linear in r** (above ``feasibility_enclosure.REUSE_SIZE`` unknowns, where a
 Y serves several segments).  With a constant Y0 ~ J(z0)^-1, made at the root z0 of r0, the
@@ -42,7 +42,7 @@ g = mu'(delta_0 + x) A, a = mu(delta_0 + x) A, h = sigma' - C_p p,
     a(x) - a(x0) - s beta = s (a'(H) t_x - beta) + a'(H) u_x,
 
 g'(H) and a'(H) the divided differences of mu' and mu over the hull H of x0 and the tube's
-slips (``CURVATURES``, ``SLOPES``), P the tube's pressures; each intersected with the plain
+slips (``DERIVATIVES``), P the tube's pressures; each intersected with the plain
 enclosure d(Z) - d(z0) - S j (resp. a), both containing the exact value.  Where mu' has no
 divided-difference bound (the kink of the linear law) only the plain one is used.
 """
@@ -72,7 +72,7 @@ from passivity_cert.checks.feasibility_linear import (
 from passivity_cert.verify.enclosure import precision
 from passivity_cert.verify.rigorous import UNIT_ROUNDOFF, inflate
 
-__all__ = ["CURVATURES", "SLOPES", "Drift", "LinearIteration", "TubeSlice", "law_balls",
+__all__ = ["DERIVATIVES", "Drift", "LinearIteration", "TubeSlice", "law_balls",
            "make_drift"]
 
 Vector = NDArray[np.float64]
@@ -81,58 +81,48 @@ MidRad = tuple[Vector, Vector]
 BITS = 80
 
 
-def _slope_weakening(prm: dict[str, arb], delta: arb) -> arb:
-    return prm["dmu"] / prm["d_c"] * (-delta / prm["d_c"]).exp()
+def _weakening(prm: dict[str, arb], delta: arb) -> tuple[arb, arb | None]:
+    slope = prm["dmu"] / prm["d_c"] * (-delta / prm["d_c"]).exp()
+    return slope, -slope / prm["d_c"]      # mu'' = -mu' / d_c at every point
 
 
-def _slope_linear(prm: dict[str, arb], delta: arb) -> arb:
+def _linear(prm: dict[str, arb], delta: arb) -> tuple[arb, arb | None]:
     slope = -(prm["mu_s"] - prm["mu_d"]) / prm["d_c"]
     if delta < prm["d_c"]:
-        return slope
+        return slope, arb(0)
     if delta > prm["d_c"]:
-        return arb(0)
-    return slope.union(arb(0))      # the kink: every divided difference lies in the hull
+        return arb(0), arb(0)
+    # the kink: every divided difference of mu lies in the hull; mu' jumps (none of mu')
+    return slope.union(arb(0)), None
 
 
-SLOPES: dict[str, Callable[[dict[str, arb], arb], arb]] = {
-    "coulomb": lambda prm, delta: arb(0),
-    "static_kinetic": lambda prm, delta: arb(0),
-    "slip_weakening": _slope_weakening,
-    "linear_slip_weakening": _slope_linear,
+def _constant(prm: dict[str, arb], delta: arb) -> tuple[arb, arb | None]:
+    return arb(0), arb(0)
+
+
+DERIVATIVES: dict[str, Callable[[dict[str, arb], arb], tuple[arb, arb | None]]] = {
+    "coulomb": _constant,
+    "static_kinetic": _constant,
+    "slip_weakening": _weakening,
+    "linear_slip_weakening": _linear,
 }
-"""Per law: a ball containing every divided difference (mu(a) - mu(b)) / (a - b), a, b in the
-ball ``delta`` (the range of mu' where mu is smooth)."""
-
-
-def _curvature_linear(prm: dict[str, arb], delta: arb) -> arb | None:
-    if delta < prm["d_c"] or delta > prm["d_c"]:
-        return arb(0)
-    return None                     # mu' jumps at d_c: its divided differences are unbounded
-
-
-CURVATURES: dict[str, Callable[[dict[str, arb], arb], arb | None]] = {
-    "coulomb": lambda prm, delta: arb(0),
-    "static_kinetic": lambda prm, delta: arb(0),
-    "slip_weakening": lambda prm, delta: -prm["dmu"] / prm["d_c"] ** 2
-    * (-delta / prm["d_c"]).exp(),
-    "linear_slip_weakening": _curvature_linear,
-}
-"""Per law: a ball containing every divided difference (mu'(a) - mu'(b)) / (a - b), a, b in
-the ball ``delta``, or None where there is none (mu' not continuous there)."""
+"""Per law, over the ball ``delta``: a ball containing every divided difference
+(mu(a) - mu(b)) / (a - b) (the range of mu' where mu is smooth), and one containing every
+(mu'(a) - mu'(b)) / (a - b), or None where there is none (mu' not continuous there)."""
 
 
 def law_balls(law: str, prm: Sequence[dict[str, arb]], delta0: Sequence[arb],
               area: MidRad, lo: Vector, hi: Vector
               ) -> tuple[MidRad, MidRad, NDArray[np.bool_]]:
-    """Per element over slips x in [lo, hi] (floats, lo <= hi): a'(X) = SLOPES A and
-    g'(X) = CURVATURES A as (mid, rad), and where g'(X) exists (a mask; 0 elsewhere)."""
+    """Per element over slips x in [lo, hi] (floats, lo <= hi): a'(X) = mu' A and
+    g'(X) = mu'' A as (mid, rad) (``DERIVATIVES``), and where g'(X) exists (a mask; 0
+    elsewhere)."""
     x_mid, x_rad = mid_rad(lo, hi)
-    slope, curvature = SLOPES[law], CURVATURES[law]
+    derivatives = DERIVATIVES[law]
     with precision(BITS):
-        deltas = [d0 + arb(m, w) for d0, m, w in zip(delta0, x_mid.tolist(), x_rad.tolist(),
-                                                     strict=True)]
-        slopes = [slope(p, d) for p, d in zip(prm, deltas, strict=True)]
-        curves = [curvature(p, d) for p, d in zip(prm, deltas, strict=True)]
+        pairs = [derivatives(p, d0 + arb(m, w)) for p, d0, m, w in
+                 zip(prm, delta0, x_mid.tolist(), x_rad.tolist(), strict=True)]
+    slopes, curves = [s for s, _ in pairs], [c for _, c in pairs]
     smooth = np.array([c is not None for c in curves], dtype=bool)
     a1 = elementwise(*ball_mid_rad(slopes), *area)
     g1 = elementwise(*ball_mid_rad([arb(0) if c is None else c for c in curves]), *area)
@@ -186,8 +176,8 @@ def make_drift(law: str, prm: Sequence[dict[str, arb]], delta0: Sequence[arb], a
     x0 = z0[:n]
     with precision(BITS):
         deltas = [d0 + arb(v) for d0, v in zip(delta0, x0.tolist(), strict=True)]
-        slopes = [SLOPES[law](p, d) for p, d in zip(prm, deltas, strict=True)]
-        curves = [CURVATURES[law](p, d) for p, d in zip(prm, deltas, strict=True)]
+        pairs = [DERIVATIVES[law](p, d) for p, d in zip(prm, deltas, strict=True)]
+        slopes, curves = [s for s, _ in pairs], [c for _, c in pairs]
         mus = [mu(p, d) for p, d in zip(prm, deltas, strict=True)]
     g0 = elementwise(*ball_mid_rad(slopes), *area)
     curve = np.array([0.0 if c is None else float(c.mid()) for c in curves]) * area[0]

@@ -68,9 +68,9 @@ from passivity_cert.checks.feasibility_drift import (
 )
 from passivity_cert.checks.feasibility_equilibrium import (
     EquilibriumData,
+    box_terms,
     float_jacobian,
     interval_jacobian,
-    jacobian_terms,
     residual,
     stress_interval,
 )
@@ -255,12 +255,9 @@ def _curve(data: EquilibriumData, pre: Preconditioner, centre: Vector, tangent: 
     """The predictor's curvature a ~ -1/2 J(c)^-1 F''(c)[t, t] (Y applied, refined twice with
     J(c) when Y was made elsewhere; any a is valid) and J(c) t - e enclosed at the centre."""
     n = data.n
-    point_terms = jacobian_terms(data, centre, centre)
+    point_terms, (a1, g1, smooth), stress = box_terms(data, centre, centre)
     at_centre = interval_jacobian(point_terms, data.stiffness, data.abs_stiffness,
                                   data.relation, data.ct, data.stiffness_rel_rad)
-    a1, g1, smooth = law_balls(data.law.name, data.prm, data.delta0, data.area_mid_rad,
-                               centre[:n], centre[:n])
-    stress = stress_interval(data, centre[n:], np.zeros(data.q))
     zero = np.zeros_like(tangent)
     half = second_derivative((np.where(smooth, g1[0], 0.0), g1[1]), a1, np.ones(n, bool),
                              stress, data.relation, (tangent, zero), data.q)[0]
@@ -303,14 +300,11 @@ def _krawczyk(data: EquilibriumData, pre: Preconditioner, drift: Drift | None, c
     rate = 1.0 if pre.made_at(centre) else STALE_RATE
     for _ in range(INFLATION_ROUNDS):
         lo, hi = _box_ends(centre, radius + spread)
-        terms = jacobian_terms(data, lo, hi)
+        terms, (a1, g1, smooth), stress = box_terms(data, lo, hi)
         jac = interval_jacobian(terms, data.stiffness, data.abs_stiffness, data.relation,
                                 data.ct, data.stiffness_rel_rad)
         jt_mid, jt_rad = jac.times(tangent)
         moving_box = jt_mid - unit
-        a1, g1, smooth = law_balls(data.law.name, data.prm, data.delta0, data.area_mid_rad,
-                                   lo[:n], hi[:n])
-        stress = stress_interval(data, *mid_rad(lo[n:], hi[n:]))
         g_mid, g_rad = residual_enclosure(
             f, moving, (moving_box, rounded(moving_box, jt_rad)), jac.times(curve),
             second_derivative(g1, a1, smooth, stress, data.relation, velocity, q), rho)

@@ -22,7 +22,7 @@ import numpy as np
 from flint import arb, arb_mat
 from numpy.typing import NDArray
 
-from passivity_cert.checks.feasibility_drift import BITS, SLOPES
+from passivity_cert.checks.feasibility_drift import BITS, law_balls
 from passivity_cert.checks.feasibility_linear import (
     StructuredJacobian,
     ball_mid_rad,
@@ -38,8 +38,9 @@ from passivity_cert.model.parameters import LAW_KEYS, ParameterSet
 from passivity_cert.verify.enclosure import point, precision
 from passivity_cert.verify.rigorous import inflate
 
-__all__ = ["EquilibriumData", "equilibrium_data", "float_jacobian", "interval_jacobian",
-           "jacobian_terms", "left_inverse", "residual", "stress_interval"]
+__all__ = ["EquilibriumData", "box_terms", "equilibrium_data", "float_jacobian",
+           "interval_jacobian", "jacobian_terms", "left_inverse", "residual",
+           "stress_interval"]
 
 Vector = NDArray[np.float64]
 
@@ -181,21 +182,27 @@ def equilibrium_data(params: ParameterSet, *, guide: ParameterSet | None = None,
 
 
 # ------------------------------------------------------------------ the Krawczyk test
-def _element_terms(data: EquilibriumData, x_lo: Vector, x_hi: Vector, s_mid: Vector,
-                   s_rad: Vector) -> tuple[Vector, Vector, Vector, Vector]:
-    """mu(delta_0 + x) A and mu'(delta_0 + x) A (sigma' - C_p p) over the box, (mid, rad)."""
-    slope = SLOPES[data.law.name]
-    x_mid, x_rad = mid_rad(x_lo, x_hi)
+def box_terms(data: EquilibriumData, lo: Vector, hi: Vector
+              ) -> tuple[tuple[Vector, Vector, Vector, Vector],
+                         tuple[tuple[Vector, Vector], tuple[Vector, Vector], NDArray[np.bool_]],
+                         tuple[Vector, Vector]]:
+    """Over the box Z = [lo, hi]: the Jacobian's terms (mu(delta_0 + x) A and the diagonal
+    d = mu'(delta_0 + x) A (sigma' - C_p p), mid and rad each), the law's balls over its
+    slips (mu' A, mu'' A and where mu'' exists,
+    :func:`~passivity_cert.checks.feasibility_drift.law_balls`) and sigma' - C_p p over its
+    pressures."""
+    n = data.n
+    stress = stress_interval(data, *mid_rad(lo[n:], hi[n:]))
+    area = data.area_mid_rad
+    balls = law_balls(data.law.name, data.prm, data.delta0, area, lo[:n], hi[:n])
+    x_mid, x_rad = mid_rad(lo[:n], hi[:n])
     enclose = data.law.mu_enclosure
     with precision(BITS):
-        deltas = [d0 + arb(m, w) for d0, m, w in zip(data.delta0, x_mid.tolist(),
-                                                     x_rad.tolist(), strict=True)]
-        mus = [enclose(prm, d) for prm, d in zip(data.prm, deltas, strict=True)]
-        slopes = [slope(prm, d) for prm, d in zip(data.prm, deltas, strict=True)]
-    area = data.area_mid_rad
+        mus = [enclose(prm, d0 + arb(m, w)) for prm, d0, m, w in
+               zip(data.prm, data.delta0, x_mid.tolist(), x_rad.tolist(), strict=True)]
     a_mid, a_rad = elementwise(*ball_mid_rad(mus), *area)
-    d_mid, d_rad = elementwise(*elementwise(*ball_mid_rad(slopes), *area), s_mid, s_rad)
-    return a_mid, a_rad, d_mid, d_rad
+    d_mid, d_rad = elementwise(*balls[0], *stress)
+    return (a_mid, a_rad, d_mid, d_rad), balls, stress
 
 
 def float_jacobian(data: EquilibriumData, z: Vector,
@@ -227,10 +234,7 @@ def stress_interval(data: EquilibriumData, p_mid: Vector, p_rad: Vector
 def jacobian_terms(data: EquilibriumData, lo: Vector, hi: Vector
                    ) -> tuple[Vector, Vector, Vector, Vector]:
     """mu(delta_0 + x) A and the diagonal d over the box X = [lo, hi] (mid, rad each)."""
-    n = data.n
-    p_mid, p_rad = mid_rad(lo[n:], hi[n:])
-    s_mid, s_rad = stress_interval(data, p_mid, p_rad)
-    return _element_terms(data, lo[:n], hi[:n], s_mid, s_rad)
+    return box_terms(data, lo, hi)[0]
 
 
 def interval_jacobian(terms: tuple[Vector, Vector, Vector, Vector], stiffness: Vector,
