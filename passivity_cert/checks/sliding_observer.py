@@ -66,6 +66,7 @@ from passivity_cert.verify.mirror import symmetric_eigh
 from passivity_cert.verify.rigorous import (
     UNIT_ROUNDOFF,
     EnclosedMatrix,
+    exactly_symmetric,
     gamma_bound,
     inflate,
     inflate_in_place,
@@ -358,7 +359,7 @@ def _unseen_negative_directions(params: ParameterSet, S: NDArray[np.float64]
     """Directions of negative onset stiffness (``S phi = nu M0 phi``, nu < 0) with the share of
     their slip-rate shape the sensors see: the unstable sliding modes of a large system."""
     M = np.asarray(params.nominal_mass, dtype=float)
-    exact = np.array_equal(S, S.T) and np.max(np.abs(S)) < np.finfo(float).max / 2
+    exact = exactly_symmetric(S) and np.max(np.abs(S)) < np.finfo(float).max / 2
     nu, phi = symmetric_eigh(S if exact else 0.5 * (S + S.T), M)    # mirror halves if set
     Cm = np.asarray(params.output, dtype=float)
     out = []

@@ -25,6 +25,7 @@ from passivity_cert.model.parameters import ParameterSet
 from passivity_cert.results import Check, Margin, Status
 from passivity_cert.verify.rigorous import (
     UNIT_ROUNDOFF,
+    exactly_symmetric,
     lambda_min_estimate,
     verify_positive_definite,
 )
@@ -79,7 +80,10 @@ _SYMMETRY_BLOCK_ENTRIES = 2**23
 def _asymmetry(a: NDArray[np.float64]) -> tuple[float, tuple[int, int], bool]:
     """Largest per-pair relative asymmetry, its pair (the first in row-major order), and
     whether some pair exceeds the tolerance (decided exactly near the tolerance and for tiny
-    differences).  Row blocks at a time: no n x n temporary."""
+    differences).  Row blocks at a time: no n x n temporary; an exactly symmetric matrix
+    (every pair's ratio 0) is recognised first, tile by tile."""
+    if exactly_symmetric(a):
+        return 0.0, (0, 0), False
     n = a.shape[0]
     step = max(1, _SYMMETRY_BLOCK_ENTRIES // max(n, 1))
     worst, where, exceeds = -math.inf, (0, 0), False
@@ -133,7 +137,7 @@ def _inf_norm(a: NDArray[np.float64]) -> float:
 
 def _pd_check(check_id: str, a: NDArray[np.float64], label: str, units: str) -> Check:
     """Rigorous lambda_min(sym(a)) > 0; the margin is the certified lower bound."""
-    exact_sym = np.array_equal(a, a.T)
+    exact_sym = exactly_symmetric(a)
     res = verify_positive_definite(a, symmetrize=not exact_sym)
     part = label if exact_sym else f"sym({label})"
     norm = _inf_norm(a)
@@ -179,7 +183,7 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
     base = _pd_check(check_id, a, label, units)
     if not base.passed:
         return base
-    sym_a = a if np.array_equal(a, a.T) else np.triu((a + a.T) / 2) + np.triu((a + a.T) / 2, 1).T
+    sym_a = a if exactly_symmetric(a) else np.triu((a + a.T) / 2) + np.triu((a + a.T) / 2, 1).T
     # exact power-of-two scaling of both matrices (the test's underflow floor would otherwise
     # swamp entries near 1e-300): sym_a' - c' M' > 0 with a' = 2^ka a, M' = 2^km M proves
     # sym_a - c M > 0 for c = 2^(km - ka) c'
@@ -212,7 +216,7 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
     radius *= 2.0 * UNIT_ROUNDOFF
     radius += 2.0 * np.finfo(float).smallest_subnormal
     res = verify_positive_definite(shifted, radius=radius, refine=False,
-                                   symmetrize=not np.array_equal(shifted, shifted.T))
+                                   symmetrize=not exactly_symmetric(shifted))
     if not res.passed:
         return _replace(base, Status.FAIL,
                         f"{label} - c M > 0 not proved for c = {c:.6g}: {res.reason}")
@@ -225,14 +229,22 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
     )
 
 
+# Rows of a matrix scaled back at a time in :func:`_unit_scaled` (no n x n temporary).
+_SCALING_ROWS = 256
+
+
 def _unit_scaled(a: NDArray[np.float64]) -> tuple[int, NDArray[np.float64]]:
-    """(k, 2^k a) with max|2^k a| in [1/2, 1) when that scaling is exact, else (0, a)."""
-    top = float(np.max(np.abs(a)))
+    """(k, 2^k a) with max|2^k a| in [1/2, 1) when that scaling is exact (scaling back gives
+    a, compared row block by row block), else (0, a)."""
+    top = max(float(np.max(a)), -float(np.min(a)))
     if not (top > 0 and math.isfinite(top)):
         return 0, a
     k = -math.frexp(top)[1]
     scaled = np.ldexp(a, k)
-    return (k, scaled) if np.array_equal(np.ldexp(scaled, -k), a) else (0, a)
+    rows = _SCALING_ROWS
+    exact = all(np.array_equal(np.ldexp(scaled[i:i + rows], -k), a[i:i + rows])
+                for i in range(0, a.shape[0], rows))
+    return (k, scaled) if exact else (0, a)
 
 
 def _ldexp_down(x: float, k: int) -> float:

@@ -45,10 +45,11 @@ from passivity_cert.verify.rigorous import (
     PDVerification,
     active_split,
     disproof,
+    exactly_symmetric,
     inflate,
     lambda_min_estimate,
     split_questions,
-    verify_positive_definite,
+    verification_answers,
 )
 
 __all__ = ["MirrorSplit", "mirrored_verifications", "symmetric_eigh"]
@@ -133,10 +134,12 @@ class MirrorSplit:
         return x
 
     def verify(self, A: ArrayLike, *, shift: float = 0.0, radius: ArrayLike | None = None,
-               symmetrize: bool = False, refine: bool = True) -> PDVerification | None:
+               symmetrize: bool = False, refine: bool = True
+               ) -> dict[bool, PDVerification] | None:
         """``verify_positive_definite`` of an n x n matrix through its halves (module
-        docstring); None for any other shape or a matrix that is not finite (the plain test
-        answers those)."""
+        docstring), answered like :func:`~passivity_cert.verify.rigorous.verification_answers`
+        for ``refine`` and ``refine=False``; None for any other shape or a matrix that is not
+        finite (the plain test answers those)."""
         arr = np.asarray(A, dtype=float) if not np.iscomplexobj(A) else None
         if arr is None or arr.shape != (self.n, self.n) or not np.all(np.isfinite(arr)):
             return None
@@ -144,7 +147,7 @@ class MirrorSplit:
         if rad is not None and (rad.shape != arr.shape or not np.all(rad >= 0)
                                 or not np.all(np.isfinite(rad))):
             return None
-        if not symmetrize and not np.array_equal(arr, arr.T):
+        if not symmetrize and not exactly_symmetric(arr):
             return None
         averaged = self.averaged(arr)
         deviation = averaged[2]
@@ -153,15 +156,29 @@ class MirrorSplit:
         raised = _up(shift + extra)
         halves = self.halves(arr, averaged)
         del averaged
-        results = []
+        answers: list[dict[bool, PDVerification]] = []
         with split_questions(None):
             for half, half_radius in halves:
-                results.append(verify_positive_definite(half, shift=raised, radius=half_radius,
-                                                        symmetrize=symmetrize, refine=refine))
+                if answers and half is halves[0][0] and half_radius is halves[0][1]:
+                    answers.append(answers[0])         # X_rp = 0: both halves are X_rr
+                    continue
+                answers.append(verification_answers(half, shift=raised, radius=half_radius,
+                                                    symmetrize=symmetrize, refine=refine))
         commuting = ("exactly P-commuting" if deviation == 0
                      else f"P-average, deviation <= {deviation:.3g}")
         how = (f"mirror splitting into symmetric and antisymmetric halves of {self.n // 2} "
-               f"({commuting}, radius norm {rho:.3g}); each: {results[0].method}")
+               f"({commuting}, radius norm {rho:.3g}); each: ")
+        lifted: dict[int, dict | None] = {}
+        return {flag: self._answer([a[flag] for a in answers], shift, extra, how, arr, rad,
+                                   lifted)
+                for flag in (False, True) if all(flag in a for a in answers)}
+
+    def _answer(self, results: list[PDVerification], shift: float, extra: float, how: str,
+                arr: NDArray[np.float64], rad: NDArray[np.float64] | None,
+                lifted: dict[int, dict | None]) -> PDVerification:
+        """The whole matrix's answer from its halves' ``results`` (``lifted``: the failing
+        half's witness re-proved on A, shared by the refined and unrefined answers)."""
+        how += results[0].method
         estimate = min(r.eigenvalue_estimate for r in results)
         if all(r.passed for r in results):
             low = min(r.lower_bound for r in results)
@@ -173,12 +190,12 @@ class MirrorSplit:
                                   extra + max(r.radius_norm for r in results))
         k = next(i for i, r in enumerate(results) if not r.passed)
         failed = results[k]
-        witness = None
-        if failed.witness is not None:
-            x = self.lift(np.asarray(failed.witness["eigenvector"], dtype=float), k == 1)
-            witness = disproof(arr, rad, shift, x)
+        if k not in lifted:
+            lifted[k] = None if failed.witness is None else disproof(
+                arr, rad, shift,
+                self.lift(np.asarray(failed.witness["eigenvector"], dtype=float), k == 1))
         name = ("symmetric", "antisymmetric")[k]
-        return dataclasses.replace(failed, shift=shift, method=how, witness=witness,
+        return dataclasses.replace(failed, shift=shift, method=how, witness=lifted[k],
                                    eigenvalue_estimate=estimate,
                                    reason=f"{name} half: {failed.reason}")
 

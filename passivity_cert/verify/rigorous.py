@@ -65,6 +65,7 @@ __all__ = [
     "PDVerification",
     "active_split",
     "disproof",
+    "exactly_symmetric",
     "floating_cholesky_succeeds",
     "gamma_bound",
     "inflate",
@@ -75,6 +76,7 @@ __all__ = [
     "shared_verifications",
     "spectral_radius_bound",
     "split_questions",
+    "verification_answers",
     "verify_lyapunov_decay",
     "verify_positive_definite",
 ]
@@ -212,8 +214,15 @@ def floating_cholesky_succeeds(B: NDArray[np.float64], overwrite: bool = False) 
     for any order of evaluation, with or without FMA.  Success means every radicand was
     positive (the hypothesis "runs to completion" of Rump's theorem) and every entry of R
     finite.  ``overwrite``: B (a float64 array) may be used as the work space.
+
+    A diagonal B (every off-diagonal entry +-0) is decided without the loops: every sum is
+    then a sum of zeros, so the algorithm computes ``r_jj = sqrt(b_jj)`` and zeros, and it
+    succeeds exactly when every ``b_jj`` is positive and finite.
     """
     n = B.shape[0]
+    diagonal = np.diag(B)
+    if np.count_nonzero(B) == np.count_nonzero(diagonal):
+        return bool(np.all(diagonal > 0.0) and np.all(np.isfinite(diagonal)))
     # row j becomes row j of R (columns >= j)
     W = B if overwrite and B.dtype == np.float64 else np.array(B, dtype=float)
     for k0 in range(0, n, CHOLESKY_BLOCK):
@@ -289,6 +298,22 @@ def spectral_radius_bound(E: NDArray[np.float64]) -> float:
     rows = float(np.max(E.sum(axis=1)))
     cols = float(np.max(E.sum(axis=0)))
     return float(inflate(min(rows, cols) * factor))
+
+
+# Side of the square tiles in which :func:`exactly_symmetric` compares a matrix with its
+# transpose (two tiles of 512 KB: cache-sized reads, no n x n temporary).
+_SYMMETRY_TILE = 256
+
+
+def exactly_symmetric(A: NDArray[Any]) -> bool:
+    """``np.array_equal(A, A.T)`` for a matrix (a NaN is never equal), tile by tile: 10 times
+    faster at n = 10,000 than the whole comparison, which reads ``A.T`` across the rows and
+    writes an n x n boolean array."""
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        return bool(np.array_equal(A, A.T))
+    n, t = A.shape[0], _SYMMETRY_TILE
+    return all(np.array_equal(A[i:i + t, j:j + t], A[j:j + t, i:i + t].T)
+               for i in range(0, n, t) for j in range(i, n, t))
 
 
 def _sum_up(s: float, rho: float) -> float:
@@ -388,8 +413,8 @@ def _validate(A: ArrayLike, name: str) -> NDArray[np.float64]:
 _SPLIT: ContextVar[Any] = ContextVar("matrix_split", default=None)
 """A splitting that answers the questions on matrices it reduces exactly (None: none); set by
 :func:`passivity_cert.verify.mirror.mirrored_verifications`.  Its ``verify(A, shift=,
-radius=, symmetrize=, refine=)`` returns a :class:`PDVerification` or None (not its size), its
-``estimate(A, mass, below)`` a float or None."""
+radius=, symmetrize=, refine=)`` returns the answers of :func:`verification_answers` or None
+(not its size), its ``estimate(A, mass, below)`` a float or None."""
 
 
 def active_split() -> Any:
@@ -408,8 +433,8 @@ def split_questions(split: Any) -> Iterator[None]:
         _SPLIT.reset(token)
 
 
-_SHARED: ContextVar[dict[bytes, PDVerification] | None] = ContextVar("shared_verifications",
-                                                                       default=None)
+_SHARED: ContextVar[dict[tuple[bytes, bool], PDVerification] | None] = ContextVar(
+    "shared_verifications", default=None)
 
 
 @contextmanager
@@ -418,7 +443,9 @@ def shared_verifications() -> Iterator[None]:
     before (the same matrix, radius and options, compared by a hash of their bytes) from
     memory instead of factorising again: :func:`passivity_cert.certify.certify` asks some
     several times (the observer's damping in three checks, M0 and K0^or for both observer
-    matrices).  The memory lives only as long as the block (nested blocks share it)."""
+    matrices).  A refined question leaves the unrefined one's answer too (its first test is
+    that one's), which the observer's ``refine=False`` tests of M0 and K0^or find after
+    A2 and A3.  The memory lives only as long as the block (nested blocks share it)."""
     if _SHARED.get() is not None:
         yield
         return
@@ -454,56 +481,70 @@ def verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
     PDVerification
         Inside :func:`shared_verifications` a repeated question gets the same object.
     """
-    split = _SPLIT.get()
-    if split is not None:
-        answer = split.verify(A, shift=shift, radius=radius, symmetrize=symmetrize,
-                              refine=refine)
-        if answer is not None:
-            return answer
     memory = _SHARED.get()
     if memory is None:
-        return _verify_positive_definite(A, shift=shift, radius=radius, symmetrize=symmetrize,
-                                         refine=refine)
+        return _answers(A, shift, radius, symmetrize, refine)[refine]
     arr = np.ascontiguousarray(A, dtype=float) if not np.iscomplexobj(A) \
         else np.ascontiguousarray(A)
     # SHA-256 (collision resistant, hardware-accelerated) of the bytes, read without a copy
-    digest = hashlib.sha256(repr((arr.shape, arr.dtype.str, float(shift), symmetrize, refine,
+    digest = hashlib.sha256(repr((arr.shape, arr.dtype.str, float(shift), symmetrize,
                                   None if radius is None else np.shape(radius))).encode())
     digest.update(arr.reshape(-1).view(np.uint8))
     if radius is not None:
         digest.update(np.ascontiguousarray(radius, dtype=float).reshape(-1).view(np.uint8))
     key = digest.digest()
-    if key not in memory:
-        memory[key] = _verify_positive_definite(arr, shift=shift, radius=radius,
-                                                symmetrize=symmetrize, refine=refine)
-    return memory[key]
+    if (key, refine) not in memory:
+        for flag, answer in _answers(arr, shift, radius, symmetrize, refine).items():
+            memory.setdefault((key, flag), answer)
+    return memory[key, refine]
 
 
-def _verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
-                             radius: ArrayLike | None = None, symmetrize: bool = False,
-                             refine: bool = True) -> PDVerification:
-    """The test of :func:`verify_positive_definite` (no memory)."""
+def _answers(A: ArrayLike, shift: float, radius: ArrayLike | None, symmetrize: bool,
+             refine: bool) -> dict[bool, PDVerification]:
+    """:func:`verification_answers`, through the splitting of :func:`split_questions` when
+    it answers."""
+    split = _SPLIT.get()
+    if split is not None:
+        answers = split.verify(A, shift=shift, radius=radius, symmetrize=symmetrize,
+                               refine=refine)
+        if answers is not None:
+            return answers
+    return verification_answers(A, shift=shift, radius=radius, symmetrize=symmetrize,
+                                refine=refine)
+
+
+def verification_answers(A: ArrayLike, *, shift: float = 0.0,
+                         radius: ArrayLike | None = None, symmetrize: bool = False,
+                         refine: bool = True) -> dict[bool, PDVerification]:
+    """The test of :func:`verify_positive_definite` on ``A`` itself (no memory, no
+    splitting), answered for ``refine`` and for ``refine=False``: ``{flag: answer}``.
+
+    The unrefined answer is the refined one's first test (a failure, or the pass at
+    ``shift``), so a refined run decides it on the way; ``True`` is missing only for an
+    unrefined pass (its refinement was not run).
+    """
     A = _validate(A, "matrix")
     n = A.shape[0]
     if not np.all(np.isfinite(A)):
         bad = np.argwhere(~np.isfinite(A))[0].tolist()
-        return PDVerification(Status.FAIL, math.nan, shift, "input check",
-                              f"matrix has a NaN or inf entry at index {bad}")
+        return _either(PDVerification(Status.FAIL, math.nan, shift, "input check",
+                                      f"matrix has a NaN or inf entry at index {bad}"))
     if not math.isfinite(shift):
         raise ValueError(f"shift: expected a finite number, got {shift}")
     rad = None if radius is None else np.asarray(radius, dtype=float)
     if rad is not None and (rad.shape != A.shape or np.any(~(rad >= 0)) or
                             not np.all(np.isfinite(rad))):
-        return PDVerification(Status.FAIL, math.nan, shift, "input check",
-                              "radius must be a finite nonnegative matrix of the same shape")
-    if not np.array_equal(A, A.T):
+        return _either(PDVerification(Status.FAIL, math.nan, shift, "input check",
+                                      "radius must be a finite nonnegative matrix of the same "
+                                      "shape"))
+    if not exactly_symmetric(A):
         if not symmetrize:
             diff = np.abs(A - A.T)
             i, j = np.unravel_index(int(np.argmax(diff)), diff.shape)
-            return PDVerification(
+            return _either(PDVerification(
                 Status.FAIL, math.nan, shift, "input check",
                 f"matrix is not exactly symmetric (|A[{i},{j}] - A[{j},{i}]| = "
-                f"{diff[i, j]:.3g}); pass symmetrize=True to verify the symmetric part")
+                f"{diff[i, j]:.3g}); pass symmetrize=True to verify the symmetric part"))
         H = (A + A.T) / 2
         H = np.triu(H) + np.triu(H, 1).T
         sym_err = inflate(UNIT_ROUNDOFF * np.abs(H))
@@ -518,12 +559,12 @@ def _verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
         a = float(A[0, 0])
         ok = a > shift
         below = max(shift, float(np.nextafter(a, -np.inf)))     # lambda = a > below
-        return PDVerification(Status.PASS if ok else Status.FAIL, below if ok else math.nan, shift,
-                              "1x1: exact comparison", f"the single entry {a:.6g} "
-                              f"{'>' if ok else '<='} shift {shift:.6g}", a, 0.0, 0.0,
-                              None if ok else {"eigenvector": np.ones(1),
-                                               "rayleigh_quotient": a,
-                                               "disproved": not ok})
+        return _either(PDVerification(
+            Status.PASS if ok else Status.FAIL, below if ok else math.nan, shift,
+            "1x1: exact comparison", f"the single entry {a:.6g} "
+            f"{'>' if ok else '<='} shift {shift:.6g}", a, 0.0, 0.0,
+            None if ok else {"eigenvector": np.ones(1), "rayleigh_quotient": a,
+                             "disproved": not ok}))
 
     ok, c, scaled = _rump_test(_shifted(A, _sum_up(shift, rho)))
     how = (f"Rump's Cholesky test ({label}{'power-of-two scaled, ' if scaled else ''}"
@@ -534,23 +575,33 @@ def _verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
                   f"completion; lambda_min estimate {lam:.6g}")
         if witness["disproved"]:
             reason += "; the eigenvector proves the matrix is not > shift"
-        return PDVerification(Status.FAIL, math.nan, shift, how, reason, lam, c, rho, witness)
-
+        return _either(PDVerification(Status.FAIL, math.nan, shift, how, reason, lam, c, rho,
+                                      witness))
+    unrefined = PDVerification(Status.PASS, shift, shift, how,
+                               f"lambda_min > {shift:.6g} proved (shift {shift:.6g})",
+                               math.nan, c, rho)
+    if not refine:
+        return {False: unrefined}
     lower = shift
-    lam = math.nan
-    if refine:
-        lam = lambda_min_estimate(A, below=shift - rho)
-        gap = lam - rho - shift
-        for frac in (1 - 1e-6, 1 - 1e-3, 0.9, 0.5):
-            t = shift + frac * gap
-            if not t > lower:
-                continue
-            ok_t, c_t, _ = _rump_test(_shifted(A, _sum_up(t, rho)))
-            if ok_t:
-                lower, c = t, c_t
-                break
-    return PDVerification(Status.PASS, lower, shift, how,
-                          f"lambda_min > {lower:.6g} proved (shift {shift:.6g})", lam, c, rho)
+    lam = lambda_min_estimate(A, below=shift - rho)
+    gap = lam - rho - shift
+    for frac in (1 - 1e-6, 1 - 1e-3, 0.9, 0.5):
+        t = shift + frac * gap
+        if not t > lower:
+            continue
+        ok_t, c_t, _ = _rump_test(_shifted(A, _sum_up(t, rho)))
+        if ok_t:
+            lower, c = t, c_t
+            break
+    return {False: unrefined,
+            True: PDVerification(Status.PASS, lower, shift, how,
+                                 f"lambda_min > {lower:.6g} proved (shift {shift:.6g})", lam,
+                                 c, rho)}
+
+
+def _either(answer: PDVerification) -> dict[bool, PDVerification]:
+    """An answer that does not depend on ``refine`` (a failure or an exact 1 x 1 test)."""
+    return {False: answer, True: answer}
 
 
 def lyapunov_matrix(A: ArrayLike, P: ArrayLike, alpha: float,
