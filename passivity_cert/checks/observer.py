@@ -33,17 +33,21 @@ from passivity_cert.verify.rigorous import (
     UNDERFLOW_FLOOR,
     UNIT_ROUNDOFF,
     EnclosedMatrix,
+    PDVerification,
     gamma_bound,
     inflate,
     inflate_in_place,
+    shared_answer,
     verify_positive_definite,
 )
 
 __all__ = [
     "OVERFLOW_MESSAGE",
+    "DampingTest",
     "UnobservableModes",
     "certify_dissipation",
     "check_observer_hurwitz",
+    "damping_test",
     "divided_by_mass",
     "estimate_damping",
     "estimate_mechanics",
@@ -499,6 +503,45 @@ def _mechanics_term(params: ParameterSet, L1: NDArray[np.float64] | None,
     return EnclosedMatrix(value, inflate_in_place(inflate_in_place(radius)))
 
 
+@dataclass(frozen=True)
+class DampingTest:
+    """Rump's test of the symmetric part of the estimate's damping ``D`` (:func:`estimate_damping`),
+    its rounding enclosed, with what the checks report of D.
+
+    Attributes
+    ----------
+    finite : bool
+        D and its radius are finite (else ``test`` fails its input check).
+    test : PDVerification
+        ``verify_positive_definite(D, radius=rD, symmetrize=True)``.
+    norm : float
+        ``||D||_F``.
+    """
+
+    finite: bool
+    test: PDVerification
+    norm: float
+
+
+def damping_test(params: ParameterSet, L1: NDArray[np.float64] | None = None,
+                 L2: NDArray[np.float64] | None = None, *, high_gain: bool = True
+                 ) -> DampingTest:
+    """:class:`DampingTest` of ``D = H0^or + M0 G2 C_m``; with the set's own gains (L1, L2
+    None) answered once inside :func:`~passivity_cert.verify.rigorous.shared_verifications`
+    (``observer_hurwitz``, ``observer_sliding_hurwitz`` and ``observer_friction_well_posed``
+    all ask it; the set is immutable)."""
+    def run() -> DampingTest:
+        damping = estimate_damping(params, L1, L2, high_gain=high_gain)
+        D, rD = damping.value, damping.radius
+        return DampingTest(bool(np.all(np.isfinite(D)) and np.all(np.isfinite(rD))),
+                           verify_positive_definite(D, radius=rD, symmetrize=True),
+                           float(np.linalg.norm(D)))
+
+    if L1 is not None or L2 is not None:
+        return run()
+    return shared_answer(("damping_test", params, high_gain), run)
+
+
 def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = None,
                         L2: NDArray[np.float64] | None = None, *,
                         high_gain: bool = True) -> DecayCertificate:
@@ -519,14 +562,13 @@ def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = N
                                 "error energy: applies to L1 = 0 only")
     M0 = np.asarray(params.nominal_mass, dtype=float)
     K0 = np.asarray(params.nominal_stiffness, dtype=float)
-    damping = estimate_damping(params, L1, L2, high_gain=high_gain)
-    D, rD = damping.value, damping.radius
-    if not (np.all(np.isfinite(D)) and np.all(np.isfinite(rD))):
+    damping = damping_test(params, L1, L2, high_gain=high_gain)
+    if not damping.finite:
         return DecayCertificate(Status.FAIL, math.nan, math.nan,
                                 "error energy: D = H0^or + M0 lambda2 L2 C_m overflows")
     tests = (("M0", verify_positive_definite(M0, refine=False)),
              ("K0^or", verify_positive_definite(K0, refine=False)),
-             ("sym(D)", verify_positive_definite(D, radius=rD, symmetrize=True)))
+             ("sym(D)", damping.test))
     method = ("error energy V = e3^T M0 e3 / 2 + e2^T K0^or e2 / 2, dV/dt = -e3^T D e3 "
               "(LaSalle); Rump's test on M0, K0^or and the symmetric part of "
               "D = H0^or + M0 lambda2 L2 C_m, its rounding enclosed")
@@ -537,7 +579,7 @@ def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = N
                                     f"{method}: {name} not proved positive definite",
                                     witness=witness)
     lower = tests[2][1].lower_bound
-    scale = float(np.linalg.norm(D))
+    scale = damping.norm
     return DecayCertificate(Status.PASS, 0.0, math.nan, method,
                             dissipation=Margin(lower, lower / scale, "Pa s/m"))
 

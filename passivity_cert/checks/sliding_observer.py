@@ -45,8 +45,8 @@ from passivity_cert.checks.observer import (
     DENSE_DECAY_LIMIT,
     DENSE_SPECTRUM_LIMIT,
     PBH_TOLERANCE,
+    damping_test,
     divided_by_mass,
-    estimate_damping,
     estimate_stiffness,
     low_rank_product,
     scaled_gains,
@@ -66,6 +66,7 @@ from passivity_cert.verify.mirror import symmetric_eigh
 from passivity_cert.verify.rigorous import (
     UNIT_ROUNDOFF,
     EnclosedMatrix,
+    PDVerification,
     exactly_symmetric,
     gamma_bound,
     inflate,
@@ -433,9 +434,7 @@ def _hurwitz_by_energy(params: ParameterSet, L1: NDArray[np.float64] | None,
     L1 != 0 (no such structure)."""
     if np.any(np.asarray(params.L1 if L1 is None else L1) != 0):
         return None
-    damping = estimate_damping(params, L1, L2, high_gain=high_gain)
-    d_test = verify_positive_definite(damping.value, radius=damping.radius, symmetrize=True)
-    del damping                                   # one n x n enclosure at a time
+    d_test = damping_test(params, L1, L2, high_gain=high_gain).test
     S = _onset_stiffness(params, weakening_scale)
     method = (f"L1 = 0 above {DENSE_SPECTRUM_LIMIT} states: error energy V = f^T S^-1 f/2 + "
               f"x~3^T M0 x~3/2 with S = K0^or + s W0 (symmetric, smallest at s = "
@@ -681,19 +680,17 @@ def check_observer_friction_well_posed(params: ParameterSet,
     except ValueError as exc:
         return Check(id=WELL_POSED_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
                      ""), method="input check", detail=f"{exc}; nothing to certify")
-    results = {}
-    scale = 1.0
-    for name, damps in (("stiffness K0^or B", False), ("damping D", True)):
-        # one matrix at a time (estimate_mechanics' two terms)
-        enc = (estimate_damping if damps else estimate_stiffness)(params, L1, L2,
-                                                                  high_gain=high_gain)
-        if not damps:
-            scale = float(np.linalg.norm(enc.value)) or 1.0
-        if not (np.all(np.isfinite(enc.value)) and np.all(np.isfinite(enc.radius))):
-            results[name] = None
-            continue
-        results[name] = verify_positive_definite(enc.value, radius=enc.radius, symmetrize=True)
-        del enc
+    results: dict[str, PDVerification | None] = {}
+    stiffness = estimate_stiffness(params, L1, L2, high_gain=high_gain)
+    scale = float(np.linalg.norm(stiffness.value)) or 1.0
+    finite = bool(np.all(np.isfinite(stiffness.value)) and np.all(np.isfinite(stiffness.radius)))
+    results["stiffness K0^or B"] = (verify_positive_definite(stiffness.value,
+                                                             radius=stiffness.radius,
+                                                             symmetrize=True)
+                                    if finite else None)
+    del stiffness                                 # one n x n enclosure at a time
+    damping = damping_test(params, L1, L2, high_gain=high_gain)   # shared with the others
+    results["damping D"] = damping.test if damping.finite else None
     failed = [k for k, r in results.items() if r is None or not r.passed]
     if not failed:
         lower = float(results["stiffness K0^or B"].lower_bound)

@@ -45,11 +45,11 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.linalg
@@ -73,6 +73,7 @@ __all__ = [
     "lambda_min_estimate",
     "lyapunov_matrix",
     "rump_constant",
+    "shared_answer",
     "shared_verifications",
     "spectral_radius_bound",
     "split_questions",
@@ -268,11 +269,12 @@ def lambda_min_estimate(A: NDArray[np.float64], mass: NDArray[np.float64] | None
             return answer
     n = A.shape[0]
     if n > DENSE_EIGENVALUE_LIMIT:
-        eye = np.eye(n) if mass is None else mass
-        if mass is not None:             # LinAlgError when M is not positive definite, as below
+        # LinAlgError when M is not positive definite, as below (a diagonal M with positive
+        # finite entries is: its factorisation cannot fail)
+        if mass is not None and not _positive_diagonal(mass):
             scipy.linalg.cho_factor(mass, check_finite=False)
         try:
-            factor = scipy.linalg.cho_factor(A - below * eye, check_finite=False)
+            factor = scipy.linalg.cho_factor(_minus_multiple(A, below, mass), check_finite=False)
             inverse = scipy.sparse.linalg.LinearOperator(
                 A.shape, matvec=lambda x: scipy.linalg.cho_solve(factor, x, check_finite=False),
                 dtype=float)
@@ -284,6 +286,24 @@ def lambda_min_estimate(A: NDArray[np.float64], mass: NDArray[np.float64] | None
         except (np.linalg.LinAlgError, scipy.sparse.linalg.ArpackError):
             pass
     return float(scipy.linalg.eigh(A, mass, eigvals_only=True, subset_by_index=[0, 0])[0])
+
+
+def _positive_diagonal(M: NDArray[np.float64]) -> bool:
+    """Whether M is diagonal (every off-diagonal entry +-0) with positive finite entries."""
+    d = np.diag(M)
+    return bool(np.count_nonzero(M) == np.count_nonzero(d) and np.all(d > 0.0)
+                and np.all(np.isfinite(d)))
+
+
+def _minus_multiple(A: NDArray[np.float64], below: float,
+                    mass: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """``A - below * mass`` (mass None: the identity, ``A - below * np.eye(n)`` entry for entry,
+    off the diagonal ``a_ij - below * 0``, without forming the identity)."""
+    if mass is not None:
+        return A - below * mass
+    B = A - below * 0.0
+    B[np.diag_indices_from(B)] = np.diag(A) - below
+    return B
 
 
 def spectral_radius_bound(E: NDArray[np.float64]) -> float:
@@ -331,6 +351,10 @@ def _shifted(A: NDArray[np.float64], s: float) -> NDArray[np.float64]:
     return B
 
 
+# Rows scaled at a time by :func:`_power_of_two_scaling`.
+_SCALING_ROWS = 256
+
+
 def _power_of_two_scaling(B: NDArray[np.float64]) -> NDArray[np.float64] | None:
     """Exact van der Sluis scaling ``D B D`` with powers of two (diagonal of the result in
     [1/4, 1]), or None when some product would leave the normal range (and so be rounded).
@@ -347,13 +371,18 @@ def _power_of_two_scaling(B: NDArray[np.float64]) -> NDArray[np.float64] | None:
     tiny = np.finfo(float).tiny
     if 2 * int(exps.max()) <= 1023 and 2 * int(exps.min()) >= -1022:
         factors = np.ldexp(1.0, exps)
-        S = np.multiply.outer(factors, factors)       # exact: normal powers of two
-        S *= B
-        size = np.abs(S)
-        exact = (size >= tiny) & (size <= np.finfo(float).max)
-        if not np.all(exact):
-            exact |= B == 0                  # 0 * 2^k = 0 exactly
-        return S if np.all(exact) else None
+        S = np.empty_like(B, dtype=float)
+        for i in range(0, B.shape[0], _SCALING_ROWS):       # row blocks: no n x n temporary
+            rows = slice(i, i + _SCALING_ROWS)
+            block = np.multiply(np.multiply.outer(factors[rows], factors), B[rows],
+                                out=S[rows])    # 2^(e_i + e_j) exact: normal powers of two
+            size = np.abs(block)
+            exact = (size >= tiny) & (size <= np.finfo(float).max)
+            if not np.all(exact):
+                exact |= B[rows] == 0                        # 0 * 2^k = 0 exactly
+                if not np.all(exact):
+                    return None
+        return S
     S = np.ldexp(B, exps[:, None] + exps[None, :])      # exact unless under- or overflow
     inexact = ((S != 0) & (np.abs(S) < tiny)) | ((S == 0) & (B != 0)) | ~np.isfinite(S)
     return None if np.any(inexact) else S
@@ -433,8 +462,9 @@ def split_questions(split: Any) -> Iterator[None]:
         _SPLIT.reset(token)
 
 
-_SHARED: ContextVar[dict[tuple[bytes, bool], PDVerification] | None] = ContextVar(
-    "shared_verifications", default=None)
+_SHARED: ContextVar[dict[tuple[Any, ...], Any] | None] = ContextVar("shared_verifications",
+                                                                     default=None)
+_Answer = TypeVar("_Answer")
 
 
 @contextmanager
@@ -454,6 +484,19 @@ def shared_verifications() -> Iterator[None]:
         yield
     finally:
         _SHARED.reset(token)
+
+
+def shared_answer(key: tuple[Any, ...], compute: Callable[[], _Answer]) -> _Answer:
+    """``compute()``, once per ``key`` inside :func:`shared_verifications` (outside it: every
+    time).  ``key`` names the question by immutable objects (a parameter set: frozen, its
+    arrays read-only), which the memory holds while it lives, so that no other object takes
+    their identity."""
+    memory = _SHARED.get()
+    if memory is None:
+        return compute()
+    if key not in memory:
+        memory[key] = compute()
+    return memory[key]
 
 
 def verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
@@ -550,7 +593,7 @@ def verification_answers(A: ArrayLike, *, shift: float = 0.0,
         sym_err = inflate(UNIT_ROUNDOFF * np.abs(H))
         rad = sym_err if rad is None else inflate((rad + rad.T) / 2 + sym_err)
         A = H
-    elif rad is not None:
+    elif rad is not None and not exactly_symmetric(rad):
         rad = np.minimum(rad, rad.T)          # X is symmetric: both bounds hold for X_ij
     rho = spectral_radius_bound(rad) if rad is not None else 0.0
     label = "symmetric part, " if symmetrize else ""
