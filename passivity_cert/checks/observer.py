@@ -524,27 +524,29 @@ class DampingTest:
 
 
 def damping_test(params: ParameterSet, L1: NDArray[np.float64] | None = None,
-                 L2: NDArray[np.float64] | None = None, *, high_gain: bool = True
-                 ) -> DampingTest:
-    """:class:`DampingTest` of ``D = H0^or + M0 G2 C_m``; with the set's own gains (L1, L2
-    None) answered once inside :func:`~passivity_cert.verify.rigorous.shared_verifications`
-    (``observer_hurwitz``, ``observer_sliding_hurwitz`` and ``observer_friction_well_posed``
-    all ask it; the set is immutable)."""
+                 L2: NDArray[np.float64] | None = None, *, high_gain: bool = True,
+                 refine: bool = True) -> DampingTest:
+    """:class:`DampingTest` of ``D = H0^or + M0 G2 C_m`` (``refine``: passed to the test);
+    with the set's own gains (L1, L2 None) answered once inside
+    :func:`~passivity_cert.verify.rigorous.shared_verifications` (``observer_hurwitz``,
+    ``observer_sliding_hurwitz`` and ``observer_friction_well_posed`` all ask it; the set is
+    immutable)."""
     def run() -> DampingTest:
         damping = estimate_damping(params, L1, L2, high_gain=high_gain)
         D, rD = damping.value, damping.radius
         return DampingTest(bool(np.all(np.isfinite(D)) and np.all(np.isfinite(rD))),
-                           verify_positive_definite(D, radius=rD, symmetrize=True),
+                           verify_positive_definite(D, radius=rD, symmetrize=True,
+                                                    refine=refine),
                            float(np.linalg.norm(D)))
 
     if L1 is not None or L2 is not None:
         return run()
-    return shared_answer(("damping_test", params, high_gain), run)
+    return shared_answer(("damping_test", params, high_gain, refine), run)
 
 
 def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = None,
                         L2: NDArray[np.float64] | None = None, *,
-                        high_gain: bool = True) -> DecayCertificate:
+                        high_gain: bool = True, refine: bool = True) -> DecayCertificate:
     """Hurwitz by the error's mechanical energy, for ``L1 = 0`` (no decay rate).
 
     With ``L1 = 0`` the error obeys ``M0 e3' = -K0^or e2 - D e3``, ``e2' = e3``, with
@@ -555,14 +557,16 @@ def certify_dissipation(params: ParameterSet, L1: NDArray[np.float64] | None = N
     is Hurwitz.  All three are proved with Rump's test, the rounding of forming ``D`` enclosed.
     This certifies ``A~`` when its slowest mode is too slow (relative to its fastest) for the
     Lyapunov LMI in floating point, as for a very small epsilon, where the averaged-velocity
-    injection overdamps the mean mode (``docs/observer.md``).
+    injection overdamps the mean mode (``docs/observer.md``).  ``refine``: report the
+    largest proved ``lambda_min(sym D)`` as the dissipation margin (False: ``> 0`` only,
+    margin 0, for a matrix whose verdict alone is reported).
     """
     if np.any(_gains(params, L1, L2)[0] != 0):
         return DecayCertificate(Status.FAIL, math.nan, math.nan,
                                 "error energy: applies to L1 = 0 only")
     M0 = np.asarray(params.nominal_mass, dtype=float)
     K0 = np.asarray(params.nominal_stiffness, dtype=float)
-    damping = damping_test(params, L1, L2, high_gain=high_gain)
+    damping = damping_test(params, L1, L2, high_gain=high_gain, refine=refine)
     if not damping.finite:
         return DecayCertificate(Status.FAIL, math.nan, math.nan,
                                 "error energy: D = H0^or + M0 lambda2 L2 C_m overflows")
@@ -642,7 +646,9 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
         return failed_check(f"{exc}; nothing to certify", "input check", values)
     results = {}
     for hg in (high_gain, not high_gain):
-        energy = certify_dissipation(params, L1, L2, high_gain=hg) if large else None
+        # the other matrix reports its verdict only: no refined dissipation bound
+        energy = certify_dissipation(params, L1, L2, high_gain=hg,
+                                     refine=hg == high_gain) if large else None
         if energy is not None and energy.passed:
             results[hg] = (None, energy)     # no dense Schur form (nor A~) at this size
             continue
@@ -654,7 +660,8 @@ def check_observer_hurwitz(params: ParameterSet, L1: NDArray[np.float64] | None 
         enc = observer_error_enclosure(params, L1, L2, high_gain=hg)
         cert = certify_decay(enc.value, enc.radius)
         if not cert.passed and math.isfinite(cert.spectral_abscissa):
-            energy = energy or certify_dissipation(params, L1, L2, high_gain=hg)
+            energy = energy or certify_dissipation(params, L1, L2, high_gain=hg,
+                                                   refine=hg == high_gain)
             if energy.passed:
                 cert = dataclasses.replace(energy, spectral_abscissa=cert.spectral_abscissa,
                                            tries=cert.tries)

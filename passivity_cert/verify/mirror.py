@@ -47,6 +47,7 @@ from passivity_cert.verify.rigorous import (
     disproof,
     exactly_symmetric,
     inflate,
+    inflate_in_place,
     lambda_min_estimate,
     split_questions,
     verification_answers,
@@ -55,6 +56,8 @@ from passivity_cert.verify.rigorous import (
 __all__ = ["MirrorSplit", "mirrored_verifications", "symmetric_eigh"]
 
 _U = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+# Partner rows compared at a time with the representatives' blocks (MirrorSplit.averaged).
+_ROWS = 256
 
 
 def _norm_bound(E: NDArray[np.float64]) -> float:
@@ -63,6 +66,13 @@ def _norm_bound(E: NDArray[np.float64]) -> float:
     n = E.shape[0]
     largest = max(float(np.max(E.sum(axis=1))), float(np.max(E.sum(axis=0))))
     return float(inflate(largest * (1.0 + 2.0 * n * _U)))
+
+
+def _rounding(half: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``inflate(u |half|)``, the bound of the rounding of a half's sum, in place."""
+    bound = np.abs(half)
+    bound *= _U
+    return inflate_in_place(bound)
 
 
 def _up(x: float) -> float:
@@ -103,10 +113,15 @@ class MirrorSplit:
     def averaged(self, A: NDArray[np.float64]
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
         """``(X_rr, X_rp, d)``: the blocks of the P-average of A and an upper bound d of
-        ``||A - A_P||_2`` (0 when A commutes with P exactly: then the blocks are A's)."""
-        rr, rp, pr, pp = self.blocks(A)
-        if np.array_equal(rr, pp) and np.array_equal(rp, pr):
+        ``||A - A_P||_2`` (0 when A commutes with P exactly: then the blocks are A's, the
+        partners' rows compared with them in row blocks, without copies of the other two)."""
+        r, p = self.representatives, self.partners
+        rr, rp = A[np.ix_(r, r)], A[np.ix_(r, p)]
+        if all(np.array_equal(rows[:, p], rr[i:i + _ROWS])
+               and np.array_equal(rows[:, r], rp[i:i + _ROWS])
+               for i, rows in ((i, A[p[i:i + _ROWS]]) for i in range(0, r.size, _ROWS))):
             return rr, rp, 0.0
+        pr, pp = A[np.ix_(p, r)], A[np.ix_(p, p)]
         avg_rr, avg_rp = 0.5 * (rr + pp), 0.5 * (rp + pr)
         deviation = np.block([[inflate(np.abs(rr - avg_rr)), inflate(np.abs(rp - avg_rp))],
                               [inflate(np.abs(pr - avg_rp)), inflate(np.abs(pp - avg_rr))]])
@@ -123,8 +138,7 @@ class MirrorSplit:
         rr, rp, _ = self.averaged(A) if averaged is None else averaged
         if not np.any(rp):
             return (rr, None), (rr, None)
-        return tuple((half, inflate(_U * np.abs(half)) if radius else None)
-                     for half in (rr + rp, rr - rp))
+        return tuple((half, _rounding(half) if radius else None) for half in (rr + rp, rr - rp))
 
     def lift(self, v: NDArray[np.float64], antisymmetric: bool) -> NDArray[np.float64]:
         """The n-vector x with x[R] = v, x[PR] = v (or -v)."""
