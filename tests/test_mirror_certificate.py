@@ -21,6 +21,7 @@ from passivity_cert.model.mirror import (
     mirror_partner,
     mirrored_stiffness_matrices,
 )
+from passivity_cert.results import Status
 from passivity_cert.verify.mirror import MirrorSplit, mirrored_verifications, symmetric_eigh
 from passivity_cert.verify.rigorous import verify_positive_definite
 
@@ -215,3 +216,91 @@ def test_dense_observer_routes_not_available_above_their_limit(monkeypatch):
                   sliding_observer.check_observer_sliding_hurwitz(gains)):
         assert not check.passed
         assert check.detail.startswith("not available at n = 36: ")
+
+
+@pytest.mark.parametrize("block", ["rr", "rp", "pr", "pp", "none"])
+def test_averaged_sees_a_change_in_any_block_of_any_row_block(block, monkeypatch):
+    """The P-commuting test compares the partners' rows in blocks (of 2 here): a change of
+    one entry in any of the four blocks, in the last row block, is a deviation > 0; none
+    gives A's own blocks."""
+    from passivity_cert.verify import mirror
+
+    monkeypatch.setattr(mirror, "_ROWS", 2)
+    k = 5
+    rng = np.random.default_rng(4)
+    a, b = rng.standard_normal((k, k)), rng.standard_normal((k, k))
+    A = _two_block(a, b)
+    partner = np.r_[np.arange(k, 2 * k), np.arange(k)]
+    split = MirrorSplit.from_partner(partner)
+    rows, cols = {"rr": (0, 0), "rp": (0, k), "pr": (k, 0), "pp": (k, k), "none": (0, 0)}[block]
+    if block != "none":
+        A[rows + k - 1, cols + 1] += 1e-9
+    rr, rp, deviation = split.averaged(A)
+    assert (deviation > 0) == (block != "none")
+    if block == "none":
+        assert np.array_equal(rr, a) and np.array_equal(rp, b)
+
+
+def test_split_answers_both_refinements_and_one_test_for_equal_halves(monkeypatch):
+    """The halves of a block-diagonal mirror matrix (X_rp = 0) are one matrix, tested once;
+    the unrefined answer is the split's own with refine=False."""
+    from dataclasses import astuple
+
+    from passivity_cert.verify import mirror
+
+    calls = []
+    plain = mirror.verification_answers
+    monkeypatch.setattr(mirror, "verification_answers",
+                        lambda *a, **k: calls.append(1) or plain(*a, **k))
+    k = 6
+    rng = np.random.default_rng(5)
+    g = rng.standard_normal((k, k))
+    A = _two_block(g @ g.T + np.eye(k), np.zeros((k, k)))
+    split = MirrorSplit.from_partner(np.r_[np.arange(k, 2 * k), np.arange(k)])
+    both = split.verify(A)
+    assert len(calls) == 1 and set(both) == {False, True}
+    assert repr(astuple(both[False])) == repr(astuple(split.verify(A, refine=False)[False]))
+    assert both[True].lower_bound > both[False].lower_bound == 0.0
+
+
+def _same(a, b) -> bool:
+    """Bit for bit: floats (nan equal to nan, signed zeros told apart), arrays, containers."""
+    if isinstance(a, dict):
+        return (isinstance(b, dict) and a.keys() == b.keys()
+                and all(_same(a[k], b[k]) for k in a if k != "time_s"))
+    if isinstance(a, list | tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, np.ndarray):
+        return (isinstance(b, np.ndarray) and a.shape == b.shape
+                and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+                and np.array_equal(np.signbit(a), np.signbit(b)))
+    if isinstance(a, float):
+        if not isinstance(b, float):
+            return False
+        return (a == b and math.copysign(1, a) == math.copysign(1, b)) or (
+            math.isnan(a) and math.isnan(b))
+    return type(a) is type(b) and a == b
+
+
+def test_the_memory_changes_no_field_of_the_certificate(monkeypatch):
+    """The large-n routes at 20 x 20 through the halves (K0^or = K^or here: the observer's
+    unrefined K0^or test is A3's), with and without the memory of shared_verifications
+    (repeated and unrefined questions, the shared damping test): every check's status,
+    margin, method, detail, values and witness bit for bit."""
+    import contextlib
+
+    monkeypatch.setattr(observer, "DENSE_SPECTRUM_LIMIT", 0)
+    monkeypatch.setattr(sliding_observer, "DENSE_SPECTRUM_LIMIT", 0)
+    params = fault_parameters(20, 20)
+    assert np.array_equal(params.stiffness, params.nominal_stiffness)
+    ids = [c for c in certify_module.CHECK_IDS if c != "pressure_feasibility"]
+    shared = certify(params, checks=ids, mirror=True)
+    monkeypatch.setattr(certify_module, "shared_verifications", contextlib.nullcontext)
+    alone = certify(params, checks=ids, mirror=True)
+    assert [c.status for c in shared.checks].count(Status.FAIL) == 2
+    for a, b in zip(shared.checks, alone.checks, strict=True):
+        for name in ("status", "margin", "method", "detail", "values", "witness"):
+            x, y = getattr(a, name), getattr(b, name)
+            if name == "margin":
+                x, y = (x.absolute, x.relative, x.units), (y.absolute, y.relative, y.units)
+            assert _same(x, y), (a.id, name)

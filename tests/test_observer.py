@@ -421,3 +421,26 @@ def test_paper_fault_unobservable_report_same_by_both_routes():
     assert fast.largest_unobservable_measure < 1e-12
     assert fast.smallest_observable_measure == pytest.approx(
         dense.smallest_observable_measure, rel=1e-8)
+
+
+def test_damping_test_answered_once_per_set_gain_and_refinement():
+    """Inside the memory the set's own damping test is answered once per (high_gain,
+    refine); outside, and for gains given explicitly, it is tested each time; the unrefined
+    dissipation bound is 0, the refined one the largest proved."""
+    from passivity_cert.checks.observer import damping_test
+    from passivity_cert.verify.rigorous import shared_verifications
+
+    p = make_params([[2.0, 0.0], [0.0, 2.0]], [[1.0, 0.0], [0.0, 2.0]],
+                    [[0.3, 0.1], [0.1, 0.2]], [[0.5, 0.5]], L1=[0.0, 0.0], L2=[1.0, 1.0])
+    with shared_verifications():
+        first = damping_test(p)
+        assert damping_test(p) is first
+        low = damping_test(p, high_gain=False)
+        assert low is not first and low.test.lower_bound < first.test.lower_bound
+        unrefined = damping_test(p, refine=False)
+        assert unrefined is not first and unrefined.test.lower_bound == 0.0
+        assert damping_test(p, p.L1, p.L2) is not first
+    assert damping_test(p) is not first
+    assert repr(damping_test(p)) == repr(first)
+    assert certify_dissipation(p, refine=False).dissipation.absolute == 0.0
+    assert certify_dissipation(p).dissipation.absolute == first.test.lower_bound > 0.0

@@ -361,3 +361,103 @@ def test_power_of_two_scaling_of_a_matrix_at_any_scale(e):
     B = np.ldexp(g @ g.T + 6 * np.eye(6), e)
     S, ref = _power_of_two_scaling(B), _ldexp_scaling(B)
     assert S is not None and ref is not None and np.array_equal(S, ref)
+
+
+def test_a_refined_question_leaves_the_unrefined_answer_a_fresh_test_gives():
+    """Inside the memory a refined test also answers the same question unrefined (its first
+    test): field for field what an unrefined test outside the memory returns."""
+    from dataclasses import astuple
+
+    from passivity_cert.verify.rigorous import shared_verifications
+
+    A = _singular_dense(7) + 0.5 * np.eye(7)
+    fresh = verify_positive_definite(A, refine=False)
+    with shared_verifications():
+        refined = verify_positive_definite(A)
+        derived = verify_positive_definite(A, refine=False)
+    assert refined.passed and refined.lower_bound > 0.4 and fresh.lower_bound == 0.0
+    assert astuple(derived)[:3] == astuple(fresh)[:3]
+    assert repr(astuple(derived)) == repr(astuple(fresh))         # nan estimates included
+    singular = _singular_dense(7)
+    with shared_verifications():
+        failed = verify_positive_definite(singular)
+        assert verify_positive_definite(singular, refine=False) is failed
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.sampled_from([1.0, 2.5e-310, 3e300, 0.0, -0.0, -1.0, np.inf, np.nan,
+                                 7.0, 1e-300]), min_size=1, max_size=70))
+def test_a_diagonal_matrix_is_decided_as_its_textbook_cholesky_does(diagonal):
+    """A diagonal B skips the loops: the textbook algorithm (pivots b_jj, zeros elsewhere)
+    succeeds exactly when every b_jj is positive and finite; a zero off the diagonal changes
+    nothing, a nonzero one goes through the loops."""
+    d = np.array(diagonal)
+    textbook = all(v > 0 and np.isfinite(np.sqrt(v)) for v in d)
+    B = np.diag(d)
+    B[np.triu_indices(d.size, 1)] = -0.0
+    assert floating_cholesky_succeeds(B) is textbook
+    if d.size > 1 and textbook:
+        B[0, -1] = B[-1, 0] = 2.0 * np.sqrt(d[0]) * np.sqrt(d[-1])   # indefinite: the loops
+        assert floating_cholesky_succeeds(B) is False
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(1, 600), st.integers(0, 2**32 - 1),
+       st.sampled_from(["none", "value", "nan", "signed zero"]))
+def test_exactly_symmetric_is_array_equal_with_the_transpose(n, seed, change):
+    """The tiled comparison answers np.array_equal(A, A.T), one entry off anywhere (a tile's
+    edge included), a NaN on the diagonal, and +0 against -0 (equal)."""
+    from passivity_cert.verify.rigorous import exactly_symmetric
+
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    A = A + A.T
+    i, j = rng.integers(0, n, 2)
+    if change == "value":
+        A[i, j] = np.nextafter(A[i, j], np.inf)
+    elif change == "nan":
+        A[i, i] = np.nan
+    elif change == "signed zero":
+        A[i, j], A[j, i] = 0.0, -0.0
+    assert exactly_symmetric(A) == np.array_equal(A, A.T)
+    assert exactly_symmetric(A[:, :-1]) is False
+
+
+def test_the_lanczos_shift_is_the_identity_formula_entry_for_entry():
+    """A - below I without forming I: the same bits (signed zeros included) as the formula."""
+    from passivity_cert.verify.rigorous import _minus_multiple
+
+    A = np.array([[2.0, -0.0, 0.0], [-0.0, 3.0, 1e-300], [0.0, 1e-300, 4.0]])
+    for below in (0.0, -0.0, 1.5, -2.5):
+        ref = A - below * np.eye(3)
+        out = _minus_multiple(A, below, None)
+        assert np.array_equal(out, ref) and np.array_equal(np.signbit(out), np.signbit(ref))
+    M = np.diag([1.0, 2.0, 3.0])
+    assert np.array_equal(_minus_multiple(A, 1.5, M), A - 1.5 * M)
+
+
+def test_a_diagonal_mass_that_is_not_positive_is_still_rejected():
+    n = DENSE_EIGENVALUE_LIMIT + 10
+    A = np.diag(np.arange(1.0, n + 1.0))
+    for bad in (0.0, -1.0):
+        M = np.eye(n)
+        M[n // 2, n // 2] = bad
+        with pytest.raises(np.linalg.LinAlgError):
+            lambda_min_estimate(A, M)
+    assert lambda_min_estimate(A, 2.0 * np.eye(n)) == pytest.approx(0.5, rel=1e-9)
+
+
+@pytest.mark.parametrize("rows", [1, 3])
+def test_power_of_two_scaling_in_row_blocks_refuses_in_any_block(rows, monkeypatch):
+    """Row blocks of 1 and 3: an entry that would underflow in the last block refuses the
+    scaling; without it the blocks give ldexp's matrix."""
+    from passivity_cert.verify import rigorous
+    from passivity_cert.verify.rigorous import _power_of_two_scaling
+
+    monkeypatch.setattr(rigorous, "_SCALING_ROWS", rows)
+    rng = np.random.default_rng(11)
+    g = rng.standard_normal((8, 8))
+    B = np.ldexp(g @ g.T + 8 * np.eye(8), 40)
+    assert np.array_equal(_power_of_two_scaling(B), _ldexp_scaling(B))
+    B[7, 1] = B[1, 7] = 2.0**-1070                       # 2^-1070 * 2^-40: subnormal
+    assert _power_of_two_scaling(B) is None and _ldexp_scaling(B) is None
