@@ -240,3 +240,18 @@ def test_ct_witness_names_the_entry_that_breaks_lemma1s_use_of_cp_cpt():
                                                                                        [0.5]])))
     assert half.status is Status.FAIL and half.witness["outer_small_diagonal_entry"] == [1, 1]
     assert half.witness["outer_min_diagonal"] == 0.25
+
+
+@pytest.mark.parametrize("rows", [2, 256])
+def test_unit_scaling_is_exact_or_refused_in_any_row_block(rows, monkeypatch):
+    """2^k a with max |2^k a| in [1/2, 1) bit for bit as ldexp's; an entry that the scaling
+    would push below the normal range (in the last row block) refuses it: (0, a)."""
+    from passivity_cert.checks import structural
+
+    monkeypatch.setattr(structural, "_SCALING_ROWS", rows)
+    rng = np.random.default_rng(2)
+    a = rng.standard_normal((7, 7)) * 1e300
+    k, scaled = structural._unit_scaled(a)
+    assert np.array_equal(scaled, np.ldexp(a, k)) and 0.5 <= np.max(np.abs(scaled)) < 1.0
+    a[6, 3] = 3e-20                                       # 3e-20 * 2^-997: subnormal
+    assert structural._unit_scaled(a)[0] == 0 and structural._unit_scaled(a)[1] is a
