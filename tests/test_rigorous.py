@@ -461,3 +461,18 @@ def test_power_of_two_scaling_in_row_blocks_refuses_in_any_block(rows, monkeypat
     assert np.array_equal(_power_of_two_scaling(B), _ldexp_scaling(B))
     B[7, 1] = B[1, 7] = 2.0**-1070                       # 2^-1070 * 2^-40: subnormal
     assert _power_of_two_scaling(B) is None and _ldexp_scaling(B) is None
+
+
+def test_the_radius_content_is_part_of_the_question_and_its_smaller_side_counts():
+    """Two radii of one shape are two questions; an asymmetric radius counts by its smaller
+    side (X is symmetric: both bounds hold for X_ij), a symmetric one as it is."""
+    from passivity_cert.verify.rigorous import shared_verifications
+
+    A = 2.0 * np.eye(4)
+    with shared_verifications():
+        narrow = verify_positive_definite(A, radius=np.full((4, 4), 0.01))
+        wide = verify_positive_definite(A, radius=np.full((4, 4), 0.6))
+    assert narrow.passed and not wide.passed
+    lopsided = np.triu(np.full((4, 4), 0.5), 1) + np.tril(np.full((4, 4), 0.01), -1)
+    res = verify_positive_definite(A, radius=lopsided)
+    assert res.passed and res.radius_norm < 0.04 and res.lower_bound > 1.9
