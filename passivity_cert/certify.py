@@ -23,8 +23,8 @@ from passivity_cert.model.mirror import mirror_partner
 from passivity_cert.model.parameters import ParameterSet
 from passivity_cert.plausibility import plausibility_notes
 from passivity_cert.results import Certificate, Check
+from passivity_cert.verify.memory import shared_verifications
 from passivity_cert.verify.mirror import mirrored_verifications
-from passivity_cert.verify.rigorous import shared_verifications
 
 __all__ = ["CHECK_IDS", "FEASIBILITY_LIMIT", "certify"]
 

@@ -57,7 +57,7 @@ def test_mirror_build_equals_the_dense_model(nx, nz):
         a, b = getattr(dense, name), getattr(built, name)
         assert np.max(np.abs(a - b)) <= 1e-13 * np.max(np.abs(a)), name
         assert np.array_equal(b, b.T) and np.array_equal(b[np.ix_(partner, partner)], b), name
-        assert not b.flags.writeable
+        assert not b.flags.writeable and b.base is None     # nothing can change it (memory)
 
 
 def test_mirror_build_is_the_parameter_set_above_the_dense_limit(monkeypatch):
@@ -304,3 +304,28 @@ def test_the_memory_changes_no_field_of_the_certificate(monkeypatch):
             if name == "margin":
                 x, y = (x.absolute, x.relative, x.units), (y.absolute, y.relative, y.units)
             assert _same(x, y), (a.id, name)
+
+
+@pytest.mark.parametrize("nx, nz", [(6, 5), (2, 3), (10, 10)])
+def test_grid_blocks_are_the_gathered_blocks(nx, nz):
+    """On a grid mirror the blocks are strided slices: the same arrays as the gathers, the
+    same verdict on P-commuting (any block of any grid row changed) and the same average."""
+    import dataclasses
+
+    _, partner = grid_mirror(nx, nz)
+    split = MirrorSplit.from_partner(partner)
+    assert split.grid == (nz, nx)
+    gathered = dataclasses.replace(split, grid=None)
+    rng = np.random.default_rng(nx * nz)
+    n = nx * nz
+    A = rng.standard_normal((n, n))
+    A = 0.5 * (A + A[np.ix_(partner, partner)])            # P-commuting
+    cases = [A] + [A.copy() for _ in range(4)]
+    r, p = split.representatives, split.partners
+    for case, (rows, cols) in zip(cases[1:], [(r, r), (r, p), (p, r), (p, p)], strict=True):
+        case[rows[-1], cols[1 % cols.size]] += 1e-9
+    for case in cases:
+        a, b = split.averaged(case), gathered.averaged(case)
+        assert a[2] == b[2] and (a[2] == 0) == (case is A)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert MirrorSplit.from_partner(np.r_[np.arange(3, 6), np.arange(3)]).grid is None

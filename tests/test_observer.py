@@ -428,7 +428,7 @@ def test_damping_test_answered_once_per_set_gain_and_refinement():
     refine); outside, and for gains given explicitly, it is tested each time; the unrefined
     dissipation bound is 0, the refined one the largest proved."""
     from passivity_cert.checks.observer import damping_test
-    from passivity_cert.verify.rigorous import shared_verifications
+    from passivity_cert.verify.memory import shared_verifications
 
     p = make_params([[2.0, 0.0], [0.0, 2.0]], [[1.0, 0.0], [0.0, 2.0]],
                     [[0.3, 0.1], [0.1, 0.2]], [[0.5, 0.5]], L1=[0.0, 0.0], L2=[1.0, 1.0])

@@ -303,16 +303,29 @@ def test_lanczos_estimate_matches_the_dense_solver_and_rejects_an_indefinite_mas
         lambda_min_estimate(A, M)
 
 
-def test_shared_verifications_answers_only_the_same_question_from_memory():
-    from passivity_cert.verify.rigorous import shared_verifications
+def _frozen(A):
+    """A read-only copy (what the memory remembers: nothing can change it)."""
+    A = np.array(A, dtype=float)
+    A.setflags(write=False)
+    return A
 
-    A = _singular_dense(5) + np.eye(5)
+
+def test_shared_verifications_answers_only_the_same_question_from_memory():
+    from passivity_cert.verify.memory import shared_verifications
+
+    A = _frozen(_singular_dense(5) + np.eye(5))
+    inside = np.array(A)
+    inside[2, 1] = inside[1, 2] = -1.5            # the same diagonal, first and last rows
     with shared_verifications():
         first = verify_positive_definite(A)
-        assert verify_positive_definite(A.copy()) is first
+        assert verify_positive_definite(_frozen(A)) is first     # equal entries
+        assert verify_positive_definite(A.copy()) is not first   # writable: asked afresh
         assert verify_positive_definite(A, refine=False) is not first
         assert verify_positive_definite(A, shift=0.5) is not first
-        wide = verify_positive_definite(A, radius=np.full((5, 5), 0.5))
+        other = verify_positive_definite(_frozen(inside))
+        assert other is not first and other.lower_bound < first.lower_bound
+        assert verify_positive_definite(_frozen(inside)) is other
+        wide = verify_positive_definite(A, radius=_frozen(np.full((5, 5), 0.5)))
         assert not wide.passed and first.passed          # the radius is part of the question
     assert verify_positive_definite(A) is not first      # the memory ends with the block
 
@@ -368,9 +381,9 @@ def test_a_refined_question_leaves_the_unrefined_answer_a_fresh_test_gives():
     test): field for field what an unrefined test outside the memory returns."""
     from dataclasses import astuple
 
-    from passivity_cert.verify.rigorous import shared_verifications
+    from passivity_cert.verify.memory import shared_verifications
 
-    A = _singular_dense(7) + 0.5 * np.eye(7)
+    A = _frozen(_singular_dense(7) + 0.5 * np.eye(7))
     fresh = verify_positive_definite(A, refine=False)
     with shared_verifications():
         refined = verify_positive_definite(A)
@@ -378,7 +391,7 @@ def test_a_refined_question_leaves_the_unrefined_answer_a_fresh_test_gives():
     assert refined.passed and refined.lower_bound > 0.4 and fresh.lower_bound == 0.0
     assert astuple(derived)[:3] == astuple(fresh)[:3]
     assert repr(astuple(derived)) == repr(astuple(fresh))         # nan estimates included
-    singular = _singular_dense(7)
+    singular = _frozen(_singular_dense(7))
     with shared_verifications():
         failed = verify_positive_definite(singular)
         assert verify_positive_definite(singular, refine=False) is failed
@@ -466,13 +479,33 @@ def test_power_of_two_scaling_in_row_blocks_refuses_in_any_block(rows, monkeypat
 def test_the_radius_content_is_part_of_the_question_and_its_smaller_side_counts():
     """Two radii of one shape are two questions; an asymmetric radius counts by its smaller
     side (X is symmetric: both bounds hold for X_ij), a symmetric one as it is."""
-    from passivity_cert.verify.rigorous import shared_verifications
+    from passivity_cert.verify.memory import shared_verifications
 
-    A = 2.0 * np.eye(4)
+    A = _frozen(2.0 * np.eye(4))
     with shared_verifications():
-        narrow = verify_positive_definite(A, radius=np.full((4, 4), 0.01))
-        wide = verify_positive_definite(A, radius=np.full((4, 4), 0.6))
+        narrow = verify_positive_definite(A, radius=_frozen(np.full((4, 4), 0.01)))
+        wide = verify_positive_definite(A, radius=_frozen(np.full((4, 4), 0.6)))
     assert narrow.passed and not wide.passed
     lopsided = np.triu(np.full((4, 4), 0.5), 1) + np.tril(np.full((4, 4), 0.01), -1)
     res = verify_positive_definite(A, radius=lopsided)
     assert res.passed and res.radius_norm < 0.04 and res.lower_bound > 1.9
+
+
+@pytest.mark.parametrize("n", [1, 5, 64, 65, 300])
+def test_a_positive_diagonal_is_factorised_to_lapacks_array(n):
+    """The shift-invert factor of a diagonal matrix without LAPACK: LAPACK's array bit for
+    bit (signs of zeros included); one -0 off the diagonal goes through LAPACK."""
+    from passivity_cert.verify.rigorous import _cholesky_factor
+
+    d = np.random.default_rng(n).uniform(1e-3, 1e6, n)
+    for B in (np.diag(d), 3.0 * np.diag(d) + np.zeros((n, n))):
+        ref = scipy.linalg.cho_factor(B.copy(), check_finite=False)
+        out = _cholesky_factor(B.copy())
+        assert out[1] is ref[1] is False
+        assert np.array_equal(out[0], ref[0]) and np.array_equal(np.signbit(out[0]),
+                                                                  np.signbit(ref[0]))
+    if n > 1:
+        B = np.diag(d)
+        B[0, n - 1] = -0.0
+        ref = scipy.linalg.cho_factor(B.copy(), check_finite=False)[0]
+        assert np.array_equal(np.signbit(_cholesky_factor(B)[0]), np.signbit(ref))

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from passivity_cert.model.parameters import ParameterSet
 from passivity_cert.results import Check, Margin, Status
 from passivity_cert.verify.decay import DecayCertificate, certify_decay
+from passivity_cert.verify.memory import shared_answer
 from passivity_cert.verify.rigorous import (
     UNDERFLOW_FLOOR,
     UNIT_ROUNDOFF,
@@ -37,7 +38,6 @@ from passivity_cert.verify.rigorous import (
     gamma_bound,
     inflate,
     inflate_in_place,
-    shared_answer,
     verify_positive_definite,
 )
 
@@ -528,7 +528,7 @@ def damping_test(params: ParameterSet, L1: NDArray[np.float64] | None = None,
                  refine: bool = True) -> DampingTest:
     """:class:`DampingTest` of ``D = H0^or + M0 G2 C_m`` (``refine``: passed to the test);
     with the set's own gains (L1, L2 None) answered once inside
-    :func:`~passivity_cert.verify.rigorous.shared_verifications` (``observer_hurwitz``,
+    :func:`~passivity_cert.verify.memory.shared_verifications` (``observer_hurwitz``,
     ``observer_sliding_hurwitz`` and ``observer_friction_well_posed`` all ask it; the set is
     immutable)."""
     def run() -> DampingTest:

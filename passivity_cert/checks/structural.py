@@ -131,10 +131,6 @@ def check_symmetric(check_id: str, a: NDArray[np.float64], label: str) -> Check:
     )
 
 
-def _inf_norm(a: NDArray[np.float64]) -> float:
-    return float(np.max(np.sum(np.abs(a), axis=1)))
-
-
 def _pd_check(check_id: str, a: NDArray[np.float64], label: str, units: str) -> Check:
     """Rigorous lambda_min(sym(a)) > 0; the margin is the certified lower bound."""
     exact_sym = exactly_symmetric(a)
@@ -240,11 +236,23 @@ def _unit_scaled(a: NDArray[np.float64]) -> tuple[int, NDArray[np.float64]]:
     if not (top > 0 and math.isfinite(top)):
         return 0, a
     k = -math.frexp(top)[1]
-    scaled = np.ldexp(a, k)
+    scaled = _times_power_of_two(a, k)
     rows = _SCALING_ROWS
-    exact = all(np.array_equal(np.ldexp(scaled[i:i + rows], -k), a[i:i + rows])
+    exact = all(np.array_equal(_times_power_of_two(scaled[i:i + rows], -k), a[i:i + rows])
                 for i in range(0, a.shape[0], rows))
     return (k, scaled) if exact else (0, a)
+
+
+def _times_power_of_two(a: NDArray[np.float64], k: int) -> NDArray[np.float64]:
+    """``np.ldexp(a, k)``: for a normal 2^k the product ``a * 2^k``, correctly rounded like
+    ldexp (exact unless it leaves the normal range) and vectorised."""
+    return a * math.ldexp(1.0, k) if -1022 <= k <= 1023 else np.ldexp(a, k)
+
+
+def _inf_norm(a: NDArray[np.float64]) -> float:
+    """max_i sum_j |a_ij|, row block by row block (the same row sums, no n x n temporary)."""
+    return float(max(np.max(np.sum(np.abs(a[i:i + _SCALING_ROWS]), axis=1))
+                     for i in range(0, a.shape[0], _SCALING_ROWS)))
 
 
 def _ldexp_down(x: float, k: int) -> float:

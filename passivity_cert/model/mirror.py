@@ -100,11 +100,13 @@ def assemble_mirrored(rr: NDArray[np.float64], rp: NDArray[np.float64], nx: int,
     """The n x n matrix (element order ``ix + iz nx``) with blocks ``rr``, ``rp`` on R, PR.
 
     ``scale`` multiplies every entry (one rounding each, as ``scale * X``); the result is
-    exactly P-commuting, and exactly symmetric when ``rr`` and ``rp`` are.
+    exactly P-commuting, and exactly symmetric when ``rr`` and ``rp`` are.  It owns its
+    entries (filled through a 4-d view), so that a read-only flag on it freezes them.
     """
     half = nx // 2
     nz = rr.shape[0] // half
-    out = np.empty((nz, nx, nz, nx))
+    matrix = np.empty((nz * nx, nz * nx))
+    out = matrix.reshape(nz, nx, nz, nx)
     a = rr.reshape(nz, half, nz, half)
     b = rp.reshape(nz, half, nz, half)
     if scale != 1.0:
@@ -113,7 +115,7 @@ def assemble_mirrored(rr: NDArray[np.float64], rp: NDArray[np.float64], nx: int,
     out[:, half:, :, half:] = a[:, ::-1, :, ::-1]                 # PR x PR
     out[:, :half, :, half:] = b[:, :, :, ::-1]                    # R x PR
     out[:, half:, :, :half] = b[:, ::-1, :, :]                    # PR x R
-    return out.reshape(nz * nx, nz * nx)
+    return matrix
 
 
 @dataclass(frozen=True, eq=False)

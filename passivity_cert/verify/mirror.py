@@ -83,11 +83,14 @@ def _up(x: float) -> float:
 class MirrorSplit:
     """The mirror P of n elements: ``representatives`` R (ascending) and ``partners`` P R.
 
-    Build with :meth:`from_partner`.
+    Build with :meth:`from_partner`.  ``grid`` is ``(nz, nx)`` when P is the along-strike
+    mirror of an nx x nz grid (element ``ix + iz nx`` <-> ``nx - 1 - ix + iz nx``, nx even):
+    the blocks are then strided slices (cheaper than gathers), else None.
     """
 
     representatives: NDArray[np.intp]
     partners: NDArray[np.intp]
+    grid: tuple[int, int] | None = None
 
     @classmethod
     def from_partner(cls, partner: ArrayLike) -> MirrorSplit:
@@ -98,7 +101,10 @@ class MirrorSplit:
                 or np.any(p == idx) or not np.array_equal(p[p], idx)):
             raise ValueError("expected an involution of the elements without fixed points")
         rep = np.flatnonzero(idx < p)
-        return cls(rep, p[rep])
+        nx = int(p[0]) + 1
+        grid = ((p.size // nx, nx) if nx % 2 == 0 and p.size % nx == 0 and np.array_equal(
+            p, idx.reshape(-1, nx)[:, ::-1].ravel()) else None)
+        return cls(rep, p[rep], grid)
 
     @property
     def n(self) -> int:
@@ -114,12 +120,25 @@ class MirrorSplit:
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
         """``(X_rr, X_rp, d)``: the blocks of the P-average of A and an upper bound d of
         ``||A - A_P||_2`` (0 when A commutes with P exactly: then the blocks are A's, the
-        partners' rows compared with them in row blocks, without copies of the other two)."""
+        partners' rows compared with them in blocks, without copies of the other two)."""
         r, p = self.representatives, self.partners
-        rr, rp = A[np.ix_(r, r)], A[np.ix_(r, p)]
-        if all(np.array_equal(rows[:, p], rr[i:i + _ROWS])
-               and np.array_equal(rows[:, r], rp[i:i + _ROWS])
-               for i, rows in ((i, A[p[i:i + _ROWS]]) for i in range(0, r.size, _ROWS))):
+        if self.grid is None:
+            rr, rp = A[np.ix_(r, r)], A[np.ix_(r, p)]
+            commutes = all(np.array_equal(rows[:, p], rr[i:i + _ROWS])
+                           and np.array_equal(rows[:, r], rp[i:i + _ROWS])
+                           for i, rows in ((i, A[p[i:i + _ROWS]])
+                                           for i in range(0, r.size, _ROWS)))
+        else:
+            nz, nx = self.grid
+            h, m = nx // 2, self.n // 2
+            grid = A.reshape(nz, nx, nz, nx)
+            flip = slice(nx - 1, h - 1, -1)                  # ix -> nx - 1 - ix for ix < h
+            rr = grid[:, :h, :, :h].reshape(m, m)
+            rp = grid[:, :h, :, flip].reshape(m, m)
+            rr4, rp4 = rr.reshape(nz, h, nz, h), rp.reshape(nz, h, nz, h)
+            commutes = all(np.array_equal(grid[z, flip, :, flip], rr4[z])
+                           and np.array_equal(grid[z, flip, :, :h], rp4[z]) for z in range(nz))
+        if commutes:
             return rr, rp, 0.0
         pr, pp = A[np.ix_(p, r)], A[np.ix_(p, p)]
         avg_rr, avg_rp = 0.5 * (rr + pp), 0.5 * (rp + pr)

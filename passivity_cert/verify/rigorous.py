@@ -43,13 +43,12 @@ shift-invert operator above ``DENSE_EIGENVALUE_LIMIT`` (:func:`lambda_min_estima
 
 from __future__ import annotations
 
-import hashlib
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -57,6 +56,7 @@ import scipy.sparse.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from passivity_cert.results import Status
+from passivity_cert.verify.memory import remembered_answer
 
 __all__ = [
     "UNDERFLOW_FLOOR",
@@ -73,8 +73,6 @@ __all__ = [
     "lambda_min_estimate",
     "lyapunov_matrix",
     "rump_constant",
-    "shared_answer",
-    "shared_verifications",
     "spectral_radius_bound",
     "split_questions",
     "verification_answers",
@@ -274,7 +272,7 @@ def lambda_min_estimate(A: NDArray[np.float64], mass: NDArray[np.float64] | None
         if mass is not None and not _positive_diagonal(mass):
             scipy.linalg.cho_factor(mass, check_finite=False)
         try:
-            factor = scipy.linalg.cho_factor(_minus_multiple(A, below, mass), check_finite=False)
+            factor = _cholesky_factor(_minus_multiple(A, below, mass))
             inverse = scipy.sparse.linalg.LinearOperator(
                 A.shape, matvec=lambda x: scipy.linalg.cho_solve(factor, x, check_finite=False),
                 dtype=float)
@@ -293,6 +291,17 @@ def _positive_diagonal(M: NDArray[np.float64]) -> bool:
     d = np.diag(M)
     return bool(np.count_nonzero(M) == np.count_nonzero(d) and np.all(d > 0.0)
                 and np.all(np.isfinite(d)))
+
+
+def _cholesky_factor(B: NDArray[np.float64]) -> tuple[NDArray[np.float64], bool]:
+    """``scipy.linalg.cho_factor(B)`` (B is overwritten); a diagonal B with positive finite
+    entries and no -0 is factorised without LAPACK, to the same array: the square roots on
+    the diagonal and +0 elsewhere (LAPACK's products, updates and divisions of +0 are +0)."""
+    if _positive_diagonal(B) and not np.any(np.signbit(B)):
+        diagonal = np.diag_indices_from(B)
+        B[diagonal] = np.sqrt(B[diagonal])
+        return B, False
+    return scipy.linalg.cho_factor(B, overwrite_a=True, check_finite=False)
 
 
 def _minus_multiple(A: NDArray[np.float64], below: float,
@@ -321,8 +330,8 @@ def spectral_radius_bound(E: NDArray[np.float64]) -> float:
 
 
 # Side of the square tiles in which :func:`exactly_symmetric` compares a matrix with its
-# transpose (two tiles of 512 KB: cache-sized reads, no n x n temporary).
-_SYMMETRY_TILE = 256
+# transpose (two tiles of 2 MB: cache-sized reads, no n x n temporary).
+_SYMMETRY_TILE = 512
 
 
 def exactly_symmetric(A: NDArray[Any]) -> bool:
@@ -462,43 +471,6 @@ def split_questions(split: Any) -> Iterator[None]:
         _SPLIT.reset(token)
 
 
-_SHARED: ContextVar[dict[tuple[Any, ...], Any] | None] = ContextVar("shared_verifications",
-                                                                     default=None)
-_Answer = TypeVar("_Answer")
-
-
-@contextmanager
-def shared_verifications() -> Iterator[None]:
-    """Within the block, :func:`verify_positive_definite` answers a question it was asked
-    before (the same matrix, radius and options, compared by a hash of their bytes) from
-    memory instead of factorising again: :func:`passivity_cert.certify.certify` asks some
-    several times (the observer's damping in three checks, M0 and K0^or for both observer
-    matrices).  A refined question leaves the unrefined one's answer too (its first test is
-    that one's), which the observer's ``refine=False`` tests of M0 and K0^or find after
-    A2 and A3.  The memory lives only as long as the block (nested blocks share it)."""
-    if _SHARED.get() is not None:
-        yield
-        return
-    token = _SHARED.set({})
-    try:
-        yield
-    finally:
-        _SHARED.reset(token)
-
-
-def shared_answer(key: tuple[Any, ...], compute: Callable[[], _Answer]) -> _Answer:
-    """``compute()``, once per ``key`` inside :func:`shared_verifications` (outside it: every
-    time).  ``key`` names the question by immutable objects (a parameter set: frozen, its
-    arrays read-only), which the memory holds while it lives, so that no other object takes
-    their identity."""
-    memory = _SHARED.get()
-    if memory is None:
-        return compute()
-    if key not in memory:
-        memory[key] = compute()
-    return memory[key]
-
-
 def verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
                              radius: ArrayLike | None = None, symmetrize: bool = False,
                              refine: bool = True) -> PDVerification:
@@ -522,24 +494,16 @@ def verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
     Returns
     -------
     PDVerification
-        Inside :func:`shared_verifications` a repeated question gets the same object.
+        Inside :func:`~passivity_cert.verify.memory.shared_verifications` a repeated
+        question on read-only matrices gets the same object (and a refined one leaves the
+        unrefined answer, its first test).
     """
-    memory = _SHARED.get()
-    if memory is None:
+    arr = np.asarray(A) if isinstance(A, np.ndarray) else None
+    rad = np.asarray(radius) if isinstance(radius, np.ndarray) else None
+    if arr is None or (radius is not None and rad is None):
         return _answers(A, shift, radius, symmetrize, refine)[refine]
-    arr = np.ascontiguousarray(A, dtype=float) if not np.iscomplexobj(A) \
-        else np.ascontiguousarray(A)
-    # SHA-256 (collision resistant, hardware-accelerated) of the bytes, read without a copy
-    digest = hashlib.sha256(repr((arr.shape, arr.dtype.str, float(shift), symmetrize,
-                                  None if radius is None else np.shape(radius))).encode())
-    digest.update(arr.reshape(-1).view(np.uint8))
-    if radius is not None:
-        digest.update(np.ascontiguousarray(radius, dtype=float).reshape(-1).view(np.uint8))
-    key = digest.digest()
-    if (key, refine) not in memory:
-        for flag, answer in _answers(arr, shift, radius, symmetrize, refine).items():
-            memory.setdefault((key, flag), answer)
-    return memory[key, refine]
+    return remembered_answer((arr, rad), (float(shift), symmetrize), refine,
+                             lambda: _answers(arr, shift, rad, symmetrize, refine))
 
 
 def _answers(A: ArrayLike, shift: float, radius: ArrayLike | None, symmetrize: bool,
