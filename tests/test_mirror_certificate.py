@@ -329,3 +329,35 @@ def test_grid_blocks_are_the_gathered_blocks(nx, nz):
         assert a[2] == b[2] and (a[2] == 0) == (case is A)
         assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
     assert MirrorSplit.from_partner(np.r_[np.arange(3, 6), np.arange(3)]).grid is None
+
+
+@pytest.mark.parametrize("anti_low", [False, True])
+def test_a_dominated_antisymmetric_half_is_not_tested(anti_low, monkeypatch):
+    """Both halves indefinite: with the antisymmetric half's lambda_min far above the
+    symmetric half's estimate it is not tested, and the answer is field for field the one
+    that tests it; with it below, it is tested and its estimate is the answer's."""
+    from dataclasses import astuple
+
+    from passivity_cert.verify import mirror
+
+    k = 8
+    rng = np.random.default_rng(6)
+    q, _ = np.linalg.qr(rng.standard_normal((k, k)))
+    sym = q @ np.diag([-5.0, 1.0, 2, 3, 4, 5, 6, 7]) @ q.T
+    anti = q @ np.diag([-1.0 if not anti_low else -9.0, 1, 2, 3, 4, 5, 6, 7]) @ q.T
+    sym, anti = (np.triu(x) + np.triu(x, 1).T for x in (sym, anti))
+    A = _two_block(0.5 * (sym + anti), 0.5 * (sym - anti))
+    split = MirrorSplit.from_partner(np.r_[np.arange(k, 2 * k), np.arange(k)])
+    calls = []
+    plain = mirror.verification_answers
+    monkeypatch.setattr(mirror, "verification_answers",
+                        lambda *a, **kw: calls.append(1) or plain(*a, **kw))
+    skipped = split.verify(A)
+    assert len(calls) == (2 if anti_low else 1)
+    monkeypatch.setattr(mirror, "proved_above", lambda *a: False)
+    tested = split.verify(A)
+    assert set(skipped) == set(tested) == {False, True}
+    for flag in (False, True):
+        assert repr(astuple(skipped[flag])) == repr(astuple(tested[flag]))
+    assert skipped[True].eigenvalue_estimate == pytest.approx(-9.0 if anti_low else -5.0)
+    assert skipped[True].reason.startswith("symmetric half")

@@ -21,7 +21,11 @@ as a radius) against the shift raised by both norms: by Weyl's inequality
 
 No property of X is assumed.  A failure's witness is the failing half's eigenvector lifted to
 the n elements (``x[R] = v``, ``x[PR] = +-v``) and re-proved on A itself
-(:func:`passivity_cert.verify.rigorous.disproof`).  :func:`mirrored_verifications` makes every
+(:func:`passivity_cert.verify.rigorous.disproof`); the answer's eigenvalue estimate is the
+smaller of the halves'.  When the symmetric half fails, the antisymmetric half is not tested
+(nor its eigenvector computed) if Rump's test proves its lambda_min above the symmetric half's
+estimate by ``SEPARATION ||half||_inf``, far above an eigensolver's error: its test could
+change neither the failure nor the estimate.  :func:`mirrored_verifications` makes every
 :func:`~passivity_cert.verify.rigorous.verify_positive_definite` and
 :func:`~passivity_cert.verify.rigorous.lambda_min_estimate` of an n x n matrix in its block
 go through the halves (:func:`symmetric_eigh` for the eigenpairs behind a witness).
@@ -49,6 +53,7 @@ from passivity_cert.verify.rigorous import (
     inflate,
     inflate_in_place,
     lambda_min_estimate,
+    proved_above,
     split_questions,
     verification_answers,
 )
@@ -73,6 +78,25 @@ def _rounding(half: NDArray[np.float64]) -> NDArray[np.float64]:
     bound = np.abs(half)
     bound *= _U
     return inflate_in_place(bound)
+
+
+# The antisymmetric half is not tested when the symmetric one failed and Rump's test proves
+# the antisymmetric half's lambda_min above the symmetric half's estimate by this fraction of
+# its inf-norm: some 10^6 times an eigensolver's error (a few n u ||half||, n <= 10^4), so
+# that its estimate cannot be the smaller one (module docstring).
+SEPARATION = 2.0**-20
+
+
+def _cannot_change(first: dict[bool, PDVerification], half: NDArray[np.float64]) -> bool:
+    """Whether the second half's test cannot change the answer: the first half failed (its
+    failure is the answer's, the witness its eigenvector) and ``lambda_min(half)`` exceeds
+    the first half's estimate by :data:`SEPARATION` ``||half||_inf``, proved."""
+    failed = first[False]                       # a failure is the same for both refinements
+    estimate = failed.eigenvalue_estimate
+    if failed.passed or not math.isfinite(estimate) or not exactly_symmetric(half):
+        return False
+    margin = SEPARATION * float(np.max(np.sum(np.abs(half), axis=1)))
+    return math.isfinite(margin) and proved_above(half, estimate + margin)
 
 
 def _up(x: float) -> float:
@@ -194,9 +218,9 @@ class MirrorSplit:
             for half, half_radius in halves:
                 if answers and half is halves[0][0] and half_radius is halves[0][1]:
                     answers.append(answers[0])         # X_rp = 0: both halves are X_rr
-                    continue
-                answers.append(verification_answers(half, shift=raised, radius=half_radius,
-                                                    symmetrize=symmetrize, refine=refine))
+                elif not (answers and _cannot_change(answers[0], half)):
+                    answers.append(verification_answers(half, shift=raised, radius=half_radius,
+                                                        symmetrize=symmetrize, refine=refine))
         commuting = ("exactly P-commuting" if deviation == 0
                      else f"P-average, deviation <= {deviation:.3g}")
         how = (f"mirror splitting into symmetric and antisymmetric halves of {self.n // 2} "

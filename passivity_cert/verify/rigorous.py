@@ -72,6 +72,7 @@ __all__ = [
     "inflate_in_place",
     "lambda_min_estimate",
     "lyapunov_matrix",
+    "proved_above",
     "rump_constant",
     "spectral_radius_bound",
     "split_questions",
@@ -407,6 +408,12 @@ def _rump_test(B: NDArray[np.float64]) -> tuple[bool, float, bool]:
     diag = np.diag(use) - c
     use[np.diag_indices_from(use)] = np.nextafter(diag, -np.inf)
     return floating_cholesky_succeeds(use, overwrite=True), c, scaled is not None
+
+
+def proved_above(A: NDArray[np.float64], t: float) -> bool:
+    """Whether Rump's test proves ``lambda_min(A) > t`` for the finite, exactly symmetric
+    floating-point matrix A itself."""
+    return _rump_test(_shifted(A, t))[0]
 
 
 def _witness(A: NDArray[np.float64], radius: NDArray[np.float64] | None,
