@@ -444,3 +444,18 @@ def test_damping_test_answered_once_per_set_gain_and_refinement():
     assert repr(damping_test(p)) == repr(first)
     assert certify_dissipation(p, refine=False).dissipation.absolute == 0.0
     assert certify_dissipation(p).dissipation.absolute == first.test.lower_bound > 0.0
+
+
+def test_large_route_reports_the_refined_dissipation_and_the_others_verdict(monkeypatch):
+    """Above DENSE_SPECTRUM_LIMIT (0 here) the error energy decides: the margin is the refined
+    lambda_min(sym D) of the matrix asked for, the other matrix reports its verdict only."""
+    from passivity_cert.checks import observer
+
+    monkeypatch.setattr(observer, "DENSE_SPECTRUM_LIMIT", 0)
+    p = make_params([[1.0]], [[1.0]], [[0.1]], [[1.0]], L1=[0.0], L2=[1.0], epsilon=1e-6)
+    for high_gain, damping in ((True, 0.1 + 1e12), (False, 1.1)):
+        check = check_observer_hurwitz(p, high_gain=high_gain)
+        assert check.passed and check.method.startswith("error energy")
+        assert damping * (1 - 1e-5) < check.margin.absolute < damping
+        assert check.values["other"]["status"] is Status.PASS
+        assert check.values["other"]["alpha_certified"] == 0.0
