@@ -501,7 +501,7 @@ def test_a_positive_diagonal_is_factorised_to_lapacks_array(n):
     for B in (np.diag(d), 3.0 * np.diag(d) + np.zeros((n, n))):
         ref = scipy.linalg.cho_factor(B.copy(), check_finite=False)
         out = _cholesky_factor(B.copy())
-        assert out[1] is ref[1] is False
+        assert out[1] is ref[1] is False and out[0].flags.f_contiguous   # as LAPACK's
         assert np.array_equal(out[0], ref[0]) and np.array_equal(np.signbit(out[0]),
                                                                   np.signbit(ref[0]))
     if n > 1:

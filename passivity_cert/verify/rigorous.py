@@ -297,11 +297,12 @@ def _positive_diagonal(M: NDArray[np.float64]) -> bool:
 def _cholesky_factor(B: NDArray[np.float64]) -> tuple[NDArray[np.float64], bool]:
     """``scipy.linalg.cho_factor(B)`` (B is overwritten); a diagonal B with positive finite
     entries and no -0 is factorised without LAPACK, to the same array: the square roots on
-    the diagonal and +0 elsewhere (LAPACK's products, updates and divisions of +0 are +0)."""
+    the diagonal and +0 elsewhere (LAPACK's products, updates and divisions of +0 are +0),
+    in LAPACK's column order (its transpose: the solves then read it without a copy)."""
     if _positive_diagonal(B) and not np.any(np.signbit(B)):
         diagonal = np.diag_indices_from(B)
         B[diagonal] = np.sqrt(B[diagonal])
-        return B, False
+        return B.T, False
     return scipy.linalg.cho_factor(B, overwrite_a=True, check_finite=False)
 
 
