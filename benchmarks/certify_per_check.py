@@ -25,7 +25,7 @@ import time
 from fault_cases import fault_parameters
 
 from passivity_cert.certify import CHECK_IDS, certify
-from passivity_cert.verify.rigorous import shared_verifications
+from passivity_cert.verify.memory import shared_verifications
 
 MIRROR = {"auto": None, "on": True, "off": False}
 
