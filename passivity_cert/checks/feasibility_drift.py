@@ -167,25 +167,19 @@ class Drift:
         return np.concatenate([top[0], tail]), np.concatenate([top[1], tail])
 
 
-def make_drift(law: str, prm: Sequence[dict[str, arb]], delta0: Sequence[arb], area: MidRad,
-               mu: Callable[[dict[str, arb], arb], arb], stress: MidRad, relation: Vector,
-               z0: Vector, r0: float, tangent: Vector) -> Drift:
-    """The drift of a preconditioner made at the root z0 of r0 (floats) along ``tangent``;
-    ``stress`` = sigma' - C_p p0 enclosed, ``mu`` the law's ball enclosure of mu."""
-    n = area[0].size
-    x0 = z0[:n]
-    with precision(BITS):
-        deltas = [d0 + arb(v) for d0, v in zip(delta0, x0.tolist(), strict=True)]
-        pairs = [DERIVATIVES[law](p, d) for p, d in zip(prm, deltas, strict=True)]
-        slopes, curves = [s for s, _ in pairs], [c for _, c in pairs]
-        mus = [mu(p, d) for p, d in zip(prm, deltas, strict=True)]
-    g0 = elementwise(*ball_mid_rad(slopes), *area)
-    curve = np.array([0.0 if c is None else float(c.mid()) for c in curves]) * area[0]
+def make_drift(terms: tuple[Vector, Vector, Vector, Vector],
+               balls: tuple[MidRad, MidRad, NDArray[np.bool_]], stress: MidRad,
+               relation: Vector, z0: Vector, r0: float, tangent: Vector) -> Drift:
+    """The drift of a preconditioner made at the root z0 of r0 (floats) along ``tangent``,
+    from the Jacobian's terms at z0 (mu A and d, ``feasibility_equilibrium.box_terms`` of the
+    point), the law's balls there (:func:`law_balls`) and ``stress`` = sigma' - C_p p0."""
+    n = relation.shape[0]
+    g0, g1, _ = balls
     t_x, t_p = tangent[:n], tangent[n:]
-    j = curve * stress[0] * t_x - g0[0] * (relation @ t_p)
+    j = g1[0] * stress[0] * t_x - g0[0] * (relation @ t_p)
     return Drift(r0=r0, z0=z0.copy(), j=j, beta=g0[0] * t_x, relation=relation,
-                 abs_relation=np.abs(relation), g0=g0, d0=elementwise(*g0, *stress),
-                 a0=elementwise(*ball_mid_rad(mus), *area))
+                 abs_relation=np.abs(relation), g0=g0, d0=(terms[2], terms[3]),
+                 a0=(terms[0], terms[1]))
 
 
 @dataclass(frozen=True)

@@ -198,10 +198,7 @@ class _Preconditioners:
 def drift_at(data: EquilibriumData, centre: Vector, r_c: float, tangent: Vector) -> Drift:
     """The drift of a preconditioner made at the root ``centre`` of r_c along ``tangent``
     (:func:`~passivity_cert.checks.feasibility_drift.make_drift`)."""
-    n = data.n
-    return make_drift(data.law.name, data.prm, data.delta0, data.area_mid_rad,
-                      data.law.mu_enclosure, stress_interval(data, centre[n:], np.zeros(data.q)),
-                      data.relation, centre, r_c, tangent)
+    return make_drift(*box_terms(data, centre, centre), data.relation, centre, r_c, tangent)
 
 
 def _tube(data: EquilibriumData, centre: Vector, r_c: float, rho: float,
@@ -254,13 +251,12 @@ def _curve(data: EquilibriumData, pre: Preconditioner, centre: Vector, tangent: 
            ) -> tuple[Vector, tuple[Vector, Vector]]:
     """The predictor's curvature a ~ -1/2 J(c)^-1 F''(c)[t, t] (Y applied, refined twice with
     J(c) when Y was made elsewhere; any a is valid) and J(c) t - e enclosed at the centre."""
-    n = data.n
     point_terms, (a1, g1, smooth), stress = box_terms(data, centre, centre)
     at_centre = interval_jacobian(point_terms, data.stiffness, data.abs_stiffness,
                                   data.relation, data.ct, data.stiffness_rel_rad)
     zero = np.zeros_like(tangent)
-    half = second_derivative((np.where(smooth, g1[0], 0.0), g1[1]), a1, np.ones(n, bool),
-                             stress, data.relation, (tangent, zero), data.q)[0]
+    half = second_derivative(g1, a1, smooth, stress, data.relation, (tangent, zero),
+                             data.q)[0]
     curve = -pre.solve(half)
     if not pre.made_at(centre):
         jac = float_jacobian(data, centre)
