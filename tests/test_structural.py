@@ -73,6 +73,38 @@ def test_reduced_bound_at_extreme_scales(mass_exp, stiff_exp):
         assert 0.99 * true < bound <= true * (1 + 1e-9)
 
 
+@SETTINGS
+@given(data=st.data(), n=st.integers(2, 6), m=st.floats(1e-3, 1e3), cond=st.floats(1.0, 1e6))
+def test_scalar_mass_reduced_bound_from_the_proved_bound(data, n, m, cond):
+    """M = m I: c is the largest float with c m <= the proved lambda_min(K^or) bound (exact
+    rationals), no second test; a diagonal mass that is not scalar takes that test."""
+    stiffness = data.draw(pst.spd_matrices(n, max_condition=cond, scale=1e6))
+    check = check_stiffness_pd(dataclasses.replace(VALID, mass=m * np.eye(n),
+                                                   stiffness=stiffness))
+    lower = check.values["lambda_min_lower_bound"]
+    c = check.values["reduced_lambda_min_lower_bound"]
+    assert check.passed and "M = m I" in check.method
+    assert Fraction(c) * Fraction(m) <= Fraction(lower) < Fraction(np.nextafter(c, np.inf)) * Fraction(m)
+    assert check.values["reduced_lambda_min_estimate"] == check.values["lambda_min_estimate"] / m
+    mass = np.diag(np.linspace(m, 2 * m, n))
+    other = check_stiffness_pd(dataclasses.replace(VALID, mass=mass, stiffness=stiffness))
+    assert other.passed and "by the same test" in other.method
+
+
+@pytest.mark.parametrize(("m", "expected"), [(1e-300, sys.float_info.max), (1e300, None)])
+def test_scalar_mass_reduced_bound_out_of_range(m, expected):
+    """lower / m overflows: the largest float; underflows: a subnormal or 0, still <= lower/m."""
+    stiffness = np.array([[3.0, -1.0], [-1.0, 2.0]]) * 1e10
+    check = check_stiffness_pd(dataclasses.replace(VALID, mass=m * np.eye(2),
+                                                   stiffness=stiffness))
+    c = check.values["reduced_lambda_min_lower_bound"]
+    assert check.passed and 0 <= c
+    if expected is not None:
+        assert c == expected
+    else:
+        assert Fraction(c) * Fraction(m) <= Fraction(check.values["lambda_min_lower_bound"])
+
+
 def test_singular_integer_matrix_is_never_accepted():
     """[[1, 1], [1, 1]] is exactly singular: lambda_min = 0, not > 0."""
     p = dataclasses.replace(VALID, stiffness=np.array([[1.0, 1.0], [1.0, 1.0]]))

@@ -10,6 +10,8 @@ when the symmetric part of M^{-1/2} K^or M^{-1/2} is, i.e. when sym(K^or) - c M 
 c > 0; then, for symmetric K^or, the spectrum of K is real and > c.  The check proves
 sym(K^or) - c M > 0 rigorously (the rounding of forming it enclosed) for a c just below the
 generalised eigenvalue estimate, and reports c as the certified lower bound of lambda_min(K).
+For ``M = m I`` (the generated faults' mass) that c follows from the proved bound of
+lambda_min(sym(K^or)) itself: the largest float c with ``c m`` at most that bound.
 """
 
 from __future__ import annotations
@@ -179,6 +181,9 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
     base = _pd_check(check_id, a, label, units)
     if not base.passed:
         return base
+    scalar = _identity_multiple(mass)
+    if scalar is not None:
+        return _reduced_by_scalar_mass(base, scalar, label, reduced_units)
     sym_a = a if exactly_symmetric(a) else np.triu((a + a.T) / 2) + np.triu((a + a.T) / 2, 1).T
     # exact power-of-two scaling of both matrices (the test's underflow floor would otherwise
     # swamp entries near 1e-300): sym_a' - c' M' > 0 with a' = 2^ka a, M' = 2^km M proves
@@ -220,6 +225,39 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
         id=check_id, status=Status.PASS, margin=base.margin, method=base.method +
         f"; {label} - c M > 0 by the same test, c = {c:.6g}",
         detail=f"{base.detail}; {reduced} has real spectrum > {c:.6g} {reduced_units} certified",
+        values={**base.values, "reduced_lambda_min_lower_bound": c,
+                "reduced_lambda_min_estimate": estimate},
+    )
+
+
+def _identity_multiple(mass: NDArray[np.float64]) -> float | None:
+    """m when ``mass`` is ``m I`` with m positive and finite (every off-diagonal entry +-0),
+    else None (no n x n temporary)."""
+    d = np.diag(mass)
+    if d.size == 0 or np.count_nonzero(mass) != np.count_nonzero(d):
+        return None
+    m = float(d[0])
+    return m if m > 0 and math.isfinite(m) and bool(np.all(d == m)) else None
+
+
+def _reduced_by_scalar_mass(base: Check, m: float, label: str, reduced_units: str) -> Check:
+    """The reduced bound of :func:`_congruent_pd` for ``M = m I`` from the proved one itself:
+    ``lambda_min(sym a) > lower`` (``base``) and ``c m <= lower`` (exact rationals) give
+    ``sym(a) - c M = sym(a) - c m I > 0``; c is the largest float with ``c m <= lower``, so no
+    second eigenvalue estimate and Rump test are needed (the spectrum of ``M^-1 a`` is that of
+    ``a`` divided by m)."""
+    lower = float(base.values["lambda_min_lower_bound"])
+    with np.errstate(over="ignore"):
+        c = min(lower / m, sys.float_info.max)
+    while c > 0 and Fraction(c) * Fraction(m) > Fraction(lower):
+        c = math.nextafter(c, 0.0)
+    estimate = float(base.values["lambda_min_estimate"]) / m
+    return Check(
+        id=base.id, status=Status.PASS, margin=base.margin, method=base.method +
+        f"; M = m I (m = {m:.6g}): {label} - c M > 0 from lambda_min > {lower:.6g} >= c m "
+        f"(exact rationals), c = {c:.6g}",
+        detail=f"{base.detail}; M^-1 {label} has real spectrum > {c:.6g} {reduced_units} "
+               f"certified",
         values={**base.values, "reduced_lambda_min_lower_bound": c,
                 "reduced_lambda_min_estimate": estimate},
     )
