@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from passivity_cert.certify import certify
 from passivity_cert.checks import observer, sliding_observer
@@ -172,6 +173,28 @@ def test_symmetric_eigh_lifts_the_halves():
     assert np.allclose(nu, nu2, rtol=1e-10)
     overlap = np.abs(phi.T @ params.mass @ phi2)
     assert np.allclose(overlap, np.eye(nu.size), atol=1e-8)
+
+
+@pytest.mark.parametrize("m", [9.075e6, 0.37])
+def test_symmetric_eigh_of_a_scalar_mass_is_the_generalised_problem(m):
+    """M = m I: the standard problem of S scaled (nu = lambda / m, M-normalised), the pairs of
+    the generalised eigh below the same value; any other mass is eigh's own answer."""
+    rng = np.random.default_rng(4)
+    X = rng.standard_normal((60, 60))
+    S = (X + X.T) * 1e6
+    lam = np.linalg.eigvalsh(S)
+    upper = 0.5 * (lam[7] + lam[8]) / m                   # 8 eigenvalues below, in nu
+    mass = m * np.eye(60)
+    nu, phi = symmetric_eigh(S, mass, upper=upper)
+    ref_nu, ref_phi = scipy.linalg.eigh(S, mass, subset_by_value=(-np.inf, upper))
+    assert nu.size == ref_nu.size == 8
+    np.testing.assert_allclose(nu, ref_nu, rtol=1e-12)
+    np.testing.assert_allclose(phi.T @ mass @ phi, np.eye(8), atol=1e-12)
+    np.testing.assert_allclose(np.abs(phi.T @ mass @ ref_phi), np.eye(8), atol=1e-9)
+    diagonal = np.diag(np.linspace(m, 2 * m, 60))
+    nu, phi = symmetric_eigh(S, diagonal, upper=upper)
+    ref_nu, ref_phi = scipy.linalg.eigh(S, diagonal, subset_by_value=(-np.inf, upper))
+    assert np.array_equal(nu, ref_nu) and np.array_equal(phi, ref_phi)
 
 
 def test_mirror_split_refuses_a_permutation_that_is_not_a_mirror():

@@ -84,7 +84,8 @@ def test_scalar_mass_reduced_bound_from_the_proved_bound(data, n, m, cond):
     lower = check.values["lambda_min_lower_bound"]
     c = check.values["reduced_lambda_min_lower_bound"]
     assert check.passed and "M = m I" in check.method
-    assert Fraction(c) * Fraction(m) <= Fraction(lower) < Fraction(np.nextafter(c, np.inf)) * Fraction(m)
+    up = Fraction(np.nextafter(c, np.inf))
+    assert Fraction(c) * Fraction(m) <= Fraction(lower) < up * Fraction(m)
     assert check.values["reduced_lambda_min_estimate"] == check.values["lambda_min_estimate"] / m
     mass = np.diag(np.linspace(m, 2 * m, n))
     other = check_stiffness_pd(dataclasses.replace(VALID, mass=mass, stiffness=stiffness))

@@ -28,6 +28,7 @@ from passivity_cert.results import Check, Margin, Status
 from passivity_cert.verify.rigorous import (
     UNIT_ROUNDOFF,
     exactly_symmetric,
+    identity_multiple,
     lambda_min_estimate,
     verify_positive_definite,
 )
@@ -181,7 +182,7 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
     base = _pd_check(check_id, a, label, units)
     if not base.passed:
         return base
-    scalar = _identity_multiple(mass)
+    scalar = identity_multiple(mass)
     if scalar is not None:
         return _reduced_by_scalar_mass(base, scalar, label, reduced_units)
     sym_a = a if exactly_symmetric(a) else np.triu((a + a.T) / 2) + np.triu((a + a.T) / 2, 1).T
@@ -228,16 +229,6 @@ def _congruent_pd(check_id: str, a: NDArray[np.float64], mass: NDArray[np.float6
         values={**base.values, "reduced_lambda_min_lower_bound": c,
                 "reduced_lambda_min_estimate": estimate},
     )
-
-
-def _identity_multiple(mass: NDArray[np.float64]) -> float | None:
-    """m when ``mass`` is ``m I`` with m positive and finite (every off-diagonal entry +-0),
-    else None (no n x n temporary)."""
-    d = np.diag(mass)
-    if d.size == 0 or np.count_nonzero(mass) != np.count_nonzero(d):
-        return None
-    m = float(d[0])
-    return m if m > 0 and math.isfinite(m) and bool(np.all(d == m)) else None
 
 
 def _reduced_by_scalar_mass(base: Check, m: float, label: str, reduced_units: str) -> Check:

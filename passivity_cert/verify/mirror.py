@@ -50,6 +50,7 @@ from passivity_cert.verify.rigorous import (
     active_split,
     disproof,
     exactly_symmetric,
+    identity_multiple,
     inflate,
     inflate_in_place,
     lambda_min_estimate,
@@ -270,6 +271,19 @@ class MirrorSplit:
                        in zip(self.halves(A, radius=False), masses, strict=True))
 
 
+def _eigh_below(A: NDArray[np.float64], mass: NDArray[np.float64] | None,
+                upper: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``scipy.linalg.eigh(A, mass, subset_by_value=(-inf, upper))``; for ``mass = m I`` the
+    standard problem of A instead (``nu = lambda / m``, ``phi = v / sqrt(m)``, mass-normalised:
+    the same pairs up to rounding, without the generalised reduction's Cholesky factorisation
+    and two-sided triangular solve, 25 % of the time at 5000)."""
+    m = None if mass is None else identity_multiple(mass)
+    if m is None:
+        return scipy.linalg.eigh(A, mass, subset_by_value=(-np.inf, upper))
+    lam, v = scipy.linalg.eigh(A, subset_by_value=(-np.inf, upper * m))
+    return lam / m, v / math.sqrt(m)
+
+
 def symmetric_eigh(A: NDArray[np.float64], mass: NDArray[np.float64] | None = None, *,
                    upper: float = 0.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Eigenpairs ``A phi = nu mass phi`` with ``nu <= upper`` (``scipy.linalg.eigh``,
@@ -277,13 +291,13 @@ def symmetric_eigh(A: NDArray[np.float64], mass: NDArray[np.float64] | None = No
     (eigenvectors lifted to the n elements, mass-normalised as eigh's); an estimate."""
     split = active_split()
     if not isinstance(split, MirrorSplit) or np.shape(A) != (split.n, split.n):
-        return scipy.linalg.eigh(A, mass, subset_by_value=(-np.inf, upper))
+        return _eigh_below(A, mass, upper)
     values, vectors = [], []
     masses = ((None, None) if mass is None
               else tuple(h for h, _ in split.halves(mass, radius=False)))
     halves = split.halves(A, radius=False)
     for k, ((half, _), half_mass) in enumerate(zip(halves, masses, strict=True)):
-        nu, phi = scipy.linalg.eigh(half, half_mass, subset_by_value=(-np.inf, upper))
+        nu, phi = _eigh_below(half, half_mass, upper)
         values.append(nu)
         vectors.extend(split.lift(phi[:, j], k == 1) / math.sqrt(2.0)
                        for j in range(nu.size))

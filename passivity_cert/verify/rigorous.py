@@ -68,6 +68,7 @@ __all__ = [
     "exactly_symmetric",
     "floating_cholesky_succeeds",
     "gamma_bound",
+    "identity_multiple",
     "inflate",
     "inflate_in_place",
     "lambda_min_estimate",
@@ -285,6 +286,16 @@ def lambda_min_estimate(A: NDArray[np.float64], mass: NDArray[np.float64] | None
         except (np.linalg.LinAlgError, scipy.sparse.linalg.ArpackError):
             pass
     return float(scipy.linalg.eigh(A, mass, eigvals_only=True, subset_by_index=[0, 0])[0])
+
+
+def identity_multiple(M: NDArray[np.float64]) -> float | None:
+    """m when ``M = m I`` with m positive and finite (every off-diagonal entry +-0), else
+    None (no n x n temporary)."""
+    d = np.diag(M)
+    if d.size == 0 or np.count_nonzero(M) != np.count_nonzero(d):
+        return None
+    m = float(d[0])
+    return m if m > 0 and math.isfinite(m) and bool(np.all(d == m)) else None
 
 
 def _positive_diagonal(M: NDArray[np.float64]) -> bool:
