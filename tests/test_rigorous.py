@@ -303,6 +303,29 @@ def test_lanczos_estimate_matches_the_dense_solver_and_rejects_an_indefinite_mas
         lambda_min_estimate(A, M)
 
 
+def test_failed_test_witness_above_the_dense_limit(monkeypatch):
+    """A stiffness-like matrix with two negative directions: the witness is its lowest
+    eigenpair (found without the dense solver), the estimate its eigenvalue, disproved."""
+    from passivity_cert.verify import low_spectrum
+
+    n = DENSE_EIGENVALUE_LIMIT + 50
+    Q = np.linalg.qr(np.random.default_rng(8).standard_normal((n, n)))[0]
+    lam = np.concatenate([[-3e7, -1e7], np.geomspace(1e6, 1e10, n - 2)])
+    A = (Q * lam) @ Q.T
+    A = np.triu(A) + np.triu(A, 1).T
+    w, V = scipy.linalg.eigh(A, subset_by_index=[0, 0])
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("dense eigh called")
+
+    monkeypatch.setattr(low_spectrum.scipy.linalg, "eigh", refuse)
+    res = verify_positive_definite(A)
+    assert res.status is Status.FAIL and res.witness["disproved"]
+    assert res.eigenvalue_estimate == pytest.approx(w[0], rel=0, abs=1e-14 * 1e10)
+    v = np.asarray(res.witness["eigenvector"])
+    assert abs(v @ V[:, 0]) / np.linalg.norm(v) == pytest.approx(1.0, abs=1e-10)
+
+
 def _frozen(A):
     """A read-only copy (what the memory remembers: nothing can change it)."""
     A = np.array(A, dtype=float)

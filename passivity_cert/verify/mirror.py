@@ -44,6 +44,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from passivity_cert.results import Status
+from passivity_cert.verify.low_spectrum import eigenpairs_below
 from passivity_cert.verify.rigorous import (
     UNIT_ROUNDOFF,
     PDVerification,
@@ -273,15 +274,17 @@ class MirrorSplit:
 
 def _eigh_below(A: NDArray[np.float64], mass: NDArray[np.float64] | None,
                 upper: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``scipy.linalg.eigh(A, mass, subset_by_value=(-inf, upper))``; for ``mass = m I`` the
-    standard problem of A instead (``nu = lambda / m``, ``phi = v / sqrt(m)``, mass-normalised:
-    the same pairs up to rounding, without the generalised reduction's Cholesky factorisation
-    and two-sided triangular solve, 25 % of the time at 5000)."""
-    m = None if mass is None else identity_multiple(mass)
+    """``scipy.linalg.eigh(A, mass, subset_by_value=(-inf, upper))``; for no mass or ``mass =
+    m I`` the standard problem of A instead (``nu = lambda / m``, ``phi = v / sqrt(m)``,
+    mass-normalised: the same pairs up to rounding) by
+    :func:`~passivity_cert.verify.low_spectrum.eigenpairs_below`, without the generalised
+    reduction (Cholesky factorisation and two-sided triangular solve) and, above its dense
+    limit, without the tridiagonal reduction."""
+    m = 1.0 if mass is None else identity_multiple(mass)
     if m is None:
         return scipy.linalg.eigh(A, mass, subset_by_value=(-np.inf, upper))
-    lam, v = scipy.linalg.eigh(A, subset_by_value=(-np.inf, upper * m))
-    return lam / m, v / math.sqrt(m)
+    lam, v = eigenpairs_below(A, upper * m)
+    return (lam, v) if mass is None else (lam / m, v / math.sqrt(m))
 
 
 def symmetric_eigh(A: NDArray[np.float64], mass: NDArray[np.float64] | None = None, *,

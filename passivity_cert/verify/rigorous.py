@@ -56,6 +56,12 @@ import scipy.sparse.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from passivity_cert.results import Status
+from passivity_cert.verify.low_spectrum import (
+    DENSE_EIGENVALUE_LIMIT,
+    LANCZOS_ITERATIONS,
+    LANCZOS_TOLERANCE,
+    lowest_eigenpair,
+)
 from passivity_cert.verify.memory import remembered_answer
 
 __all__ = [
@@ -92,11 +98,6 @@ UNDERFLOW_FLOOR = 2.0 ** -1000
 # formula of at most a few dozen roundings, whose relative error is < 2^-47, so multiplying by
 # 1 + 2^-40 (and adding a few eta for underflow) makes the computed value an upper bound.
 _INFLATE = 1.0 + 2.0 ** -40
-# Above this dimension the smallest eigenvalue is estimated by Lanczos (shift-invert through a
-# Cholesky factorisation) instead of a dense eigensolver (O(N^3) with a large constant).
-DENSE_EIGENVALUE_LIMIT = 400
-LANCZOS_TOLERANCE = 1e-12
-LANCZOS_ITERATIONS = 300
 
 
 def gamma_bound(k: int) -> float:
@@ -430,9 +431,10 @@ def proved_above(A: NDArray[np.float64], t: float) -> bool:
 
 def _witness(A: NDArray[np.float64], radius: NDArray[np.float64] | None,
              shift: float) -> tuple[float, dict[str, Any]]:
-    """Smallest eigenpair of ``A`` and whether it rigorously disproves ``X > shift``."""
-    w, V = scipy.linalg.eigh(A, subset_by_index=[0, 0])
-    return float(w[0]), disproof(A, radius, shift, V[:, 0])
+    """Smallest eigenpair of ``A`` (:func:`~passivity_cert.verify.low_spectrum.
+    lowest_eigenpair`, an estimate) and whether it rigorously disproves ``X > shift``."""
+    lam, v = lowest_eigenpair(A)
+    return lam, disproof(A, radius, shift, v)
 
 
 def disproof(A: NDArray[np.float64], radius: NDArray[np.float64] | None, shift: float,
