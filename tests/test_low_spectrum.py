@@ -109,3 +109,12 @@ def test_small_matrices_keep_the_dense_answer():
     lam, v = lowest_eigenpair(A)
     ref = scipy.linalg.eigh(A, subset_by_index=[0, 0])
     assert lam == ref[0][0] and np.array_equal(v, ref[1][:, 0])
+
+
+def test_ritz_values_that_contradict_the_inertia_go_to_the_dense_solver(monkeypatch):
+    A = _matrix(_spectrum([-3e7]), seed=9)
+    ref_nu, ref_phi = _reference(A, 0.0)
+    monkeypatch.setattr(low_spectrum, "lowest_pairs",
+                        lambda B, k: (np.full(k, 1.0), np.eye(B.shape[0])[:, :k]))
+    nu, phi = eigenpairs_below(A, 0.0)
+    assert np.array_equal(nu, ref_nu) and np.array_equal(phi, ref_phi)
