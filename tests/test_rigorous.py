@@ -326,6 +326,30 @@ def test_failed_test_witness_above_the_dense_limit(monkeypatch):
     assert abs(v @ V[:, 0]) / np.linalg.norm(v) == pytest.approx(1.0, abs=1e-10)
 
 
+@pytest.mark.parametrize("n", [DENSE_EIGENVALUE_LIMIT - 10, DENSE_EIGENVALUE_LIMIT + 50])
+def test_refined_shift_first_above_the_dense_limit(monkeypatch, n):
+    """tridiag(-1, 2, -1): above the limit the refined shifts come first and the test at 0
+    is not run, the unrefined answer is the pass at 0; below the limit the test at 0 runs
+    first, as before.  The bound is the last shift tried, proved by its own test."""
+    from passivity_cert.verify import rigorous
+
+    T = 2.0 * np.eye(n) - np.eye(n, k=1) - np.eye(n, k=-1)
+    lam = 4.0 * np.sin(np.pi / (2 * (n + 1))) ** 2
+    shifts = []
+    real = rigorous._rump_test
+    monkeypatch.setattr(rigorous, "_rump_test",
+                        lambda B: shifts.append(2.0 - float(B[0, 0])) or real(B))
+    answers = rigorous.verification_answers(T)
+    monkeypatch.undo()
+    assert answers[False].passed and answers[False].lower_bound == 0.0
+    lower = answers[True].lower_bound
+    assert answers[True].passed and lam * (1 - 1.1e-3) < lower < lam * (1 - 0.9e-6)
+    first = [0.0] if n <= DENSE_EIGENVALUE_LIMIT else []
+    assert shifts[:len(first)] == first and all(t > 0 for t in shifts[len(first):])
+    assert shifts[-1] == pytest.approx(lower, rel=1e-12)
+    assert rigorous.verification_answers(T, shift=lower, refine=False)[False].passed
+
+
 def _frozen(A):
     """A read-only copy (what the memory remembers: nothing can change it)."""
     A = np.array(A, dtype=float)

@@ -268,25 +268,38 @@ def lambda_min_estimate(A: NDArray[np.float64], mass: NDArray[np.float64] | None
         answer = split.estimate(A, mass, below)
         if answer is not None:
             return answer
-    n = A.shape[0]
-    if n > DENSE_EIGENVALUE_LIMIT:
+    if A.shape[0] > DENSE_EIGENVALUE_LIMIT:
         # LinAlgError when M is not positive definite, as below (a diagonal M with positive
         # finite entries is: its factorisation cannot fail)
         if mass is not None and not _positive_diagonal(mass):
             scipy.linalg.cho_factor(mass, check_finite=False)
-        try:
-            factor = _cholesky_factor(_minus_multiple(A, below, mass))
-            inverse = scipy.sparse.linalg.LinearOperator(
-                A.shape, matvec=lambda x: scipy.linalg.cho_solve(factor, x, check_finite=False),
-                dtype=float)
-            theta = scipy.sparse.linalg.eigsh(A, k=1, M=mass, sigma=below, which="LM",
-                                              OPinv=inverse, return_eigenvectors=False,
-                                              v0=np.random.default_rng(0).standard_normal(n),
-                                              tol=LANCZOS_TOLERANCE, maxiter=LANCZOS_ITERATIONS)
-            return float(theta[0])
-        except (np.linalg.LinAlgError, scipy.sparse.linalg.ArpackError):
-            pass
+        theta = _shift_invert_estimate(A, mass, below)
+        if theta is not None:
+            return theta
+    return _dense_estimate(A, mass)
+
+
+def _dense_estimate(A: NDArray[np.float64], mass: NDArray[np.float64] | None) -> float:
     return float(scipy.linalg.eigh(A, mass, eigvals_only=True, subset_by_index=[0, 0])[0])
+
+
+def _shift_invert_estimate(A: NDArray[np.float64], mass: NDArray[np.float64] | None,
+                           below: float) -> float | None:
+    """The Lanczos estimate of :func:`lambda_min_estimate` (mass positive definite); None
+    when the factorisation of ``A - below mass`` or Lanczos fails."""
+    try:
+        factor = _cholesky_factor(_minus_multiple(A, below, mass))
+        inverse = scipy.sparse.linalg.LinearOperator(
+            A.shape, matvec=lambda x: scipy.linalg.cho_solve(factor, x, check_finite=False),
+            dtype=float)
+        theta = scipy.sparse.linalg.eigsh(A, k=1, M=mass, sigma=below, which="LM",
+                                          OPinv=inverse, return_eigenvectors=False,
+                                          v0=np.random.default_rng(0).standard_normal(
+                                              A.shape[0]),
+                                          tol=LANCZOS_TOLERANCE, maxiter=LANCZOS_ITERATIONS)
+        return float(theta[0])
+    except (np.linalg.LinAlgError, scipy.sparse.linalg.ArpackError):
+        return None
 
 
 def identity_multiple(M: NDArray[np.float64]) -> float | None:
@@ -517,7 +530,7 @@ def verify_positive_definite(A: ArrayLike, *, shift: float = 0.0,
     PDVerification
         Inside :func:`~passivity_cert.verify.memory.shared_verifications` a repeated
         question on read-only matrices gets the same object (and a refined one leaves the
-        unrefined answer, its first test).
+        unrefined answer: its first test, or the pass at the shift its refined test implies).
     """
     arr = np.asarray(A) if isinstance(A, np.ndarray) else None
     rad = np.asarray(radius) if isinstance(radius, np.ndarray) else None
@@ -549,7 +562,11 @@ def verification_answers(A: ArrayLike, *, shift: float = 0.0,
 
     The unrefined answer is the refined one's first test (a failure, or the pass at
     ``shift``), so a refined run decides it on the way; ``True`` is missing only for an
-    unrefined pass (its refinement was not run).
+    unrefined pass (its refinement was not run).  Above ``DENSE_EIGENVALUE_LIMIT`` rows a
+    refined run tries the refined shifts first (after the Lanczos estimate, whose
+    factorisation of ``A - (shift - rho) I`` must succeed): a pass at ``t > shift`` proves
+    ``lambda_min > shift`` too, and the test at ``shift`` is not run (one Cholesky
+    factorisation fewer); otherwise that test runs as for an unrefined question.
     """
     A = _validate(A, "matrix")
     n = A.shape[0]
@@ -594,9 +611,23 @@ def verification_answers(A: ArrayLike, *, shift: float = 0.0,
             None if ok else {"eigenvector": np.ones(1), "rayleigh_quotient": a,
                              "disproved": not ok}))
 
+    # above the dense limit a refined test tries the refined shifts first: one that passes
+    # proves lambda_min > t > shift, the test at the shift too; the estimate's factorisation
+    # of A - (shift - rho) I failing sends it to that test first (as an unrefined one)
+    large = refine and n > DENSE_EIGENVALUE_LIMIT
+    lam = _shift_invert_estimate(A, None, shift - rho) if large else None
+    refined = None if lam is None else _refined_shift(A, shift, rho, lam)
+    if refined is not None:
+        lower, c, scaled = refined
+        how = _rump_method(label, scaled, c, rho)
+        return {False: PDVerification(Status.PASS, shift, shift, how,
+                                      f"lambda_min > {shift:.6g} proved (shift {shift:.6g}, "
+                                      f"by the test at {lower:.6g})", math.nan, c, rho),
+                True: PDVerification(Status.PASS, lower, shift, how,
+                                     f"lambda_min > {lower:.6g} proved (shift {shift:.6g})",
+                                     lam, c, rho)}
     ok, c, scaled = _rump_test(_shifted(A, _sum_up(shift, rho)))
-    how = (f"Rump's Cholesky test ({label}{'power-of-two scaled, ' if scaled else ''}"
-           f"c = {c:.3g}, radius norm {rho:.3g})")
+    how = _rump_method(label, scaled, c, rho)
     if not ok:
         lam, witness = _witness(A, rad, shift)
         reason = (f"floating-point Cholesky of A - (shift + radius + c) I did not run to "
@@ -611,20 +642,36 @@ def verification_answers(A: ArrayLike, *, shift: float = 0.0,
     if not refine:
         return {False: unrefined}
     lower = shift
-    lam = lambda_min_estimate(A, below=shift - rho)
-    gap = lam - rho - shift
-    for frac in (1 - 1e-6, 1 - 1e-3, 0.9, 0.5):
-        t = shift + frac * gap
-        if not t > lower:
-            continue
-        ok_t, c_t, _ = _rump_test(_shifted(A, _sum_up(t, rho)))
-        if ok_t:
-            lower, c = t, c_t
-            break
+    if lam is None:                   # (a failed factorisation above the limit: the dense one)
+        lam = _dense_estimate(A, None) if large else lambda_min_estimate(A, below=shift - rho)
+        refined = _refined_shift(A, shift, rho, lam)
+        if refined is not None:
+            lower, c, _ = refined
     return {False: unrefined,
             True: PDVerification(Status.PASS, lower, shift, how,
                                  f"lambda_min > {lower:.6g} proved (shift {shift:.6g})", lam,
                                  c, rho)}
+
+
+def _rump_method(label: str, scaled: bool, c: float, rho: float) -> str:
+    return (f"Rump's Cholesky test ({label}{'power-of-two scaled, ' if scaled else ''}"
+            f"c = {c:.3g}, radius norm {rho:.3g})")
+
+
+def _refined_shift(A: NDArray[np.float64], shift: float, rho: float,
+                   lam: float) -> tuple[float, float, bool] | None:
+    """The first of the shifts ``t = shift + frac (lam - rho - shift)`` (frac = 1 - 1e-6,
+    1 - 1e-3, 0.9, 0.5) above ``shift`` that Rump's test proves (``lambda_min(X) > t``):
+    ``(t, c, scaled)``; None when none is."""
+    gap = lam - rho - shift
+    for frac in (1 - 1e-6, 1 - 1e-3, 0.9, 0.5):
+        t = shift + frac * gap
+        if not t > shift:
+            continue
+        ok_t, c_t, scaled_t = _rump_test(_shifted(A, _sum_up(t, rho)))
+        if ok_t:
+            return t, c_t, scaled_t
+    return None
 
 
 def _either(answer: PDVerification) -> dict[bool, PDVerification]:
