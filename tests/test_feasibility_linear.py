@@ -194,29 +194,39 @@ def test_stiffness_radius_is_enclosed(seed):
 
 def test_a_refused_single_precision_inverse_is_not_tried_for_the_next_ones(monkeypatch):
     """After a refusal (forced: the bar at 0) the next REFUSAL_MEMORY preconditioners are
-    the double-precision inverse without a single-precision attempt; then it is tried again
-    and kept.  Every Y's C is the exact I - Y J_ref within residual_bound (the bound holds
-    whichever inverse Y is)."""
+    the double-precision inverse without a single-precision attempt; a second refusal in a
+    row skips twice as many, and an accepted one resets the memory.  Every Y's C is the
+    exact I - Y J_ref within residual_bound (the bound holds whichever inverse Y is)."""
     jac = structured(2)
     fresh = StructuredJacobian(jac.k, jac.abs_k, (jac.d[0], np.zeros(N)),
                                (jac.b[0], np.zeros((N, Q))), jac.ct)
     attempts = []
-    real = feasibility_linear._single_precision_inverse
+    real = feasibility_linear._lapack_inverse
 
-    def counted(*args):
-        attempts.append(1)
-        return real(*args)
+    def counted(jac, single):
+        attempts.append(single)
+        return real(jac, single)
 
-    monkeypatch.setattr(feasibility_linear, "_single_precision_inverse", counted)
+    monkeypatch.setattr(feasibility_linear, "_lapack_inverse", counted)
     source = feasibility_linear.PreconditionerSource(SCALES)
     accept = feasibility_linear.SINGLE_PRECISION_ACCEPT
+    memory = feasibility_linear.REFUSAL_MEMORY
+
+    def singles(count, bar):
+        monkeypatch.setattr(feasibility_linear, "SINGLE_PRECISION_ACCEPT", bar)
+        return [source.fresh(fresh, np.zeros(N + Q)).single for _ in range(count)]
+
+    # refused, memory doubles, refused again, then twice as many in double before a try
+    first = singles(memory + 2, 0.0) + singles(2 * memory + 1, accept)
+    assert first == [False] * (3 * memory + 2) + [True]
+    assert attempts.count(True) == 3 and source.made == 3 * memory + 3
+    # accepted: the memory is back at REFUSAL_MEMORY
+    assert singles(memory + 1, 0.0) + singles(1, accept) == [False] * (memory + 1) + [True]
+    made = [source.fresh(fresh, np.zeros(N + Q)) for _ in range(2)]
+    assert [p.single for p in made] == [True, True]
     monkeypatch.setattr(feasibility_linear, "SINGLE_PRECISION_ACCEPT", 0.0)
-    made = [source.fresh(fresh, np.zeros(N + Q))]
-    monkeypatch.setattr(feasibility_linear, "SINGLE_PRECISION_ACCEPT", accept)
-    made += [source.fresh(fresh, np.zeros(N + Q))
-             for _ in range(feasibility_linear.REFUSAL_MEMORY + 1)]
-    assert [p.single for p in made] == [False] * (feasibility_linear.REFUSAL_MEMORY + 1) + [True]
-    assert len(attempts) == 2 and source.made == len(made)
+    made.insert(0, source.fresh(fresh, np.zeros(N + Q)))
+    assert not made[0].single
     v = np.abs(vector(np.random.default_rng(2)))
     eye = np.eye(N + Q, dtype=object) * Fraction(1)
     for pre in (made[0], made[-1]):
@@ -224,3 +234,51 @@ def test_a_refused_single_precision_inverse_is_not_tried_for_the_next_ones(monke
         gap = np.abs(c_exact - exact(pre.c)) + np.abs(exact(pre.c))
         assert np.all(exact_matmul(gap, exact(v)[:, None])[:, 0]
                       <= exact(pre.residual_bound(v)))
+
+
+def wide_range(rng, shape, low, high, zeros=0.1):
+    """Nonnegative floats with log2 uniform in [low, high] and a share of exact zeros."""
+    values = np.ldexp(1.0 + rng.random(shape), rng.integers(low, high, shape))
+    return np.where(rng.random(shape) < zeros, 0.0, values)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_single_precision_absolute_bounds_the_exact_product(monkeypatch, seed):
+    """|A| kept in single precision (``absolute`` from SINGLE_BOUNDS on, here from 1):
+    ``upper_product`` bounds the exact |A| b (rational arithmetic) on entries from below the
+    least normal single (2^-126: rounded to subnormals or zero) to near its largest, vectors
+    spanning 600 binades and q columns; and it is tight on normal entries (within 1e-5 of
+    the exact product plus the underflow floor, 2 gamma_42 in single precision being 5e-6)."""
+    monkeypatch.setattr(feasibility_linear, "SINGLE_BOUNDS", 1)
+    rng = np.random.default_rng(seed)
+    rows, cols = 9, 40
+    a = wide_range(rng, (rows, cols), -150, 120) * rng.choice([-1.0, 1.0], (rows, cols))
+    a[0] = 0.7e-45                        # a row of subnormals (2^-149 .. ) and one huge
+    a[1, 3] = 3e38
+    single = feasibility_linear.absolute(a)
+    assert single.dtype == np.float32
+    for b in (wide_range(rng, cols, -300, 300),
+              wide_range(rng, (cols, Q), -60, 60),
+              np.where(np.arange(cols) == 3, 3e-46, np.where(np.arange(cols) == 5, 1.0, 0.0))):
+        bound = feasibility_linear.upper_product(single, b)
+        exact_value = exact_matmul(exact(np.abs(a)), exact(b.reshape(cols, -1)))
+        assert bound.shape == (rows,) + b.shape[1:]
+        assert np.all(exact_value <= exact(bound.reshape(rows, -1)))
+    normal = np.abs(rng.standard_normal((rows, cols))) * 1e3
+    b = rng.random(cols) * 1e-9
+    bound = feasibility_linear.upper_product(feasibility_linear.absolute(normal), b)
+    assert np.all(bound <= (normal @ b) * (1 + 1e-5) + 1e-40)
+
+
+def test_absolute_stays_double_below_the_size_or_beyond_single_range():
+    """Small matrices, and any entry beyond single precision's range, keep |A| in binary64
+    (the exact products as before)."""
+    a = np.random.default_rng(0).standard_normal((feasibility_linear.SINGLE_BOUNDS,) * 2)
+    assert feasibility_linear.absolute(a).dtype == np.float32
+    assert feasibility_linear.absolute(a[:, :-1]).dtype == np.float64
+    a[2, 3] = 1e39
+    assert feasibility_linear.absolute(a).dtype == np.float64
+    assert np.array_equal(feasibility_linear.absolute(a), np.abs(a))
+    single = feasibility_linear.absolute(a[:, :] * 0 + 1.0)
+    assert np.all(feasibility_linear.upper_product(single, np.array([np.inf] + [0.0] * (
+        a.shape[1] - 1))) == np.inf)

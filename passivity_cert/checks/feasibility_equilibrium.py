@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from passivity_cert.checks.feasibility_drift import BITS, law_balls
 from passivity_cert.checks.feasibility_linear import (
     StructuredJacobian,
+    absolute,
     ball_mid_rad,
     elementwise,
     interval_product,
@@ -85,8 +86,8 @@ class EquilibriumData:
 
     @functools.cached_property
     def abs_stiffness(self) -> Vector:
-        """|K^or|."""
-        return np.abs(self.stiffness)
+        """|K^or| (:func:`~passivity_cert.checks.feasibility_linear.absolute`)."""
+        return absolute(self.stiffness)
 
     @functools.cached_property
     def area_mid_rad(self) -> tuple[Vector, Vector]:

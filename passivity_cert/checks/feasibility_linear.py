@@ -41,11 +41,19 @@ from numpy.typing import NDArray
 
 from passivity_cert.verify.rigorous import UNDERFLOW_FLOOR, UNIT_ROUNDOFF, gamma_bound, inflate
 
-__all__ = ["IterationMatrix", "Preconditioner", "PreconditionerSource", "StructuredJacobian",
-           "ball_mid_rad", "elementwise", "ends", "interval_product", "mid_rad", "plus",
-           "product", "rounded", "upper_product"]
+__all__ = ["SINGLE_BOUNDS", "IterationMatrix", "Preconditioner", "PreconditionerSource",
+           "StructuredJacobian", "absolute", "ball_mid_rad", "elementwise", "ends",
+           "interval_product", "mid_rad", "plus", "product", "rounded", "upper_product"]
 
 Vector = NDArray[np.float64]
+SINGLE_BOUNDS = 512
+"""Rows and columns from which :func:`absolute` keeps |A| in single precision (its products
+bound radii only: half the memory traffic of a product with a vector, a relative looseness
+of about 2 gamma_k in single precision, 6e-4 at k = 5000)."""
+# single precision: unit roundoff and the least normal number (a bound of every value lost
+# to underflow, gradual or flushed to zero, per operation)
+_UNIT32 = 2.0 ** -24
+_TINY32 = 2.0 ** -126
 
 
 def rounded(mid: Vector, rad: Vector) -> Vector:
@@ -82,12 +90,48 @@ def mid_rad(lo: Vector, hi: Vector) -> tuple[Vector, Vector]:
     return mid, inflate(np.maximum(mid - lo, hi - mid))
 
 
+def absolute(a: Vector) -> Vector:
+    """|A| kept for :func:`upper_product` only: rounded to nearest in single precision when A
+    has at least ``SINGLE_BOUNDS`` rows and columns and every entry fits (the rounding is
+    covered there), else exact in binary64."""
+    if min(a.shape) < SINGLE_BOUNDS:
+        return np.abs(a)
+    with np.errstate(over="ignore"):
+        single = np.abs(a, dtype=np.float32)
+    return single if np.all(np.isfinite(single)) else np.abs(a)
+
+
 def upper_product(abs_a: Vector, b: Vector) -> Vector:
-    """An upper bound of |A| b for the exact |A| = ``abs_a`` and b >= 0 (a floating-point
-    product of nonnegative terms: relative error gamma_k, underflow at most k eta per entry,
-    below the floor of :func:`~passivity_cert.verify.rigorous.inflate`)."""
+    """An upper bound of |A| b for the exact |A| = ``abs_a`` (an :func:`absolute`) and b >= 0
+    (a floating-point product of nonnegative terms: relative error gamma_k, underflow at most
+    k eta per entry, below the floor of :func:`~passivity_cert.verify.rigorous.inflate`)."""
+    if abs_a.dtype == np.float32:
+        return _single_upper_product(abs_a, b)
     g = gamma_bound(abs_a.shape[-1] + 2)
     return inflate((abs_a @ b) * (1.0 + 2.0 * g))
+
+
+def _single_upper_product(abs_a: Vector, b: Vector) -> Vector:
+    """:func:`upper_product` with |A| rounded to single precision (``abs_a``).
+
+    b is scaled by 2^-e (exact) into [0, 1) and rounded to single precision, entries below
+    the least normal number tau raised to it.  Every entry of |A| or of 2^-e b at least tau
+    is then its float times (1 + delta), |delta| <= u (u = 2^-24), and the computed sum of
+    the d products is the exact one times (1 + theta), |theta| <= gamma_(d + 2) in single
+    precision (Higham, Accuracy and Stability, Lemma 3.1: both roundings of the factors
+    included), up to 2 d tau lost to underflow; an entry of |A| below tau contributes at
+    most tau 2^-e b_j < tau.  So |A| 2^-e b <= (s + 3 d tau)(1 + 2 gamma), s the float
+    result."""
+    top = float(np.max(b)) if b.size else 0.0
+    if not np.isfinite(top):
+        return np.full(abs_a.shape[:-1] + b.shape[1:], top)
+    exp = int(np.frexp(top)[1])
+    single = np.maximum(np.ldexp(b, -exp).astype(np.float32), np.float32(_TINY32))
+    d = abs_a.shape[-1]
+    ku = (d + 2) * _UNIT32
+    s = (abs_a @ single).astype(np.float64)
+    return inflate(np.ldexp(inflate((s + 3.0 * d * _TINY32) * (1.0 + 2.0 * ku / (1.0 - ku))),
+                            exp))
 
 
 def product(a: Vector, b_mid: Vector, b_rad: Vector | None = None,
@@ -165,27 +209,34 @@ class StructuredJacobian:
 SINGLE_PRECISION_ACCEPT = 2.0 ** -6
 
 
-def _single_precision_inverse(jac: Vector) -> Vector | None:
-    """An approximate inverse of J from LAPACK's single-precision LU (``sgetrf``, ``sgetri``)
-    of J with its rows scaled by powers of two (largest entry of each in [1/2, 1), so that
-    the conversion to single precision cannot overflow), or None when the factorisation fails
-    or the inverse is not finite.  Half the cost of a double-precision inverse; it is only a
-    preconditioner (any Y gives a valid Krawczyk operator: C = I - Y J_ref is formed and
-    bounded in double precision from the returned binary64 matrix)."""
-    rows = np.max(np.abs(jac), axis=1)
-    if not np.all((rows > 0) & np.isfinite(rows)):
+def _lapack_inverse(jac: Vector, single: bool) -> Vector | None:
+    """An approximate inverse of J from LAPACK's LU (``getrf``, ``getri``: 4/3 n^3 flops
+    beside the 8/3 n^3 of ``numpy.linalg.inv``'s solve with the identity), in single
+    precision (``single``: half the cost) or in double, or None when the factorisation fails
+    or the inverse is not finite.  LAPACK factorises (J D)^T = D J^T, the Fortran-order view
+    of the C-order J D, in place (no transposing copy), D = diag(2^e) scaling J's columns so
+    that the largest entry of each is in [1/2, 1): the rows LAPACK pivots on are balanced,
+    and the conversion to single precision cannot overflow.  It is only a preconditioner
+    (any Y gives a valid Krawczyk operator: C = I - Y J_ref is formed and bounded in double
+    precision from the returned binary64 matrix)."""
+    cols = np.maximum(np.max(jac, axis=0), -np.min(jac, axis=0))
+    if not np.all((cols > 0) & np.isfinite(cols)):
         return None
-    exps = -np.frexp(rows)[1]
-    scaled = np.ldexp(jac, exps[:, None]).astype(np.float32)
-    lu, piv, info = scipy.linalg.lapack.sgetrf(scaled, overwrite_a=True)
+    powers = np.ldexp(1.0, -np.frexp(cols)[1])
+    lapack = scipy.linalg.lapack
+    getrf, getri, lwork = ((lapack.sgetrf, lapack.sgetri, lapack.sgetri_lwork) if single
+                           else (lapack.dgetrf, lapack.dgetri, lapack.dgetri_lwork))
+    # J D (exact products), rounded once to single precision when asked
+    scaled = np.multiply(jac, powers[None, :], dtype=np.float32 if single else np.float64)
+    lu, piv, info = getrf(scaled.T, overwrite_a=True)
     if info != 0:
         return None
-    work = int(scipy.linalg.lapack.sgetri_lwork(jac.shape[0])[0])
-    inv, info = scipy.linalg.lapack.sgetri(lu, piv, lwork=work, overwrite_lu=True)
+    work = int(lwork(jac.shape[0])[0])
+    inv, info = getri(lu, piv, lwork=work, overwrite_lu=True)
     if info != 0:
         return None
-    # (D J)^-1 = J^-1 D^-1, so J^-1 = (D J)^-1 D: columns scaled by D (exact powers of two)
-    y = np.ldexp(inv.astype(np.float64), exps[None, :])
+    # getri's ((J D)^T)^-1 read as its transpose is (J D)^-1 = D^-1 J^-1: J^-1 = D (J D)^-1
+    y = np.multiply(inv.T, powers[:, None], dtype=np.float64)
     return y if np.all(np.isfinite(y)) else None
 
 
@@ -202,7 +253,7 @@ class Preconditioner:
     zero radii, at the point ``at``) and C = fl(I - fl(Y J_ref)), with |Y|, |C| and |J_ref|.
 
     ``scale`` (the unknowns' scales, positive): try a single-precision inverse first
-    (:func:`_single_precision_inverse`) and keep it when max_i (|C| scale)_i / scale_i <=
+    (:func:`_lapack_inverse`) and keep it when max_i (|C| scale)_i / scale_i <=
     ``SINGLE_PRECISION_ACCEPT``; otherwise, and without ``scale``, the double-precision
     inverse.  Raises ``numpy.linalg.LinAlgError`` when J_ref is singular to working precision.
     ``single``: whether Y is the single-precision inverse.
@@ -212,15 +263,16 @@ class Preconditioner:
                  ) -> None:
         jac = ref.dense()
         with np.errstate(over="ignore", invalid="ignore"):
-            y = None if scale is None else _single_precision_inverse(jac)
+            y = None if scale is None else _lapack_inverse(jac, single=True)
             c = None if y is None else _residual_matrix(y, jac)
-            if c is not None and not (np.all(np.isfinite(c)) and float(np.max(
-                    upper_product(np.abs(c), scale) / scale)) <= SINGLE_PRECISION_ACCEPT):
-                y = c = None
+            abs_c = None if c is None or not np.all(np.isfinite(c)) else absolute(c)
+            if abs_c is None or float(np.max(upper_product(abs_c, scale) / scale)
+                                      ) > SINGLE_PRECISION_ACCEPT:
+                y = c = abs_c = None
             self.single = y is not None
             if y is None:
-                y = np.linalg.inv(jac)
-                if not np.all(np.isfinite(y)):
+                y = _lapack_inverse(jac, single=False)
+                if y is None:
                     raise np.linalg.LinAlgError("the Jacobian is singular to working "
                                                 "precision")
                 c = _residual_matrix(y, jac)
@@ -228,9 +280,9 @@ class Preconditioner:
             raise np.linalg.LinAlgError("the Jacobian is singular to working precision")
         self.ref, self.at = ref, at
         self.ref_diag = np.diag(jac)[:ref.n].copy()
-        self.y, self.abs_y = y, np.abs(y)
-        self.c, self.abs_c = c, np.abs(c)
-        self.abs_ref = np.abs(jac)
+        self.y, self.abs_y = y, absolute(y)
+        self.c, self.abs_c = c, absolute(c) if abs_c is None else abs_c
+        self.abs_ref = absolute(jac)
         self.gamma = gamma_bound(jac.shape[0] + 2)
 
     def made_at(self, z: Vector) -> bool:
@@ -272,26 +324,32 @@ class Preconditioner:
 
 # Fresh preconditioners made in double precision at once after a single-precision inverse was
 # refused (near a fold J_ref is badly conditioned and every attempt is refused there: an inverse
-# and a product for nothing each); then the single-precision inverse is tried again.
+# and a product for nothing each); then the single-precision inverse is tried again, and after
+# a second refusal in a row twice as many are made in double first (and so on).
 REFUSAL_MEMORY = 4
 
 
 class PreconditionerSource:
     """Fresh preconditioners of one walk (or one mirror half): with the unknowns' ``scale``
     the single-precision inverse is tried first (:class:`Preconditioner`), except for the
-    ``REFUSAL_MEMORY`` ones after it was refused; without, the double-precision inverse.
-    Which inverse is tried never changes what a test proves with the Y it gets."""
+    ``REFUSAL_MEMORY`` ones after it was refused (twice as many after each further refusal
+    in a row); without, the double-precision inverse.  Which inverse is tried never changes
+    what a test proves with the Y it gets."""
 
     def __init__(self, scale: Vector | None) -> None:
         self.scale, self.made, self.doubles_ahead = scale, 0, 0
+        self.memory = REFUSAL_MEMORY
 
     def fresh(self, ref: StructuredJacobian, at: Vector) -> Preconditioner:
         """A fresh Preconditioner of ``ref`` made at ``at`` (LinAlgError when singular)."""
         single = self.scale is not None and self.doubles_ahead == 0
         self.doubles_ahead = max(self.doubles_ahead - 1, 0)
         pre = Preconditioner(ref, at, self.scale if single else None)
-        if single and not pre.single:
-            self.doubles_ahead = REFUSAL_MEMORY
+        if single:
+            if pre.single:
+                self.memory = REFUSAL_MEMORY
+            else:
+                self.doubles_ahead, self.memory = self.memory, 2 * self.memory
         self.made += 1
         return pre
 

@@ -55,6 +55,7 @@ from passivity_cert.checks.feasibility_linear import (
     IterationMatrix,
     Preconditioner,
     PreconditionerSource,
+    absolute,
 )
 from passivity_cert.model.friction import FrictionLaw
 from passivity_cert.model.mirror import mirror_partner
@@ -223,7 +224,7 @@ def mirror_halves(params: ParameterSet) -> MirrorHalves | str:
                                labels=(rows, wells))
     return MirrorHalves(n=n, q=params.q, elements=rows, partners=pr, wells=wells,
                         well_partners=wp, symmetric=data,
-                        antisymmetric=(k_rr, np.abs(k_rr), halves[1], left_inverse(halves[1])))
+                        antisymmetric=(k_rr, absolute(k_rr), halves[1], left_inverse(halves[1])))
 
 
 class AntisymmetricTest:
