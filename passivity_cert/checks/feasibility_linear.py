@@ -27,6 +27,10 @@ Rounding: a product in floating point is bounded a priori, ``|fl(A B) - A B| <= 
 |B|`` (any order, FMA or not), a sum or difference by ``u |fl(a - b)|``, and every bound
 computed from nonnegative terms is rounded up (:func:`passivity_cert.verify.rigorous.inflate`
 after the relative factor ``1 + 2 gamma_k`` of its own sum), as in ``passivity_cert/verify/``.
+The absolute values |Y|, |C|, |J_ref| and |K| of 512 rows and more are kept in single
+precision (:func:`absolute`): they only bound radii, whose products then move half the bytes
+(a product with a vector is memory-bound) for a looseness of 2 gamma_k in single precision,
+with underflow bounded by the least normal single (:func:`upper_product`).
 """
 
 from __future__ import annotations
@@ -206,7 +210,9 @@ class StructuredJacobian:
 
 # Largest scaled row sum max_i (|C| w)_i / w_i of C = I - Y J_ref (w the unknowns' scales)
 # accepted from a single-precision inverse; above it Y is made again in double precision.
-SINGLE_PRECISION_ACCEPT = 2.0 ** -6
+# (At n = 10,000 the single-precision Y near the fold has 0.016-0.09 and proves the same
+# segments: |I - Y J(Z)| is dominated there by Y Delta, not by C.)
+SINGLE_PRECISION_ACCEPT = 2.0 ** -3
 
 
 def _lapack_inverse(jac: Vector, single: bool) -> Vector | None:
