@@ -5,12 +5,14 @@ and the walk makes fewer preconditioners with it."""
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
 import mpmath
 import numpy as np
 import pytest
+from flint import arb
 
 from passivity_cert.checks import feasibility, feasibility_enclosure
 from passivity_cert.checks.feasibility_drift import (
@@ -84,8 +86,9 @@ def _samples(tube, count=6, seed=1):
         yield r, centre + tangent * (r - r_c) + w
 
 
-def _exact_terms(params, z):
-    """d(z) and a(x) = mu A per element in mpmath (exponential slip weakening)."""
+def _exact_terms(params, z, sigma=None):
+    """d(z) and a(x) = mu A per element in mpmath (exponential slip weakening), with the
+    normal stresses ``sigma`` (mpf per element) instead of the set's when given."""
     n = params.n
     law = params.friction
     cols = law.parameter_columns(n)
@@ -95,7 +98,9 @@ def _exact_terms(params, z):
                                  else params.initial_slip[i])) + mpmath.mpf(float(z[i]))
         dmu, d_c, mu_res = (mpmath.mpf(float(cols[k][i])) for k in ("dmu", "d_c", "mu_res"))
         area = mpmath.mpf(float(np.broadcast_to(params.area, (n,))[i]))
-        stress = mpmath.mpf(float(np.broadcast_to(params.normal_stress, (n,))[i])) - mpmath.fsum(
+        normal = (mpmath.mpf(float(np.broadcast_to(params.normal_stress, (n,))[i]))
+                  if sigma is None else sigma[i])
+        stress = normal - mpmath.fsum(
             mpmath.mpf(float(params.relation_matrix[i, k])) * mpmath.mpf(float(z[n + k]))
             for k in range(params.q))
         e = mpmath.exp(-delta / d_c)
@@ -135,6 +140,32 @@ def test_delta_enclosure_contains_the_exact_change(fault):
             tube[0], tube[4] + np.abs(tube[1]) * tube[3])), data.stiffness,
         data.abs_stiffness, data.relation, data.ct, data.stiffness_rel_rad))
     assert np.max(np.abs(dd[0]) + dd[1]) < 0.2 * np.max(np.abs(plain.dd[0]) + plain.dd[1])
+
+
+def test_delta_enclosure_covers_a_box_of_parameters(fault):
+    """On a box of parameters (every sigma' widened by 1e-4 of itself, so that d(z0) at the
+    preconditioner's point has a real width, as on ``check --box``) Delta's diagonal holds
+    J(z) - J0 - s J' of the sets at the box's corners."""
+    params, data, z0, z1 = fault
+    widen = 1e-4
+    box = dataclasses.replace(data, stress=tuple(
+        arb(float(b.mid()), abs(float(b.mid())) * widen) for b in data.stress))
+    pre, drift, iteration, tube, _ = _setup(box, z0, z1)
+    dd = iteration.constant.dd
+    assert np.max(drift.d0[1] / np.abs(drift.d0[0])) > 0.5 * widen
+    rng = np.random.default_rng(3)
+    for r, z in _samples(tube, count=3):
+        s = mpmath.mpf(r) - mpmath.mpf(drift.r0)
+        for corner in (-1.0, 1.0, None):
+            signs = rng.choice([-1.0, 1.0], box.n) if corner is None else np.full(box.n, corner)
+            sigma = [mpmath.mpf(float(b.mid())) * (1 + sign * mpmath.mpf(widen))
+                     for b, sign in zip(data.stress, signs, strict=True)]
+            d, _ = _exact_terms(params, z, sigma)
+            for i in range(box.n):
+                exact = (mpmath.mpf(float(box.stiffness[i, i])) + d[i]
+                         - mpmath.mpf(float(pre.ref_diag[i]))
+                         - s * mpmath.mpf(float(drift.j[i])))
+                assert _inside(exact, dd[0][i], dd[1][i]), (i, corner, exact, dd[0][i])
 
 
 def _dense_drift(drift, size):
