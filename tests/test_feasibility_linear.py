@@ -262,7 +262,7 @@ def test_single_precision_absolute_bounds_the_exact_product(monkeypatch, seed):
               np.where(np.arange(cols) == 3, 3e-46, np.where(np.arange(cols) == 5, 1.0, 0.0))):
         bound = feasibility_linear.upper_product(single, b)
         exact_value = exact_matmul(exact(np.abs(a)), exact(b.reshape(cols, -1)))
-        assert bound.shape == (rows,) + b.shape[1:]
+        assert bound.shape == (rows, *b.shape[1:])
         assert np.all(exact_value <= exact(bound.reshape(rows, -1)))
     normal = np.abs(rng.standard_normal((rows, cols))) * 1e3
     b = rng.random(cols) * 1e-9
