@@ -146,6 +146,42 @@ def test_preconditioner_of_a_singular_jacobian_is_refused():
         Preconditioner(singular, np.zeros(N + Q))
 
 
+@pytest.mark.parametrize("scales", [None, SCALES])
+def test_preconditioner_of_a_jacobian_with_a_zero_pivot_is_refused(scales):
+    """Nonzero columns but a zero pivot in LAPACK's LU (identical stiffness columns, for
+    both inverses): LinAlgError, not an inverse full of inf."""
+    jac = structured(0)
+    k = np.ones((N, N))
+    singular = StructuredJacobian(k, np.abs(k), (np.zeros(N), np.zeros(N)),
+                                  (jac.b[0], np.zeros((N, Q))), jac.ct)
+    with pytest.raises(np.linalg.LinAlgError):
+        Preconditioner(singular, np.zeros(N + Q), scales)
+
+
+def test_single_precision_inverse_of_columns_beyond_single_range():
+    """A column of J beyond single precision's range (2^100 times a stiffness of 1e9) is
+    scaled in binary64 before the conversion: the single-precision inverse is still made and
+    kept, and its C = I - Y J_ref lies within ``residual_bound`` (exact rationals).  An
+    infinite scale makes the acceptance test NaN: refused."""
+    jac = structured(3)
+    k = jac.k.copy()
+    k[:, 0] *= 2.0 ** 100
+    scales = SCALES.copy()
+    scales[0] *= 2.0 ** -100
+    wide = StructuredJacobian(k, np.abs(k), (jac.d[0] * np.eye(N)[0] * 2.0 ** 100
+                                             + jac.d[0] * (1 - np.eye(N)[0]), np.zeros(N)),
+                              (jac.b[0], np.zeros((N, Q))), jac.ct)
+    pre = Preconditioner(wide, np.zeros(N + Q), scales)
+    assert pre.single
+    v = np.abs(vector(np.random.default_rng(4)))
+    eye = np.eye(N + Q, dtype=object) * Fraction(1)
+    c_exact = eye - exact_matmul(exact(pre.y), exact(wide.dense()))
+    gap = np.abs(c_exact - exact(pre.c)) + np.abs(exact(pre.c))
+    assert np.all(exact_matmul(gap, exact(v)[:, None])[:, 0] <= exact(pre.residual_bound(v)))
+    scales[1] = np.inf
+    assert not Preconditioner(wide, np.zeros(N + Q), scales).single
+
+
 def test_single_precision_inverse_is_used_and_refused_when_poor(monkeypatch):
     """With the unknowns' scales the preconditioner is the single-precision inverse (C of
     float32 size, not of float64), and one too inexact gets the double-precision inverse
@@ -264,6 +300,19 @@ def test_single_precision_absolute_bounds_the_exact_product(monkeypatch, seed):
         exact_value = exact_matmul(exact(np.abs(a)), exact(b.reshape(cols, -1)))
         assert bound.shape == (rows, *b.shape[1:])
         assert np.all(exact_value <= exact(bound.reshape(rows, -1)))
+    # a strided view (|Y|'s first n columns) and a Fortran-ordered b
+    b = np.asfortranarray(wide_range(rng, (cols - 3, Q), -40, 40))
+    bound = feasibility_linear.upper_product(single[:, :cols - 3], b)
+    exact_value = exact_matmul(exact(np.abs(a[:, :cols - 3])), exact(b))
+    assert np.all(exact_value <= exact(bound))
+    # 2^120 against a subnormal of b once scaled (2^-148 x 1.49): raised to the least
+    # normal single, not merely to the least subnormal
+    huge = np.zeros((1, cols))
+    huge[0, 1] = 2.0 ** 120
+    b = np.zeros(cols)
+    b[0], b[1] = 1.0, 1.49 * 2.0 ** -148
+    bound = feasibility_linear.upper_product(feasibility_linear.absolute(huge), b)
+    assert exact(bound)[0] >= Fraction(2) ** 120 * Fraction(b[1])
     normal = np.abs(rng.standard_normal((rows, cols))) * 1e3
     b = rng.random(cols) * 1e-9
     bound = feasibility_linear.upper_product(feasibility_linear.absolute(normal), b)
@@ -271,11 +320,12 @@ def test_single_precision_absolute_bounds_the_exact_product(monkeypatch, seed):
 
 
 def test_absolute_stays_double_below_the_size_or_beyond_single_range():
-    """Small matrices, and any entry beyond single precision's range, keep |A| in binary64
-    (the exact products as before)."""
+    """Small matrices, vectors, and any entry beyond single precision's range keep |A| in
+    binary64 (the exact products as before)."""
     a = np.random.default_rng(0).standard_normal((feasibility_linear.SINGLE_BOUNDS,) * 2)
     assert feasibility_linear.absolute(a).dtype == np.float32
     assert feasibility_linear.absolute(a[:, :-1]).dtype == np.float64
+    assert feasibility_linear.absolute(a[0]).dtype == np.float64      # a vector
     a[2, 3] = 1e39
     assert feasibility_linear.absolute(a).dtype == np.float64
     assert np.array_equal(feasibility_linear.absolute(a), np.abs(a))

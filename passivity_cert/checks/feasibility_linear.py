@@ -96,9 +96,9 @@ def mid_rad(lo: Vector, hi: Vector) -> tuple[Vector, Vector]:
 
 def absolute(a: Vector) -> Vector:
     """|A| kept for :func:`upper_product` only: rounded to nearest in single precision when A
-    has at least ``SINGLE_BOUNDS`` rows and columns and every entry fits (the rounding is
+    is a matrix of at least ``SINGLE_BOUNDS`` rows and columns and every entry fits (the rounding is
     covered there), else exact in binary64."""
-    if min(a.shape) < SINGLE_BOUNDS:
+    if a.ndim != 2 or min(a.shape) < SINGLE_BOUNDS:
         return np.abs(a)
     with np.errstate(over="ignore"):
         single = np.abs(a, dtype=np.float32)
@@ -133,6 +133,8 @@ def _single_upper_product(abs_a: Vector, b: Vector) -> Vector:
     single = np.maximum(np.ldexp(b, -exp).astype(np.float32), np.float32(_TINY32))
     d = abs_a.shape[-1]
     ku = (d + 2) * _UNIT32
+    if not 2 * ku < 1:
+        raise ValueError(f"dimension {d} too large for the single-precision bounds")
     s = (abs_a @ single).astype(np.float64)
     return inflate(np.ldexp(inflate((s + 3.0 * d * _TINY32) * (1.0 + 2.0 * ku / (1.0 - ku))),
                             exp))
@@ -232,8 +234,9 @@ def _lapack_inverse(jac: Vector, single: bool) -> Vector | None:
     lapack = scipy.linalg.lapack
     getrf, getri, lwork = ((lapack.sgetrf, lapack.sgetri, lapack.sgetri_lwork) if single
                            else (lapack.dgetrf, lapack.dgetri, lapack.dgetri_lwork))
-    # J D (exact products), rounded once to single precision when asked
-    scaled = np.multiply(jac, powers[None, :], dtype=np.float32 if single else np.float64)
+    # J D (exact products in binary64), rounded once to single precision when asked
+    scaled = np.multiply(jac, powers[None, :], casting="same_kind",
+                         out=np.empty(jac.shape, np.float32 if single else np.float64))
     lu, piv, info = getrf(scaled.T, overwrite_a=True)
     if info != 0:
         return None
@@ -272,8 +275,8 @@ class Preconditioner:
             y = None if scale is None else _lapack_inverse(jac, single=True)
             c = None if y is None else _residual_matrix(y, jac)
             abs_c = None if c is None or not np.all(np.isfinite(c)) else absolute(c)
-            if abs_c is None or float(np.max(upper_product(abs_c, scale) / scale)
-                                      ) > SINGLE_PRECISION_ACCEPT:
+            if abs_c is None or not float(np.max(upper_product(abs_c, scale) / scale)
+                                          ) <= SINGLE_PRECISION_ACCEPT:
                 y = c = abs_c = None
             self.single = y is not None
             if y is None:
