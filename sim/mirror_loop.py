@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from passivity_cert.model.mirror import mirror_partner
 from passivity_cert.model.parameters import ParameterSet
+from sim.loop_memory import require_loop_memory
 from sim.mirror import TOLERANCE, expand_result, relative_deviation
 from sim.result import SimulationResult
 from sim.timestepping.step import MODAL_MIN_N
@@ -295,7 +296,8 @@ def mirrored_closed_loop(params: ParameterSet, law: str = "actuated", *, observe
     Returns the ``ClosedLoop`` to integrate and the reduction (None when ``mirror`` is
     false; a refused or unused one says why every element runs: below ``MIRROR_MIN_N``
     elements the loop is not folded).  Its results and terminal monitors are those of the
-    full loop through ``expand_loop_result`` and ``expand_stop``.
+    full loop through ``expand_loop_result`` and ``expand_stop``.  A loop whose simulator
+    would not fit in memory is refused first (``sim.loop_memory``: ParameterError).
     """
     from sim.controllers import build_closed_loop
 
@@ -307,9 +309,12 @@ def mirrored_closed_loop(params: ParameterSet, law: str = "actuated", *, observe
     elif mirror:
         reduction = loop_reduction(params, initial_estimate)
     if not _reduced(reduction):
+        require_loop_memory(params.n, params.n, "mirror = false" if reduction is None
+                            else f"fold {reduction.status}: {reduction.reason}")
         return build_closed_loop(params, law, observer=observer,
                                  initial_estimate=initial_estimate,
                                  sensor_noise=sensor_noise), reduction
+    require_loop_memory(params.n, reduction.params.n, "")
     return build_closed_loop(reduction.params, law, observer=observer,
                              initial_estimate=reduction.initial_estimate,
                              sensor_noise=sensor_noise,
