@@ -96,8 +96,8 @@ def mid_rad(lo: Vector, hi: Vector) -> tuple[Vector, Vector]:
 
 def absolute(a: Vector) -> Vector:
     """|A| kept for :func:`upper_product` only: rounded to nearest in single precision when A
-    is a matrix of at least ``SINGLE_BOUNDS`` rows and columns and every entry fits (the rounding is
-    covered there), else exact in binary64."""
+    is a matrix of at least ``SINGLE_BOUNDS`` rows and columns and every entry fits (the
+    rounding is covered there), else exact in binary64."""
     if a.ndim != 2 or min(a.shape) < SINGLE_BOUNDS:
         return np.abs(a)
     with np.errstate(over="ignore"):
@@ -126,18 +126,15 @@ def _single_upper_product(abs_a: Vector, b: Vector) -> Vector:
     included), up to 2 d tau lost to underflow; an entry of |A| below tau contributes at
     most tau 2^-e b_j < tau.  So |A| 2^-e b <= (s + 3 d tau)(1 + 2 gamma), s the float
     result."""
+    d = abs_a.shape[-1]
+    g = gamma_bound(d + 2, unit=_UNIT32)
     top = float(np.max(b)) if b.size else 0.0
     if not np.isfinite(top):
         return np.full(abs_a.shape[:-1] + b.shape[1:], top)
     exp = int(np.frexp(top)[1])
     single = np.maximum(np.ldexp(b, -exp).astype(np.float32), np.float32(_TINY32))
-    d = abs_a.shape[-1]
-    ku = (d + 2) * _UNIT32
-    if not 2 * ku < 1:
-        raise ValueError(f"dimension {d} too large for the single-precision bounds")
     s = (abs_a @ single).astype(np.float64)
-    return inflate(np.ldexp(inflate((s + 3.0 * d * _TINY32) * (1.0 + 2.0 * ku / (1.0 - ku))),
-                            exp))
+    return inflate(np.ldexp(inflate((s + 3.0 * d * _TINY32) * (1.0 + 2.0 * g)), exp))
 
 
 def product(a: Vector, b_mid: Vector, b_rad: Vector | None = None,

@@ -100,9 +100,10 @@ UNDERFLOW_FLOOR = 2.0 ** -1000
 _INFLATE = 1.0 + 2.0 ** -40
 
 
-def gamma_bound(k: int) -> float:
-    """``gamma_k = k u / (1 - k u)``: relative error bound of a k-term floating-point sum."""
-    ku = k * UNIT_ROUNDOFF
+def gamma_bound(k: int, unit: float = UNIT_ROUNDOFF) -> float:
+    """``gamma_k = k u / (1 - k u)``: relative error bound of a k-term floating-point sum
+    (``unit``: the unit roundoff u, binary64's unless given)."""
+    ku = k * unit
     if not 2 * ku < 1:
         raise ValueError(f"dimension {k} too large for the rounding-error bounds")
     return ku / (1.0 - ku)
