@@ -29,6 +29,7 @@ Cases:
   (``compile_s``) is one second of the loop on a 4 x 4 fault (compilation only), so the
   timed run (``cpu_s``: the fold, every step operator and factorisation of the full size,
   the integration) pays them itself; ``model_cpu_s`` is the parameter set's build before it.
+  ``--step-matrices auto|dense|krylov``: the loop's step matrices (``sim.loop_memory``).
   ``--cap S``: the run stops itself after S wall seconds of integration (status "stopped",
   the day reached and the counters so far reported); ``--progress FILE``: a JSON line of
   day, accepted steps, CPU and wall seconds appended about every minute (kept if the
@@ -264,7 +265,8 @@ class LoopMonitor:
 
 def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
               feedback: str = "observer", fold: str = "mirror", operator: str | None = None,
-              cap: float | None = None, progress: str | None = None) -> dict[str, Any]:
+              cap: float | None = None, progress: str | None = None,
+              step_matrices: str = "auto") -> dict[str, Any]:
     from sim.controllers import reference
     from sim.mirror_loop import expand_loop_result, mirrored_closed_loop
     from sim.timestepping import integrate
@@ -288,7 +290,7 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
     # the loop the controlled experiment runs: folded onto one element of each mirror pair
     # when it is mirror symmetric (sim.mirror_loop), unless "unfolded"
     loop, reduction = mirrored_closed_loop(params, "actuated", observer=observer,
-                                           mirror=fold == "mirror")
+                                           mirror=fold == "mirror", step_matrices=step_matrices)
     keys = {"n": params.n, "d_max": params.d_max, "t_op": params.t_op,
             **_operator_keys(params, operator)}
     x0 = loop.initial_state
@@ -296,7 +298,8 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
     del params          # the folded loop holds its own (n/2) matrices
     monitor = LoopMonitor(cap, progress)
     res = integrate(loop.plant, (0.0, days * DAY), x0, controller=loop.controller, rtol=1e-3,
-                    atol=dict(ATOL), h0=1.0, h_max=2e4, stop=monitor)
+                    atol=dict(ATOL), h0=1.0, h_max=2e4, stop=monitor,
+                    step_matrices=loop.step_matrices)
     res = expand_loop_result(res, reduction, loop.controller)
     wall, cpu = time.perf_counter() - t, time.process_time() - cpu
     mean_slip = np.mean(res.slip - delta0, axis=1)
@@ -305,6 +308,7 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
     return {"wall_s": wall, "cpu_s": cpu, "model_cpu_s": model_cpu, "compile_s": compile_s,
             "mirror": ("not used" if reduction is None else
                        f"{reduction.status}{': ' + reduction.reason if reduction.reason else ''}"),
+            "step_matrices": f"{loop.step_matrices} ({loop.step_matrices_reason})",
             "status": res.status, "message": res.message, "days": days,
             "t_end_days": float(res.t[-1] / DAY),
             "steps": res.counters["steps"], "rejected": res.counters["rejected"],
@@ -332,9 +336,12 @@ def main(argv: list[str]) -> None:
                     help="loop: stop after this many wall seconds of integration")
     ap.add_argument("--progress", default=None,
                     help="loop: append a progress line to this file about every minute")
+    ap.add_argument("--step-matrices", choices=("auto", "dense", "krylov"), default=None,
+                    help="loop: the step matrices as arrays or products (default auto)")
     args = ap.parse_args(argv)
-    if (args.cap is not None or args.progress is not None) and args.case != "loop":
-        ap.error("--cap and --progress are options of the loop case")
+    if ((args.cap is not None or args.progress is not None or args.step_matrices is not None)
+            and args.case != "loop"):
+        ap.error("--cap, --progress and --step-matrices are options of the loop case")
     name, grid = args.case, args.grid
     if grid[0] == "paper":
         if args.operator is not None or name == "operator":
@@ -343,7 +350,8 @@ def main(argv: list[str]) -> None:
     else:
         dims, rest = (int(grid[0]), int(grid[1])), grid[2:]
     extra: list[Any] = [float(rest[0]), *rest[1:]] if rest else []
-    loop_options = {"cap": args.cap, "progress": args.progress} if name == "loop" else {}
+    loop_options = ({"cap": args.cap, "progress": args.progress,
+                     "step_matrices": args.step_matrices or "auto"} if name == "loop" else {})
     out = CASES[name](*dims, *extra, operator=args.operator, **loop_options)
     out["peak_rss_mb"] = _peak_rss_mb()
     print(json.dumps(out))

@@ -98,12 +98,15 @@ def options(quick: bool) -> dict[str, Any]:
     ``mirror``: a mirror-symmetric loop (the unperturbed start on a uniform grid, wells in
     pairs, symmetric sensors) runs on one element of each pair (``sim.mirror_loop``: the same
     solution at about 1/4 of the cost per product); false runs every element.
+    ``step_matrices``: ``auto`` (dense where they fit in memory, else products), ``dense``
+    or ``krylov`` (the step matrices as products, the friction LCP and the Newton of the
+    step by Krylov iterations: ``sim.timestepping.products``).
     """
     return {"t_end_days": 2.0 if quick else 360.0, "rtol": 1e-3, "atol": dict(ATOL),
             "h0": 1.0, "h_max_s": 2e4, "method": "timestepping",
             "law": "actuated", "observer": True, "initial_estimate_error": 0.0,
             "asymmetry": 0.0, "asymmetry_seed": 0, "sensor_noise": False, "noise_seed": 0,
-            "stop_slip_error": 0.0, "mirror": True}
+            "stop_slip_error": 0.0, "mirror": True, "step_matrices": "auto"}
 
 
 def run_parameters(params: ParameterSet, opts: dict[str, Any]) -> ParameterSet:
@@ -159,13 +162,21 @@ def closed_loop(params: ParameterSet, opts: dict[str, Any], context: RunContext,
     loop, reduction = mirrored_closed_loop(
         p, opts["law"], observer=opts["observer"],
         initial_estimate=None if error is None else error.estimate(), sensor_noise=noise,
-        mirror=bool(opts["mirror"]) and opts["method"] == "timestepping")
+        mirror=bool(opts["mirror"]) and opts["method"] == "timestepping",
+        step_matrices=str(opts["step_matrices"]))
     stop = expand_stop(stop, reduction, loop.controller)
+    products = {"step_matrices": "krylov"} if loop.step_matrices == "krylov" else {}
+    if products and opts["method"] == "events":
+        raise ExperimentError("--set step_matrices: krylov (chosen: "
+                              f"{loop.step_matrices_reason}) expects method = timestepping")
     extra = {"stop": stop} if stop is not None else {}
     res = integrate(loop.plant, (0.0, opts["t_end_days"] * DAY), loop.initial_state,
                     controller=loop.controller, method=opts["method"],
                     rtol=opts["rtol"], atol=opts["atol"], h0=opts["h0"],
-                    h_max=opts["h_max_s"], **extra, **context.timestepping_options())
+                    h_max=opts["h_max_s"], **extra, **products,
+                    **context.timestepping_options())
+    extras["step_matrices"] = {"choice": loop.step_matrices,
+                               "reason": loop.step_matrices_reason}
     extras["mirror"] = {"status": "not used"} if reduction is None else reduction.summary()
     return expand_loop_result(res, reduction, loop.controller), extras
 
@@ -260,6 +271,7 @@ def summarize(params: ParameterSet, results, extras, opts) -> dict[str, Any]:
     return {
         "feedback": feedback_label(opts),
         "mirror": extras.get("mirror", {"status": "not used"}),
+        "step_matrices": extras.get("step_matrices", {"choice": "dense"}),
         "t_end_days": float(res.t[-1] / DAY),
         "max_slip_rate_time_days": float(res.t[k] / DAY),
         "max_slip_rate_element": int(elem),

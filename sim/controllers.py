@@ -52,7 +52,8 @@ from numpy.typing import NDArray
 from sim.closed_loop import Actuator, IntegralAction, PlantState
 from sim.lcp import solve_box_lcp
 from sim.system import FrictionSystem, shifted_origin
-from sim.timestepping.step import PreparedStep, StepOperator, theta_step
+from sim.timestepping.products import LowRank
+from sim.timestepping.step import PreparedStep, step_operator, theta_step
 
 if TYPE_CHECKING:
     from passivity_cert.model.parameters import ParameterSet
@@ -253,7 +254,8 @@ class HighGainObserver:
     """
 
     def __init__(self, params: ParameterSet, nominal: FrictionSystem,
-                 sensor_noise: Callable[[float], NDArray[np.float64]] | None = None) -> None:
+                 sensor_noise: Callable[[float], NDArray[np.float64]] | None = None,
+                 step_matrices: str = "dense") -> None:
         if params.L1 is None or params.L2 is None:
             raise ValueError("observer: the parameter set has no gains observer.L1, observer.L2 "
                              "(n x m); design them first (passivity_cert.checks.observer)")
@@ -269,10 +271,9 @@ class HighGainObserver:
         self.load = np.asarray(params.equilibrium_friction, dtype=float)
         m0 = self.nominal.mass
         self.injection_v = self.lambda2 * (m0 @ self.L2)
-        coupling = np.eye(self.n) - self.lambda1 * (self.L1 @ self.output)
-        self.op = StepOperator(m0, self.nominal.stiffness, self.nominal.viscosity,
-                               None if not np.any(self.L1) else coupling,
-                               damping_update=(self.injection_v, self.output))
+        coupling = LowRank(self.L1, self.output, -self.lambda1) if np.any(self.L1) else None
+        self.op = step_operator(m0, self.nominal.stiffness, self.nominal.viscosity, coupling,
+                                LowRank(self.injection_v, self.output), step_matrices)
         self._impulse: NDArray[np.float64] | None = None
         self._active: NDArray[np.int8] | None = None
         self._prep_key: tuple | None = None
@@ -626,6 +627,9 @@ class ClosedLoop:
     actuator : the actuator dynamics of eq. (actdyn) (``controller.gains.actuator``)
     initial_state : (delta*, u*, v* = 0) in original coordinates: x(0) = 0 of Assumption A1
         (``sim.system.shifted_origin``), also the controller's shift
+    step_matrices : how the observer's step operator holds W (``STEP_MATRICES``); pass it to
+        ``sim.timestepping.integrate`` for the plant's
+    step_matrices_reason : why (``sim.mirror_loop.mirrored_closed_loop``'s choice)
     """
 
     plant: FrictionSystem
@@ -633,13 +637,16 @@ class ClosedLoop:
     controller: PassivityController
     actuator: Actuator
     initial_state: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+    step_matrices: str = "dense"
+    step_matrices_reason: str = "asked for"
 
 
 def build_closed_loop(params: ParameterSet, law: str = "actuated", *,
                       observer: bool = False,
                       initial_estimate: NDArray[np.float64] | None = None,
                       sensor_noise: Callable[[float], NDArray[np.float64]] | None = None,
-                      pressure_scale: float | None = None) -> ClosedLoop:
+                      pressure_scale: float | None = None,
+                      step_matrices: str = "dense") -> ClosedLoop:
     """The plant, nominal model, controller and actuator of a parameter set, in one place.
 
     Parameters
@@ -655,6 +662,8 @@ def build_closed_loop(params: ParameterSet, law: str = "actuated", *,
     pressure_scale : the scale (Pa) of the fault pressure's error tolerance, ``atol
         ["controller"]`` times it (default max K_ii; the folded loop of ``sim.mirror_loop``
         passes the full loop's, so that both control the same error)
+    step_matrices : ``"dense"`` or ``"krylov"`` (``sim.timestepping.step.step_operator``):
+        the observer's step matrices as arrays or as products
 
     Returns
     -------
@@ -680,13 +689,14 @@ def build_closed_loop(params: ParameterSet, law: str = "actuated", *,
         [np.full(n, np.inf)] if law != "regulation" else [])
     controller = PassivityController(
         gains=gains, law=law, origin=origin,
-        observer=HighGainObserver(params, estimate, sensor_noise) if observer else None, n=n,
+        observer=(HighGainObserver(params, estimate, sensor_noise, step_matrices)
+                  if observer else None), n=n,
         nominal=estimate, load=np.asarray(params.equilibrium_friction, dtype=float),
         state_scale=np.concatenate(scale) if scale else np.zeros(0),
         initial_estimate=None if initial_estimate is None else np.array(initial_estimate,
                                                                         dtype=float))
     return ClosedLoop(plant=plant, estimate=estimate, controller=controller,
-                      actuator=gains.actuator, initial_state=origin)
+                      actuator=gains.actuator, initial_state=origin, step_matrices=step_matrices)
 
 
 def passivity_controller(params: ParameterSet, law: str = "actuated", *,

@@ -206,8 +206,12 @@ def _primal_active_set(W, b, lo, hi, lam, state, max_iter):  # pragma: no cover 
 
 @numba.njit(cache=True)
 def _kkt_violation(W_lam, b, lo, hi, lam, w):  # pragma: no cover - compiled
-    """Scaled KKT residual (see ``_kkt_residual``); ``W_lam`` = W lam."""
+    """Scaled KKT residual (see ``_kkt_residual``); ``W_lam`` = W lam.  Infinite when any of
+    lam, w, W lam is not finite (a NaN compares false and would pass every test below)."""
     n = b.size
+    for i in range(n):
+        if not (np.isfinite(lam[i]) and np.isfinite(w[i]) and np.isfinite(W_lam[i])):
+            return np.inf
     scale = 1e-300
     for i in range(n):
         scale = max(scale, abs(b[i]), abs(W_lam[i]))
@@ -606,6 +610,9 @@ def solve_box_lcp(W: ArrayLike, b: ArrayLike, lo: ArrayLike, hi: ArrayLike,
     hi = _vector(hi, n)
     if W.shape != (n, n):
         raise ValueError(f"W: expected shape ({n}, {n}) to match b, got {W.shape}")
+    if not np.all(np.isfinite(b)):
+        i = int(np.argmin(np.isfinite(b)))
+        raise ValueError(f"b: expected finite entries, element {i} is {b[i]}")
     if np.any(lo > hi):
         i = int(np.argmax(lo > hi))
         raise ValueError(f"lo, hi: expected lo <= hi, element {i} has {lo[i]:g} > {hi[i]:g}")

@@ -4,9 +4,14 @@ The time-stepping closed loop holds dense matrices of the elements it simulates:
 observer's nominal copies, the step matrices W per step size and the friction LCP's cache of
 block inverses.  Measured on the folded 100 x 100 loop (`benchmarks/scaling.md`: 9318 MiB peak
 after a parameter set of 5450 MiB, 5000 simulated elements) they take 20.3 x 8 n^2 bytes;
-``LOOP_MATRICES`` adds a fifth as margin.  A loop that would not fit in the memory available
-is refused with the estimate and what fits (the mirror fold, a smaller grid) instead of being
-killed by the kernel halfway through its year.
+``LOOP_MATRICES`` adds a fifth as margin.  With the step matrices as products
+(``step_matrices = "krylov"``, ``sim.timestepping.products``) the n x n arrays are the modal
+eigenvectors of the plant's and the nominal model's K (two when they differ, as on the
+generated faults), the nominal model's diagonal mass, the LCP's kept block factors (a quarter
+each for plant and observer) and the eigendecomposition's transient (``KRYLOV_LOOP_MATRICES``).  ``choose_step_matrices``
+takes the dense form where it fits and the products where only they fit; a loop that fits in
+neither is refused with the estimate and what fits (the mirror fold, a smaller grid) instead
+of being killed by the kernel halfway through its year.
 """
 
 from __future__ import annotations
@@ -16,16 +21,65 @@ import math
 from passivity_cert.model.errors import ParameterError
 from passivity_cert.model.operator_base import available_memory, format_bytes
 
-__all__ = ["LOOP_MATRICES", "loop_memory_estimate", "require_loop_memory"]
+__all__ = ["KRYLOV_LOOP_MATRICES", "LOOP_MATRICES", "choose_step_matrices",
+           "loop_memory_estimate", "require_loop_memory"]
 
 LOOP_MATRICES = 24
 """Dense n x n float64 matrices of the closed loop's simulator per simulated element count n
 (20.3 measured at n = 5000, with a margin)."""
 
+KRYLOV_LOOP_MATRICES = 9
+"""The same with the step matrices as products: measured by tracemalloc on the 40 x 40 loop
+(one day, the parameter set excluded) 3.4 held and a 4.73 peak, plus LAPACK's eigh
+workspace (about 2, not traced), with a margin."""
 
-def loop_memory_estimate(simulated: int) -> int:
+
+def loop_memory_estimate(simulated: int, step_matrices: str = "dense") -> int:
     """Bytes of the closed loop's simulator on ``simulated`` elements (a priori estimate)."""
-    return LOOP_MATRICES * 8 * simulated * simulated
+    count = LOOP_MATRICES if step_matrices == "dense" else KRYLOV_LOOP_MATRICES
+    return count * 8 * simulated * simulated
+
+
+def choose_step_matrices(requested: str, elements: int, simulated: int, why: str,
+                         available: int | None = None) -> tuple[str, str]:
+    """How the loop's step operators hold W: ``(choice, reason)``.
+
+    Parameters
+    ----------
+    requested : str
+        ``"auto"`` takes ``"dense"`` where its estimate fits in the memory available and
+        ``"krylov"`` where only that fits; ``"dense"`` and ``"krylov"`` are checked as asked.
+    elements, simulated, why, available
+        As ``require_loop_memory``.
+
+    Raises
+    ------
+    ParameterError
+        ``step_matrices`` for an unknown choice or products that do not fit; else as
+        ``require_loop_memory`` (the dense form does not fit, nor the products when auto).
+    """
+    if requested not in ("auto", "dense", "krylov"):
+        raise ParameterError("step_matrices", f"expected auto, dense or krylov, got "
+                                              f"{requested!r}")
+    free = available_memory() if available is None else available
+    dense = loop_memory_estimate(simulated)
+    krylov = loop_memory_estimate(simulated, "krylov")
+    if requested == "krylov":
+        if free is not None and krylov > free:
+            raise ParameterError("step_matrices", (
+                f"the closed loop on {simulated} elements with its step matrices as products "
+                f"needs about {format_bytes(krylov)}, more than the {format_bytes(free)} "
+                f"available (MemAvailable); expected a grid of at most about "
+                f"{math.isqrt(free // (8 * KRYLOV_LOOP_MATRICES))} elements"))
+        return "krylov", "asked for"
+    if requested == "auto" and free is not None and dense > free >= krylov:
+        return "krylov", (f"dense step matrices need about {format_bytes(dense)}, more than "
+                          f"the {format_bytes(free)} available; the products need about "
+                          f"{format_bytes(krylov)}")
+    require_loop_memory(elements, simulated, why, free)
+    return "dense", "asked for" if requested == "dense" else (
+        "fits" if free is None else f"about {format_bytes(dense)} of the "
+                                    f"{format_bytes(free)} available")
 
 
 def require_loop_memory(elements: int, simulated: int, why: str,
@@ -64,5 +118,7 @@ def require_loop_memory(elements: int, simulated: int, why: str,
             f"asymmetry, an initial estimate error along a symmetric mode, symmetric sensors) "
             f"folds onto {elements // 2} elements and needs about {format_bytes(half)}; on "
             f"every element a grid of at most about {largest} elements fits"))
+    products = format_bytes(loop_memory_estimate(simulated, "krylov"))
     raise ParameterError("fault.nx", message + f"expected a grid of at most about {largest} "
-                                               f"elements")
+                                               f"elements (dense step matrices; with "
+                                               f"step_matrices = krylov about {products})")

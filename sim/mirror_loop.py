@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from passivity_cert.model.mirror import mirror_partner
 from passivity_cert.model.parameters import ParameterSet
-from sim.loop_memory import require_loop_memory
+from sim.loop_memory import choose_step_matrices
 from sim.mirror import TOLERANCE, expand_result, relative_deviation
 from sim.result import SimulationResult
 from sim.timestepping.step import MODAL_MIN_N
@@ -289,15 +289,18 @@ def _reduced(reduction: LoopReduction | None) -> bool:
 def mirrored_closed_loop(params: ParameterSet, law: str = "actuated", *, observer: bool = False,
                          initial_estimate: NDArray | None = None,
                          sensor_noise: Callable[[float], NDArray] | None = None,
-                         mirror: bool = True) -> tuple[Any, LoopReduction | None]:
+                         mirror: bool = True, step_matrices: str = "auto"
+                         ) -> tuple[Any, LoopReduction | None]:
     """``sim.controllers.build_closed_loop`` of the folded loop when ``mirror`` and the loop
     is mirror symmetric (``loop_reduction``), else of ``params`` itself.
 
     Returns the ``ClosedLoop`` to integrate and the reduction (None when ``mirror`` is
     false; a refused or unused one says why every element runs: below ``MIRROR_MIN_N``
     elements the loop is not folded).  Its results and terminal monitors are those of the
-    full loop through ``expand_loop_result`` and ``expand_stop``.  A loop whose simulator
-    would not fit in memory is refused first (``sim.loop_memory``: ParameterError).
+    full loop through ``expand_loop_result`` and ``expand_stop``.  ``step_matrices``
+    (auto, dense, krylov) is resolved by ``sim.loop_memory.choose_step_matrices``: the
+    loop's ``step_matrices`` and ``step_matrices_reason`` say which and why.  A loop whose
+    simulator would not fit in memory is refused first (ParameterError).
     """
     from sim.controllers import build_closed_loop
 
@@ -309,16 +312,20 @@ def mirrored_closed_loop(params: ParameterSet, law: str = "actuated", *, observe
     elif mirror:
         reduction = loop_reduction(params, initial_estimate)
     if not _reduced(reduction):
-        require_loop_memory(params.n, params.n, "mirror = false" if reduction is None
-                            else f"fold {reduction.status}: {reduction.reason}")
-        return build_closed_loop(params, law, observer=observer,
+        choice, why = choose_step_matrices(
+            step_matrices, params.n, params.n, "mirror = false" if reduction is None
+            else f"fold {reduction.status}: {reduction.reason}")
+        loop = build_closed_loop(params, law, observer=observer,
                                  initial_estimate=initial_estimate,
-                                 sensor_noise=sensor_noise), reduction
-    require_loop_memory(params.n, reduction.params.n, "")
-    return build_closed_loop(reduction.params, law, observer=observer,
-                             initial_estimate=reduction.initial_estimate,
-                             sensor_noise=sensor_noise,
-                             pressure_scale=reduction.pressure_scale), reduction
+                                 sensor_noise=sensor_noise, step_matrices=choice)
+    else:
+        choice, why = choose_step_matrices(step_matrices, params.n, reduction.params.n, "")
+        loop = build_closed_loop(reduction.params, law, observer=observer,
+                                 initial_estimate=reduction.initial_estimate,
+                                 sensor_noise=sensor_noise,
+                                 pressure_scale=reduction.pressure_scale,
+                                 step_matrices=choice)
+    return replace(loop, step_matrices_reason=why), reduction
 
 
 def expand_loop_result(res: SimulationResult, reduction: LoopReduction | None,

@@ -46,8 +46,15 @@ class ModelError(ValueError):
 
 
 def _matrix(value: ArrayLike, field: str, n: int | None) -> NDArray[np.float64]:
+    """``value`` as a read-only float matrix: a read-only float64 array (a parameter set's
+    frozen matrices) is shared, not copied (at n = 10,000 a plant and its nominal model
+    would otherwise copy 4.8 GB)."""
     try:
-        arr = np.array(value, dtype=float)
+        if (isinstance(value, np.ndarray) and value.dtype == np.float64
+                and not value.flags.writeable):
+            arr = value
+        else:
+            arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ModelError(field, "expected a numeric matrix") from None
     if arr.ndim == 0 and n is None:

@@ -56,7 +56,8 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
               checkpoint: object | None = None, resume: str | Path | None = None,
               stop: Callable[[float, NDArray, NDArray, NDArray, NDArray], str | None]
               | None = None,
-              hand_back: tuple[float, float] | None = None) -> SimulationResult:
+              hand_back: tuple[float, float] | None = None,
+              step_matrices: str = "dense") -> SimulationResult:
     """Integrate eq. (original) with exact set-valued friction by Moreau-Jean theta time-stepping.
 
     Parameters
@@ -105,6 +106,10 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
         switch of the controller's switching functions and fewer than ``rate x interval``
         plant transitions (``sim.timestepping.recorder.SwitchingWindow``; the auto policy's
         hand-back test); the message gives the rates
+    step_matrices : ``"dense"`` (W and the LCP's block inverses as arrays per step size) or
+        ``"krylov"`` (W as products through the modal basis, the LCP and the slip-dependent
+        Newton by Krylov iterations: ``sim.timestepping.products``), for systems whose dense
+        step matrices do not fit in memory
 
     Returns
     -------
@@ -144,7 +149,7 @@ def integrate(system: FrictionSystem, t_span: tuple[float, float],
     if exact_slip is None:
         exact_slip = controller is None
     integ = JointStepper(system, controller, theta, newton_tol, max_newton, counters,
-                         bool(exact_slip))
+                         bool(exact_slip), step_matrices)
     defaults = default_atol(system, slip0, rtol)
     weights = error_weights(n, controller, defaults if atol is None else atol, defaults)
 

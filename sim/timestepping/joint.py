@@ -32,8 +32,8 @@ from sim.timestepping.step import (
     MechanicalStep,
     PreparedStep,
     StepFailure,
-    StepOperator,
     max_abs,
+    step_operator,
     theta_step,
 )
 
@@ -116,12 +116,13 @@ class JointStepper:
 
     def __init__(self, system: FrictionSystem, controller: Controller | None, theta: float,
                  newton_tol: float, max_newton: int, counters: dict[str, int],
-                 exact_slip: bool) -> None:
+                 exact_slip: bool, step_matrices: str = "dense") -> None:
         self.system = system
         self.exact_slip = exact_slip
         self.controller = controller
         self.theta = theta
-        self.op = StepOperator(system.mass, system.stiffness, system.viscosity)
+        self.op = step_operator(system.mass, system.stiffness, system.viscosity,
+                                step_matrices=step_matrices)
         self.counters = counters
         self.newton_tol = newton_tol
         self.max_newton = max_newton

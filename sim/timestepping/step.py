@@ -33,9 +33,11 @@ from numpy.typing import NDArray
 
 from passivity_cert.model.friction import FrictionLaw
 from sim.lcp import FactorCache, LCPResult, solve_box_lcp, solve_warm
+from sim.lcp_operator import KrylovFailure, krylov_solve, restricted, solve_operator_lcp
+from sim.timestepping.products import LowRank, ModalProducts, ProductStepOperator
 
-__all__ = ["MODAL_MIN_N", "MechanicalStep", "PreparedStep", "StepFailure", "StepOperator",
-           "max_abs", "theta_step"]
+__all__ = ["MODAL_MIN_N", "STEP_MATRICES", "MechanicalStep", "PreparedStep", "StepFailure",
+           "StepOperator", "max_abs", "step_operator", "theta_step"]
 
 
 class StepFailure(RuntimeError):
@@ -78,7 +80,7 @@ def _digest(*matrices: NDArray) -> bytes:
     sha = hashlib.sha1()
     for matrix in matrices:
         sha.update(str(matrix.shape).encode())
-        sha.update(np.ascontiguousarray(matrix).tobytes())
+        sha.update(np.ascontiguousarray(matrix).reshape(-1).view(np.uint8))  # no n x n copy
     return sha.digest()
 
 
@@ -109,19 +111,50 @@ def _shared_modal_basis(mass: NDArray, stiffness: NDArray, damping: NDArray
     return key, _MODAL[key]
 
 
+_SPECTRA: dict[bytes, tuple[NDArray, NDArray, NDArray, NDArray] | None] = {}
+"""``modal_spectrum`` of the last (M, K, D) seen, for the product step operators: with
+M = m I the plant's and the observer's hold the one eigenvector array of ``_EIGH``."""
+
+
+def _shared_modal_spectrum(mass: NDArray, stiffness: NDArray, damping: NDArray
+                           ) -> tuple[NDArray, NDArray, NDArray, NDArray] | None:
+    """``modal_spectrum`` of (M, K, D) at any size, computed once for equal matrices."""
+    key = _digest(mass, stiffness, damping)
+    if key not in _SPECTRA:
+        _remember(_SPECTRA, key, modal_spectrum(mass, stiffness, damping, 1), 2)
+    return _SPECTRA[key]
+
+
 def _modal_basis(mass: NDArray, stiffness: NDArray, damping: NDArray
                  ) -> tuple[NDArray, NDArray, NDArray] | None:
-    """(Q, lambda, gamma) with ``M + a D + b K = Q^-T diag(1 + a gamma + b lambda) Q^-1``.
+    """(Q, lambda, gamma) with ``M + a D + b K = Q^-T diag(1 + a gamma + b lambda) Q^-1``:
+    Q = M^(-1/2) V from ``modal_spectrum``, so that ``(M + a D + b K)^{-1} = Q diag(1 / (1 +
+    a gamma + b lambda)) Q^T`` for every step.  None when the structure is absent or n <
+    ``MODAL_MIN_N`` (then every step size costs an inverse)."""
+    spectrum = modal_spectrum(mass, stiffness, damping, MODAL_MIN_N)
+    if spectrum is None:
+        return None
+    V, scale, lam, gamma = spectrum
+    return scale[:, None] * V, lam, gamma
+
+
+_CHECK_ROWS = 1024
+"""Rows per block of the modal check D~ V - V diag(gamma) (no n x n temporary)."""
+
+
+def modal_spectrum(mass: NDArray, stiffness: NDArray, damping: NDArray, min_n: int
+                   ) -> tuple[NDArray, NDArray, NDArray, NDArray] | None:
+    """(V, M^(-1/2) diagonal, lambda, gamma) of the modal decomposition of (M, K, D).
 
     For a diagonal M > 0 and symmetric K, D that commute after the scaling M^(-1/2) (D a
     function of K, as the modal damping of the fault generator): K~ = M^(-1/2) K M^(-1/2)
-    = V diag(lambda) V^T, D~ V = V diag(gamma) (checked), Q = M^(-1/2) V, so that
-    ``(M + a D + b K)^{-1} = Q diag(1 / (1 + a gamma + b lambda)) Q^T`` for every step.
-    None when the structure is absent or n < ``MODAL_MIN_N`` (then every step size costs an
-    inverse).
+    = V diag(lambda) V^T and D~ V = V diag(gamma), checked to ``_MODAL_TOL``.  With M = m I,
+    V is the eigenvector array of K itself, shared (``_EIGH``) by operators on the same K.
+    None when the structure is absent or n < ``min_n``.
     """
     m = np.diag(mass)
-    if (m.size < MODAL_MIN_N or not np.all(m > 0) or np.count_nonzero(mass - np.diag(m))
+    # M diagonal: with every m_i > 0, no other nonzero entry (no n x n temporary)
+    if (m.size < min_n or not np.all(m > 0) or np.count_nonzero(mass) != m.size
             or not np.array_equal(stiffness, stiffness.T)
             or not np.array_equal(damping, damping.T)):
         return None
@@ -132,12 +165,16 @@ def _modal_basis(mass: NDArray, stiffness: NDArray, damping: NDArray
         lam = lam / m[0]
     else:
         lam, V = np.linalg.eigh(scale[:, None] * stiffness * scale[None, :])
-    DV = (scale[:, None] * damping * scale[None, :]) @ V
+    scaled = scale[:, None] * damping
+    scaled *= scale[None, :]
+    DV = scaled @ V
+    del scaled
     gamma = np.einsum("ij,ij->j", V, DV)
-    DV -= V * gamma
-    if np.max(np.abs(DV), initial=0.0) > _MODAL_TOL * max(np.max(np.abs(gamma)), 1e-300):
+    off = max((np.max(np.abs(DV[i:i + _CHECK_ROWS] - V[i:i + _CHECK_ROWS] * gamma))
+               for i in range(0, m.size, _CHECK_ROWS)), default=0.0)
+    if off > _MODAL_TOL * max(np.max(np.abs(gamma)), 1e-300):
         return None
-    return scale[:, None] * V, lam, gamma
+    return V, scale, lam, gamma
 
 
 class StepOperator:
@@ -241,6 +278,42 @@ class StepOperator:
         return self.damping @ v + theta * h * (self.kb @ v)
 
 
+STEP_MATRICES = ("dense", "krylov")
+"""How a step operator holds W: ``dense`` arrays per step size (``StepOperator``) or products
+through the modal basis with the LCP on operator products (``ProductStepOperator``)."""
+
+
+def step_operator(mass: NDArray, stiffness: NDArray, damping: NDArray,
+                  coupling: LowRank | None = None, damping_update: LowRank | None = None,
+                  step_matrices: str = "dense") -> StepOperator | ProductStepOperator:
+    """The step operator of a friction system: B = I + ``coupling``, D + ``damping_update``.
+
+    ``step_matrices`` (``STEP_MATRICES``): ``dense``, or ``krylov`` (nothing n x n but the
+    modal basis; it needs a diagonal M and a damping that commutes with K).
+
+    Raises
+    ------
+    ValueError
+        ``step_matrices`` unknown, or ``krylov`` for a system without the modal structure.
+    """
+    if step_matrices == "dense":
+        n = np.shape(mass)[0]
+        return StepOperator(mass, stiffness, damping,
+                            None if coupling is None else np.eye(n) + coupling.dense(),
+                            damping_update=None if damping_update is None
+                            else (damping_update.left, damping_update.right))
+    if step_matrices != "krylov":
+        raise ValueError(f"step_matrices: expected one of {STEP_MATRICES}, got "
+                         f"{step_matrices!r}")
+    mass, stiffness, damping = (np.asarray(x, dtype=float) for x in (mass, stiffness, damping))
+    modal = _shared_modal_spectrum(mass, stiffness, damping)
+    if modal is None:
+        raise ValueError("step_matrices: 'krylov' expects a diagonal positive mass and a "
+                         "symmetric damping that commutes with the stiffness (the modal "
+                         "structure of the generated faults); use 'dense'")
+    return ProductStepOperator(mass, stiffness, damping, coupling, damping_update, modal)
+
+
 @dataclass(frozen=True)
 class MechanicalStep:
     """End of one theta step of a friction system."""
@@ -329,9 +402,13 @@ def max_abs(x: NDArray) -> float:
     return float(np.abs(x).max()) if x.size else 0.0
 
 
-def _lcp(factors: FactorCache, free: NDArray, bound: NDArray, lam: NDArray | None,
-         active: NDArray | None, rhs: NDArray) -> LCPResult:
-    """The friction LCP of a step (box +-bound), warm-started from ``active`` when known."""
+def _lcp(factors: FactorCache | ModalProducts, free: NDArray, bound: NDArray,
+         lam: NDArray | None, active: NDArray | None, rhs: NDArray) -> LCPResult:
+    """The friction LCP of a step (box +-bound), warm-started from ``active`` when known;
+    on operator products (``sim.lcp_operator``) for a ``ProductStepOperator``'s step."""
+    if isinstance(factors, ModalProducts):
+        return solve_operator_lcp(factors, free, -bound, bound, lam, active0=active,
+                                  inverse_b=rhs)
     if active is None:
         return solve_box_lcp(factors.W, free, -bound, bound, lam, factors=factors,
                              inverse_b=rhs)
@@ -419,7 +496,8 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
         solved = None
         if exact_slip:
             try:
-                solved = _active_set_newton(what, rhs, h, theta, c, slip0, stuck0, v1, ~stuck,
+                solved = _active_set_newton(_newton_blocks(what), rhs, h, theta, c, slip0,
+                                            stuck0, v1, ~stuck,
                                             _thresholds(law, strength), vtiny, max_sets)
             except _SetCycle:
                 solved = None
@@ -453,14 +531,77 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
                           lcp_solves=solves, exact=exact, active=active)
 
 
-def _active_set_newton(what: NDArray, rhs: NDArray, h: float, theta: float, c: NDArray,
+class _DenseBlocks:
+    """What's principal blocks as arrays, for the active-set Newton method."""
+
+    def __init__(self, what: NDArray) -> None:
+        self.what = what
+        self.block = what
+
+    def free_velocity(self, rhs: NDArray) -> NDArray:
+        return np.linalg.solve(self.what, rhs)
+
+    def restrict(self, S: NDArray) -> None:
+        self.block = self.what[np.ix_(S, S)]
+
+    def times(self, v_s: NDArray) -> NDArray:
+        return self.block @ v_s
+
+    def newton_step(self, shift: NDArray, rhs: NDArray) -> NDArray:
+        """(What_SS + diag(shift))^{-1} rhs."""
+        try:
+            return np.linalg.solve(self.block + np.diag(shift), rhs)
+        except np.linalg.LinAlgError:
+            raise StepFailure("slip-dependent friction: singular Newton matrix") from None
+
+    def impulse(self, v1: NDArray, rhs: NDArray) -> NDArray:
+        return self.what @ v1 - rhs
+
+
+class _ProductBlocks:
+    """What's principal blocks as operator products (``ProductStepOperator``): the Newton
+    matrix by MINRES (symmetric, possibly indefinite under weakening) or GMRES, preconditioned
+    by W's block (``sim.lcp_operator``)."""
+
+    def __init__(self, products: ModalProducts) -> None:
+        self.products = products
+
+    def free_velocity(self, rhs: NDArray) -> NDArray:
+        return self.products @ rhs
+
+    def restrict(self, S: NDArray) -> None:
+        self._what_ss = restricted(self.products.inverse_times, S, self.products.n)
+        self._w_ss = restricted(self.products.__matmul__, S, self.products.n)
+
+    def times(self, v_s: NDArray) -> NDArray:
+        return self._what_ss(v_s)
+
+    def newton_step(self, shift: NDArray, rhs: NDArray) -> NDArray:
+        try:
+            dv, _ = krylov_solve(lambda x: self._what_ss(x) + shift * x, rhs,
+                                 preconditioner=self._w_ss,
+                                 kind="minres" if self.products.symmetric else "gmres")
+        except KrylovFailure as exc:
+            raise StepFailure(f"slip-dependent friction: {exc}") from None
+        return dv
+
+    def impulse(self, v1: NDArray, rhs: NDArray) -> NDArray:
+        return self.products.inverse_times(v1) - rhs
+
+
+def _newton_blocks(what: NDArray | ModalProducts) -> _DenseBlocks | _ProductBlocks:
+    return _ProductBlocks(what) if isinstance(what, ModalProducts) else _DenseBlocks(what)
+
+
+def _active_set_newton(blocks: _DenseBlocks | _ProductBlocks, rhs: NDArray, h: float,
+                       theta: float, c: NDArray,
                        slip0: NDArray, stuck0: NDArray, v1: NDArray, slipping: NDArray,
                        thresholds: Thresholds, vtiny: float, max_sets: int,
                        force_rtol: float = 1e-7) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Solve the step with slip-dependent thresholds exactly (see ``theta_step``)."""
     v1 = v1.copy()
     sign = np.where(slipping, np.sign(v1), 0.0)
-    vzero = 1e-11 * (np.max(np.abs(np.linalg.solve(what, rhs)), initial=0.0) + vtiny)
+    vzero = 1e-11 * (np.max(np.abs(blocks.free_velocity(rhs)), initial=0.0) + vtiny)
     seen: set[bytes] = set()
     for _ in range(max_sets):
         key = sign.astype(np.int8).tobytes()
@@ -469,7 +610,7 @@ def _active_set_newton(what: NDArray, rhs: NDArray, h: float, theta: float, c: N
         seen.add(key)
         S = np.flatnonzero(sign != 0)
         if S.size:
-            w_ss = what[np.ix_(S, S)]
+            blocks.restrict(S)
             s = sign[S]
             v_s = v1[S]
             v_s = np.where(v_s * s > 0, v_s, s * vtiny)
@@ -480,12 +621,8 @@ def _active_set_newton(what: NDArray, rhs: NDArray, h: float, theta: float, c: N
                 slip_trial = slip0 + h * np.abs(v_theta)
                 slip_trial[S] = np.maximum(slip0[S] + h * s * v_theta[S], slip0[S])
                 _, fk, dfk = thresholds(slip_trial)
-                g = w_ss @ v_s - rhs[S] + h * s * fk[S]
-                jac = w_ss + np.diag(h * h * theta * dfk[S])
-                try:
-                    dv = np.linalg.solve(jac, -g)
-                except np.linalg.LinAlgError:
-                    raise StepFailure("slip-dependent friction: singular Newton matrix") from None
+                g = blocks.times(v_s) - rhs[S] + h * s * fk[S]
+                dv = blocks.newton_step(h * h * theta * dfk[S], -g)
                 v_s = v_s + dv
                 if np.max(np.abs(dv)) <= 1e-12 * np.max(np.abs(v_s)) + vtiny:
                     break
@@ -495,7 +632,7 @@ def _active_set_newton(what: NDArray, rhs: NDArray, h: float, theta: float, c: N
         v1[S] = v_s if S.size else v1[S]
         v_theta = c + theta * v1
         fs, fk, _ = thresholds(slip0 + h * np.abs(v_theta))
-        lam = what @ v1 - rhs
+        lam = blocks.impulse(v1, rhs)
         if S.size:
             lam[S] = -h * sign[S] * fk[S]
         stuck = sign == 0

@@ -1,0 +1,232 @@
+"""The theta step's matrices as products, for loops whose dense step matrices do not fit.
+
+``step.StepOperator`` keeps W = (M + theta h D + theta^2 h^2 K B)^{-1} and What = W^{-1} as
+n x n arrays per step size, plus the friction LCP's block inverses (``sim.lcp.FactorCache``):
+at n = 10,000 each is 800 MB.  ``ProductStepOperator`` keeps only the modal decomposition of
+(M, K, D) (``step.modal_spectrum``: the eigenvectors V of M^(-1/2) K M^(-1/2), one n x n array
+shared by the plant and the observer when M = m I) and gives, per (h, theta),
+``StepProducts``:
+
+* ``W @ x = Q diag(1 / g) Q^T x`` with Q = M^(-1/2) V (g = 1 + theta h gamma + theta^2 h^2
+  lambda) applied as its factors, corrected by
+  Woodbury for the observer's low-rank terms (output injection in the damping, the coupling
+  B = I - lambda1 L1 C_m): ``W = W0 - W0 U (I + V W0 U)^{-1} V W0`` with What = What0 + U V;
+* ``What x = M x + theta h (D x + U_d V_d x) + theta^2 h^2 (K x + K B_lr x)`` from the
+  matrices of the model, as the dense operator forms What;
+* ``diag(W)`` for the active-set rule.
+
+The friction LCP then runs on these products (``sim.lcp_operator``) and the slip-dependent
+Newton of ``step.theta_step`` by Krylov iterations on What's principal blocks.  The step is the
+same scheme as the dense one, solved to the accuracy criterion of ``sim.lcp_operator`` instead
+of to rounding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.lcp_operator import BlockFactors
+
+__all__ = ["LowRank", "ModalProducts", "ProductStepOperator"]
+
+_DIAG_ROWS = 1024
+"""Rows of V per block when diag(W) is summed (a block of V^2 instead of an n x n one)."""
+
+_BLOCK_COLUMNS = 1024
+"""Columns of V per pass when a block of W is formed (k x 1024 at a time, never k x n)."""
+
+
+@dataclass(frozen=True)
+class LowRank:
+    """The n x n matrix ``scale * left @ right`` kept as its factors (rank <= k).
+
+    ``left`` (n, k), ``right`` (k, n).  ``dense()`` forms it with the dense operator's
+    arithmetic (``scale * (left @ right)``); ``@`` applies it to vectors.
+    """
+
+    left: NDArray[np.float64]
+    right: NDArray[np.float64]
+    scale: float = 1.0
+
+    def dense(self) -> NDArray[np.float64]:
+        """The n x n matrix (for the dense step operator)."""
+        return self.scale * (self.left @ self.right)
+
+    def __matmul__(self, x: NDArray) -> NDArray:
+        """The product with a vector or (n, j) columns, through the factors."""
+        return self.scale * (self.left @ (self.right @ x))
+
+
+class _Coupling:
+    """B = I + low rank, applied to vectors (``theta_step``'s ``op.coupling @ v``)."""
+
+    def __init__(self, update: LowRank) -> None:
+        self.update = update
+
+    def __matmul__(self, x: NDArray) -> NDArray:
+        return x + self.update @ x
+
+
+class ModalProducts:
+    """W and What of one (h, theta) as products (module docstring); the ``StepProducts``
+    protocol of ``sim.lcp_operator``."""
+
+    def __init__(self, op: ProductStepOperator, h: float, theta: float) -> None:
+        V, scale, lam, gamma = op.modal
+        self.op = op
+        self.n = V.shape[0]
+        self.a, self.b = theta * h, theta**2 * h**2
+        self.symmetric = op.symmetric
+        self._V, self._scale = V, scale
+        self._ginv = 1.0 / (1.0 + self.a * gamma + self.b * lam)
+        diag = np.empty(self.n)
+        for start in range(0, self.n, _DIAG_ROWS):
+            rows = V[start:start + _DIAG_ROWS]
+            diag[start:start + _DIAG_ROWS] = (rows * rows) @ self._ginv
+        diag *= scale * scale
+        left, right = op.inverse_update(self.a, self.b)
+        self._low_rank = None
+        if left.shape[1]:
+            wu = self._base_times(left)
+            cap = np.eye(left.shape[1]) + right @ wu
+            # (W0 U (I + V W0 U)^{-1}, V, (V W0)^T = W0 V^T): W0 is symmetric
+            self._low_rank = (wu @ np.linalg.inv(cap), right, self._base_times(right.T))
+            diag -= np.einsum("ik,ik->i", self._low_rank[0], self._low_rank[2])
+        self.diag = diag
+        self.factors = op.factors
+        self.key = (h, theta)
+
+    def _base_times(self, x: NDArray) -> NDArray:
+        """W0 x = S V diag(1 / g) V^T S x, S = M^(-1/2) (the modal part)."""
+        scale, ginv = ((self._scale, self._ginv) if x.ndim == 1
+                       else (self._scale[:, None], self._ginv[:, None]))
+        return scale * (self._V @ (ginv * (self._V.T @ (scale * x))))
+
+    def __matmul__(self, x: NDArray) -> NDArray:
+        y = self._base_times(x)
+        if self._low_rank is not None:
+            corrected, right, _ = self._low_rank
+            y = y - corrected @ (right @ y)
+        return y
+
+    def block(self, idx: NDArray, inverse: bool) -> NDArray:
+        """What[idx, idx] (``inverse``) or W[idx, idx] = Q_I diag(1 / g) Q_I^T (minus the
+        Woodbury term's rows and columns I): 2 k^2 n flops, nothing n x n."""
+        if inverse:
+            return self.op.what_block(self.a, self.b, idx)
+        block = np.zeros((idx.size, idx.size))
+        for start in range(0, self.n, _BLOCK_COLUMNS):
+            cols = slice(start, start + _BLOCK_COLUMNS)
+            rows = self._V[idx, cols]
+            block += (rows * self._ginv[cols]) @ rows.T
+        s = self._scale[idx]
+        block *= s[:, None] * s[None, :]
+        if self._low_rank is not None:
+            corrected, _, vw = self._low_rank
+            block -= corrected[idx] @ vw[idx].T
+        return block
+
+    def inverse_times(self, x: NDArray) -> NDArray:
+        """What x = M x + theta h G0 x + theta^2 h^2 K B x (``ProductStepOperator.what_times``)."""
+        return self.op.what_times(self.a, self.b, x)
+
+
+class ProductStepOperator:
+    """The theta step's linear part as products (module docstring), ``StepOperator``'s
+    interface for ``theta_step`` and ``PreparedStep``.
+
+    Parameters
+    ----------
+    mass : (n, n) diagonal, positive
+    stiffness, damping : (n, n) symmetric, the damping a function of M^(-1/2) K M^(-1/2)
+        (the modal damping of the generated faults)
+    coupling : LowRank or None
+        B = I + coupling (the observer's I - lambda1 L1 C_m), None for the identity.
+    damping_update : LowRank or None
+        Added to the damping (the observer's output injection M0 lambda2 L2 C_m).
+    modal : (V, M^(-1/2) diagonal, lambda, gamma) of (M, K, D) (``step.modal_spectrum``)
+    cache_size : step sizes whose ``ModalProducts`` are kept
+    """
+
+    def __init__(self, mass: NDArray, stiffness: NDArray, damping: NDArray,
+                 coupling: LowRank | None, damping_update: LowRank | None,
+                 modal: tuple[NDArray, NDArray, NDArray, NDArray], cache_size: int = 8) -> None:
+        self.mass = mass
+        self.stiffness = stiffness
+        self.damping = damping
+        self._mass_diag = np.diag(mass).copy()
+        self.modal = modal
+        self.update = damping_update
+        self.coupling_update = coupling
+        self.coupling = None if coupling is None else _Coupling(coupling)
+        self._k_left = None if coupling is None else stiffness @ coupling.left
+        self.symmetric = coupling is None and damping_update is None
+        self._cache: dict[tuple[float, float], ModalProducts] = {}
+        self._cache_size = cache_size
+        self.factors = BlockFactors(self._mass_diag.size)
+
+    def mass_times(self, v: NDArray) -> NDArray:
+        """M v (M diagonal)."""
+        return self._mass_diag * v
+
+    def inverse_update(self, a: float, b: float) -> tuple[NDArray, NDArray]:
+        """(U, V) with What = What0 + U V: ``a`` the damping update, ``b`` K times the
+        coupling's (k columns in all, none for the plant)."""
+        n = self._mass_diag.size
+        left, right = [np.zeros((n, 0))], [np.zeros((0, n))]
+        if self.update is not None:
+            left.append(a * self.update.scale * self.update.left)
+            right.append(self.update.right)
+        if self.coupling_update is not None:
+            left.append(b * self.coupling_update.scale * self._k_left)
+            right.append(self.coupling_update.right)
+        return np.hstack(left), np.vstack(right)
+
+    def _stiffness_coupled(self, x: NDArray) -> NDArray:
+        """K B x."""
+        y = self.stiffness @ x
+        if self.coupling_update is not None:
+            y = y + self.coupling_update.scale * (self._k_left @ (self.coupling_update.right
+                                                                  @ x))
+        return y
+
+    def _damping_full(self, x: NDArray) -> NDArray:
+        """(D + damping update) x."""
+        y = self.damping @ x
+        return y if self.update is None else y + self.update @ x
+
+    def what_times(self, a: float, b: float, x: NDArray) -> NDArray:
+        """(M + a (D + U_d V_d) + b K B) x."""
+        m = self._mass_diag if x.ndim == 1 else self._mass_diag[:, None]
+        return m * x + a * self._damping_full(x) + b * self._stiffness_coupled(x)
+
+    def what_block(self, a: float, b: float, idx: NDArray) -> NDArray:
+        """What[idx, idx] = (M + a (D + U_d V_d) + b K B)[idx, idx] from the model's arrays."""
+        grid = np.ix_(idx, idx)
+        block = a * self.damping[grid] + b * self.stiffness[grid]
+        block[np.diag_indices(idx.size)] += self._mass_diag[idx]
+        if self.update is not None:
+            block += a * self.update.scale * (self.update.left[idx] @ self.update.right[:, idx])
+        if self.coupling_update is not None:
+            c = self.coupling_update
+            block += b * c.scale * (self._k_left[idx] @ c.right[:, idx])
+        return block
+
+    def entry(self, h: float, theta: float) -> tuple[ModalProducts, ModalProducts,
+                                                      ModalProducts]:
+        """(W, What, LCP factors) for step h: one ``ModalProducts`` serving all three."""
+        key = (float(h), float(theta))
+        hit = self._cache.pop(key, None)
+        if hit is None:
+            hit = ModalProducts(self, h, theta)
+            if len(self._cache) >= self._cache_size:
+                self._cache.pop(next(iter(self._cache)))
+        self._cache[key] = hit
+        return hit, hit, hit
+
+    def damping_times(self, h: float, theta: float, v: NDArray) -> NDArray:
+        """G v with ``G = D + theta h K B``."""
+        return self._damping_full(v) + theta * h * self._stiffness_coupled(v)

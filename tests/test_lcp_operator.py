@@ -1,0 +1,328 @@
+"""The friction LCP and the theta step on operator products (``sim.lcp_operator``,
+``sim.timestepping.products``), against the dense solver and the dense step operator."""
+
+from __future__ import annotations
+
+from unittest import mock
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from passivity_cert.model.parameters import load_parameters
+from sim import lcp_operator
+from sim.controllers import build_closed_loop
+from sim.lcp import solve_box_lcp
+from sim.lcp_operator import BlockFactors, KrylovFailure, krylov_solve, solve_operator_lcp
+from sim.timestepping import integrate
+from sim.timestepping.products import LowRank
+from sim.timestepping.step import step_operator
+
+DAY = 86400.0
+ATOL = {"slip": 1e-4, "displacement": 1e-4, "velocity": 1e-6, "controller": 1e-4}
+
+
+class DenseProducts:
+    """A dense W as the ``StepProducts`` protocol (the oracle's matrix behind products)."""
+
+    def __init__(self, W: np.ndarray) -> None:
+        self.W = W
+        self.n = W.shape[0]
+        self.symmetric = bool(np.array_equal(W, W.T))
+        self.diag = np.diag(W).copy()
+        self._inverse = np.linalg.inv(W)
+        self.factors = BlockFactors(self.n)
+        self.key = None
+
+    def __matmul__(self, x):
+        return self.W @ x
+
+    def inverse_times(self, x):
+        return self._inverse @ x
+
+    def block(self, idx, inverse):
+        return (self._inverse if inverse else self.W)[np.ix_(idx, idx)]
+
+
+def _problem(seed: int, n: int, skew: float):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    W = A @ A.T / n + 0.3 * np.eye(n)
+    S = rng.standard_normal((n, n))
+    W = W + skew * (S - S.T)  # a positive definite symmetric part (the observer's W)
+    b = rng.standard_normal(n)
+    hi = rng.uniform(0.05, 1.5, n)
+    return W, b, -hi, hi
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 40),
+       skew=st.sampled_from([0.0, 0.0, 0.05]), direct=st.booleans())
+def test_operator_lcp_equals_the_dense_solution(seed, n, skew, direct):
+    """Both ways of solving a set: factorised blocks (``direct``: every set) and the Krylov
+    methods (none)."""
+    W, b, lo, hi = _problem(seed, n, skew)
+    dense = solve_box_lcp(W, b, lo, hi)
+    assert dense.solved
+    with mock.patch.object(lcp_operator, "direct_size", (lambda n, reused=False: n) if direct
+                           else (lambda n, reused=False: -1)):
+        res = solve_operator_lcp(DenseProducts(W), b, lo, hi)
+    assert res.solved and res.residual <= 1e-9
+    np.testing.assert_array_equal(res.active, dense.active)
+    np.testing.assert_allclose(res.lam, dense.lam, rtol=0, atol=1e-9 * np.abs(hi).max())
+    np.testing.assert_allclose(res.w, W @ res.lam + b, rtol=0, atol=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(2, 30))
+def test_warm_start_from_the_solution_and_from_a_wrong_set(seed, n):
+    W, b, lo, hi = _problem(seed, n, 0.0)
+    dense = solve_box_lcp(W, b, lo, hi)
+    products = DenseProducts(W)
+    again = solve_operator_lcp(products, b, lo, hi, dense.lam, active0=dense.active,
+                               inverse_b=products.inverse_times(b))
+    assert again.solved and again.iterations <= n
+    np.testing.assert_allclose(again.lam, dense.lam, atol=1e-9)
+    wrong = solve_operator_lcp(products, b, lo, hi, active0=-dense.active)
+    assert wrong.solved
+    np.testing.assert_allclose(wrong.lam, dense.lam, atol=1e-9)
+
+
+def test_a_set_rule_without_iterations_left_is_failed_with_its_residual():
+    W, b, lo, hi = _problem(3, 30, 0.0)
+    dense = solve_box_lcp(W, b, lo, hi)
+    assert np.count_nonzero(dense.active) > 0
+    # the unconstrained minimiser's set (all free) is wrong; one update cannot be checked
+    res = solve_operator_lcp(DenseProducts(W), b, lo, hi, active0=np.zeros(30), max_iter=1)
+    assert res.status == "failed" and res.residual > 1e-9
+
+
+def test_krylov_failure_is_raised_not_returned():
+    A = np.diag(np.logspace(0, 12, 200))
+    with pytest.raises(KrylovFailure, match="cg stopped"):
+        krylov_solve(lambda x: A @ x, np.ones(200), rtol=1e-14)
+    x, its = krylov_solve(lambda x: A[:5, :5] @ x, np.ones(5))
+    np.testing.assert_allclose(A[:5, :5] @ x, np.ones(5), rtol=1e-11)
+    assert 0 < its <= 5
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_parameters(None)
+
+
+def _observer_operators(params, step_matrices):
+    loop = build_closed_loop(params, "actuated", observer=True, step_matrices=step_matrices)
+    return loop.controller.observer.op
+
+
+@pytest.mark.parametrize("h", [1.0, 3e3, 2e4])
+@pytest.mark.parametrize("coupled", [False, True])
+def test_products_equal_the_dense_step_matrices(paper, h, coupled):
+    """W (modal + Woodbury), What, diag(W) and G of the products against the dense operator,
+    for the plant and for the observer with output injection (and a coupling B = I -
+    lambda1 L1 C_m when ``coupled``)."""
+    n = paper.n
+    M, K, D = paper.nominal_mass, paper.nominal_stiffness, paper.nominal_viscosity
+    rng = np.random.default_rng(1)
+    output = np.asarray(paper.output, dtype=float)
+    injection = LowRank(1e3 * rng.standard_normal((n, output.shape[0])), output)
+    coupling = LowRank(rng.standard_normal((n, output.shape[0])), output, -0.3) if coupled \
+        else None
+    for update in (None, injection):
+        dense = step_operator(M, K, D, coupling if update is not None else None, update)
+        products = step_operator(M, K, D, coupling if update is not None else None, update,
+                                 "krylov")
+        W, what, _ = dense.entry(h, 1.0)
+        P, _, _ = products.entry(h, 1.0)
+        X = rng.standard_normal((n, 3))
+        scale = np.abs(W).max()
+        np.testing.assert_allclose(P @ X, W @ X, rtol=0, atol=1e-10 * scale * np.abs(X).max())
+        np.testing.assert_allclose(P.inverse_times(X), what @ X, rtol=1e-14,
+                                   atol=1e-14 * np.abs(what).max())
+        np.testing.assert_allclose(P.diag, np.diag(W), rtol=1e-10)
+        idx = np.sort(rng.choice(n, 17, replace=False))
+        np.testing.assert_allclose(P.block(idx, False), W[np.ix_(idx, idx)], rtol=0,
+                                   atol=1e-10 * scale)
+        np.testing.assert_allclose(P.block(idx, True), what[np.ix_(idx, idx)], rtol=1e-14,
+                                   atol=1e-14 * np.abs(what).max())
+        assert P.symmetric == (update is None)
+        v = X[:, 0]
+        np.testing.assert_allclose(products.damping_times(h, 1.0, v),
+                                   dense.damping_times(h, 1.0, v), rtol=1e-13,
+                                   atol=1e-13 * np.abs(dense.damping_times(h, 1.0, v)).max())
+        if coupling is not None and update is not None:
+            np.testing.assert_allclose(products.coupling @ v, dense.coupling @ v, rtol=1e-14)
+
+
+def test_krylov_needs_the_modal_structure(paper):
+    M = np.array(paper.nominal_mass, dtype=float)
+    M[0, 0] *= 2.0
+    with pytest.raises(ValueError, match="step_matrices: 'krylov' expects"):
+        step_operator(M, paper.nominal_stiffness, paper.nominal_viscosity,
+                      step_matrices="krylov")
+    with pytest.raises(ValueError, match="step_matrices: expected one of"):
+        step_operator(M, paper.nominal_stiffness, paper.nominal_viscosity,
+                      step_matrices="sparse")
+
+
+def test_closed_loop_on_products_follows_the_dense_loop(paper):
+    """Ten days of the observer-fed actuated loop (slip weakening, the joint Newton, output
+    injection): the same accepted steps and modes; the states within a hundredth of the step
+    control's absolute tolerance (rtol atol: 1e-7); the pressures within twice the joint
+    Newton's resolution newton_tol max sigma' (4.3 Pa: each run's within it of the exact
+    one)."""
+    runs = {}
+    rtol = 1e-3
+    for step_matrices in ("dense", "krylov"):
+        loop = build_closed_loop(paper, "actuated", observer=True, step_matrices=step_matrices)
+        runs[step_matrices] = integrate(loop.plant, (0.0, 10 * DAY), loop.initial_state,
+                                        controller=loop.controller, rtol=rtol, atol=ATOL,
+                                        h0=1.0, h_max=2e4, step_matrices=step_matrices)
+    dense, krylov = runs["dense"], runs["krylov"]
+    assert dense.status == krylov.status == "success"
+    np.testing.assert_array_equal(krylov.t, dense.t)
+    np.testing.assert_array_equal(krylov.modes, dense.modes)
+    np.testing.assert_allclose(krylov.slip, dense.slip, rtol=0, atol=1e-2 * rtol * ATOL["slip"])
+    n, q = paper.n, paper.q
+    resolution = 2 * 1e-7 * float(np.max(paper.normal_stress))
+    blocks = {"estimate": (slice(0, 3 * n), 1e-2 * rtol * ATOL["controller"]),
+              "integral": (slice(3 * n, 3 * n + q), 1e-2 * rtol * ATOL["controller"]),
+              "actuator": (slice(3 * n + q, 3 * n + 2 * q), resolution)}
+    for name, (cols, atol) in blocks.items():
+        np.testing.assert_allclose(krylov.controller_state[:, cols],
+                                   dense.controller_state[:, cols], rtol=0, atol=atol,
+                                   err_msg=name)
+    np.testing.assert_allclose(krylov.pressure, dense.pressure, rtol=0, atol=resolution)
+
+
+def test_earthquake_on_products_follows_the_dense_step(paper):
+    """The plant alone from just past the verge of slip (the uncontrolled earthquake), time
+    stepped with the slip-dependent thresholds solved exactly at the end of each step (the
+    active-set Newton on What's blocks by MINRES against the dense solve): the same rupture
+    (peak 0.122 m/s at 8 s) within 1e-6 of its range, far inside the run's rtol 1e-4
+    (measured: 7e-9 in slip, 1.1e-8 in velocity)."""
+    from sim.system import FrictionSystem, shifted_origin
+
+    plant = FrictionSystem.from_parameters(paper)
+    d_star, u_star, v_star = shifted_origin(paper)
+    x0 = (d_star, (1 + 1e-5) * u_star, v_star)
+    t_eval = np.linspace(0.0, 9.0, 19)
+    runs = {sm: integrate(plant, (0.0, 9.0), x0, rtol=1e-4, t_eval=t_eval, step_matrices=sm)
+            for sm in ("dense", "krylov")}
+    dense, krylov = runs["dense"], runs["krylov"]
+    assert dense.status == krylov.status == "success"
+    assert dense.counters["frozen_thresholds"] == krylov.counters["frozen_thresholds"] == 0
+    assert np.abs(dense.velocity).max() > 0.1  # the rupture is in the window
+    for name in ("slip", "velocity"):
+        ref = getattr(dense, name)
+        np.testing.assert_allclose(getattr(krylov, name), ref, rtol=0,
+                                   atol=1e-6 * np.abs(ref - ref[0]).max(), err_msg=name)
+
+
+@pytest.mark.parametrize("h", [0.01, 0.1])
+@pytest.mark.parametrize("amplitude", [1e-4, 1e-2])
+def test_partial_slip_step_by_the_active_set_newton(paper, monkeypatch, h, amplitude):
+    """One step from a randomly overloaded fault (about 60 of 100 elements slip): the
+    slip-dependent thresholds solved by the active-set Newton method on products give the
+    dense step's modes, velocities and impulses (the stuck ones from What v1 - r)."""
+    from sim.system import FrictionSystem, shifted_origin
+    from sim.timestepping import step
+
+    plant = FrictionSystem.from_parameters(paper)
+    d_star, u_star, _ = shifted_origin(paper)
+    u0 = u_star * (1 + amplitude * np.random.default_rng(7).uniform(0, 1, paper.n))
+    strength = plant.area * plant.effective_stress(None)
+    calls = []
+    newton = step._active_set_newton
+    monkeypatch.setattr(step, "_active_set_newton",
+                        lambda *a, **k: calls.append(1) or newton(*a, **k))
+    out = {}
+    for sm in ("dense", "krylov"):
+        op = step.step_operator(plant.mass, plant.stiffness, plant.viscosity, step_matrices=sm)
+        out[sm] = step.theta_step(op, h, 1.0, d_star, u0, np.zeros(paper.n),
+                                  np.zeros(paper.n, np.int8), None, plant.friction, strength)
+    dense, krylov = out["dense"], out["krylov"]
+    assert len(calls) == 2 and dense.exact and krylov.exact
+    assert 0 < np.count_nonzero(dense.modes) < paper.n
+    np.testing.assert_array_equal(krylov.modes, dense.modes)
+    np.testing.assert_allclose(krylov.v, dense.v, rtol=0, atol=1e-9 * np.abs(dense.v).max())
+    np.testing.assert_allclose(krylov.impulse, dense.impulse, rtol=0,
+                               atol=1e-9 * np.abs(dense.impulse).max())
+
+
+class _Identity:
+    """A products stub of size n whose blocks are a multiple of the identity (2 for W,
+    3 for What), for the block cache's bookkeeping."""
+
+    def __init__(self, n):
+        self.n, self.key = n, "h"
+
+    def block(self, idx, inverse):
+        return (3.0 if inverse else 2.0) * np.eye(idx.size)
+
+
+def test_block_factors_keep_w_and_what_apart_and_reuse_large_sets():
+    n = 10_000  # direct_size 1200 on a first visit, 4000 on a second
+    factors = BlockFactors(n)
+    products = _Identity(n)
+    small, large = np.arange(50), np.arange(1500)
+    np.testing.assert_allclose(factors.solve(products, small, False, np.ones(50)), 0.5)
+    np.testing.assert_allclose(factors.solve(products, small, True, np.ones(50)), 1 / 3)
+    assert factors.factorisations == 2
+    assert factors.solve(products, large, False, np.ones(1500)) is None  # first visit
+    np.testing.assert_allclose(factors.solve(products, large, False, np.ones(1500)), 0.5)
+    assert factors.factorisations == 3
+    tight = BlockFactors(n, max_bytes=8 * 1500**2)  # room for the large block only
+    tight.solve(products, small, False, np.ones(50))
+    tight.solve(products, large, False, np.ones(1500))
+    tight.solve(products, large, False, np.ones(1500))
+    assert tight._bytes <= tight.max_bytes and len(tight._entries) == 1
+
+
+class _InexactBlocks(DenseProducts):
+    """Blocks off by a relative 1e-7: a direct solve then misses the KKT conditions by about
+    that much, which the fresh product must see."""
+
+    def block(self, idx, inverse):
+        return super().block(idx, inverse) * (1.0 + 1e-7)
+
+
+def test_a_solution_missing_the_criterion_is_failed_not_solved():
+    W, b, lo, hi = _problem(11, 30, 0.0)
+    res = solve_operator_lcp(_InexactBlocks(W), b, lo, hi)
+    assert res.status == "failed" and 1e-9 < res.residual < 1e-5
+    assert solve_operator_lcp(_InexactBlocks(W), b, lo, hi, tol=1e-5).solved
+    b[3] = np.nan
+    result = solve_operator_lcp(DenseProducts(W), b, lo, hi)
+    assert result.status == "failed" and result.residual == np.inf
+    with pytest.raises(ValueError, match="b: expected finite entries, element 3 is nan"):
+        solve_box_lcp(W, b, lo, hi)
+
+
+def test_minres_on_a_singular_system_raises():
+    A = np.diag([1.0, 0.0, 2.0])
+    with pytest.raises(KrylovFailure, match="minres"):
+        krylov_solve(lambda x: A @ x, np.ones(3), kind="minres")
+
+
+def test_the_modal_check_covers_every_row_block():
+    """A damping that does not commute with K, perturbed only in rows and columns beyond the
+    first row block of the check: the products are refused (and the dense operator keeps its
+    plain inverse).  (The perturbation also moves every gamma, so a check of the first block
+    alone would see it too: that mutation is not told apart.)"""
+    from sim.timestepping.step import StepOperator
+
+    n = 1100
+    rng = np.random.default_rng(5)
+    A = rng.standard_normal((n, n)) / np.sqrt(n)
+    K = A @ A.T + np.eye(n)
+    lam, V = np.linalg.eigh(K)
+    D = (V * np.sqrt(lam)) @ V.T
+    D = 0.5 * (D + D.T)
+    D[1050, 1060] = D[1060, 1050] = D[1050, 1060] + 1e-3
+    M = np.eye(n)
+    with pytest.raises(ValueError, match="krylov"):
+        step_operator(M, K, D, step_matrices="krylov")
+    assert StepOperator(M, K, D).modal is None
