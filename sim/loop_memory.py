@@ -8,8 +8,9 @@ after a parameter set of 5450 MiB, 5000 simulated elements) they take 20.3 x 8 n
 (``step_matrices = "krylov"``, ``sim.timestepping.products``) the n x n arrays are the modal
 eigenvectors of the plant's and the nominal model's K (two when they differ, as on the
 generated faults), the nominal model's diagonal mass, the LCP's kept block factors (a quarter
-each for plant and observer) and the eigendecomposition's transient (``KRYLOV_LOOP_MATRICES``).  ``choose_step_matrices``
-takes the dense form where it fits and the products where only they fit; a loop that fits in
+each for plant and observer) and the eigendecomposition's transient
+(``KRYLOV_LOOP_MATRICES``).  ``choose_step_matrices`` takes the dense form where it fits and
+the products where only they fit; a loop that fits in
 neither is refused with the estimate and what fits (the mirror fold, a smaller grid) instead
 of being killed by the kernel halfway through its year.
 """

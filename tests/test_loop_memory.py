@@ -87,8 +87,8 @@ def test_controlled_names_an_unknown_step_matrices(capsys, tmp_path):
 
 
 def test_controlled_takes_the_products_where_only_they_fit(monkeypatch, tmp_path):
-    """1 MB available (the products' estimate 0.72 MB, dense 1.92 MB): the paper's loop runs with its step matrices as products, and its
-    summary says so and why."""
+    """1 MB available (the products' estimate 0.72 MB, dense 1.92 MB): the paper's loop
+    runs with its step matrices as products, and its summary says so and why."""
     monkeypatch.setattr(loop_memory, "available_memory", lambda: 10**6)
     code = experiments_cli.main(["controlled", "--quick", "--no-figures", "--no-cache",
                                  "--out", str(tmp_path)])
