@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
-__all__ = ["FactorCache", "LCPResult", "solve_box_lcp", "solve_warm", "warm_up"]
+__all__ = ["FactorCache", "KeptBlocks", "LCPResult", "solve_box_lcp", "solve_warm", "warm_up"]
 
 _AT_LO, _FREE, _AT_HI = -1, 0, 1
 
@@ -386,7 +386,36 @@ def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal,
     return _set_update(diag, w, lo, hi, lam, state), w
 
 
-class FactorCache:
+class KeptBlocks:
+    """Factorised blocks kept per key, least recently used dropped first, within
+    ``max_entries`` blocks and ``max_bytes`` (the bytes of each entry's first array).
+
+    The bookkeeping shared by ``FactorCache`` and ``sim.lcp_operator.BlockFactors``:
+    ``_take`` a kept entry (None if absent), ``_keep`` it again or a new one (``fresh``:
+    counted in ``factorisations`` and its bytes, the oldest dropped until both bounds hold).
+    """
+
+    def __init__(self, max_entries: int, max_bytes: float) -> None:
+        self._entries: dict = {}
+        self._bytes = 0.0
+        self.max_entries = max_entries
+        self.max_bytes = max_bytes
+        self.factorisations = 0
+
+    def _take(self, key: object) -> tuple | None:
+        return self._entries.pop(key, None)
+
+    def _keep(self, key: object, hit: tuple, fresh: bool) -> None:
+        if fresh:
+            self.factorisations += 1
+            self._bytes += hit[0].nbytes
+            while self._entries and (len(self._entries) >= self.max_entries
+                                     or self._bytes > self.max_bytes):
+                self._bytes -= self._entries.pop(next(iter(self._entries)))[0].nbytes
+        self._entries[key] = hit
+
+
+class FactorCache(KeptBlocks):
     """Inverses of the free-set systems of box LCPs with one matrix W, kept per set.
 
     For the free set F (and A, the entries at a bound) the finisher needs (W_FF)^{-1} or, when
@@ -414,12 +443,8 @@ class FactorCache:
         self.inverse = None if inverse is None else np.ascontiguousarray(inverse, dtype=float)
         self.diag = np.ascontiguousarray(np.diag(self.W))
         self.symmetric = bool(_exactly_symmetric(self.W)) if symmetric is None else symmetric
-        self._entries: dict[bytes, tuple[NDArray, bool, NDArray, int]] = {}
-        self._bytes = 0.0
-        self.max_entries = max_entries
-        self.max_bytes = (max(FACTOR_BYTES, FACTOR_W_MULTIPLE * self.W.nbytes)
-                          if max_bytes is None else max_bytes)
-        self.factorisations = 0
+        super().__init__(max_entries, max(FACTOR_BYTES, FACTOR_W_MULTIPLE * self.W.nbytes)
+                         if max_bytes is None else max_bytes)
 
     def block_inverse(self, state: NDArray) -> tuple[NDArray, bool]:
         """(inverse, primal) for the free set of ``state`` (computed once per set).
@@ -433,8 +458,9 @@ class FactorCache:
         """
         free = state == 0
         key = free.tobytes()
-        hit = self._entries.pop(key, None)
-        if hit is None:
+        hit = self._take(key)
+        fresh = hit is None
+        if fresh:
             nf = int(np.count_nonzero(free))
             primal = self.inverse is not None and free.size - nf < nf
             idx = np.flatnonzero(~free if primal else free)
@@ -445,12 +471,7 @@ class FactorCache:
                 inverse = (_spd_inverse(block) if self.symmetric and idx.size >= _SPD_MIN
                            else np.linalg.inv(block) if idx.size else np.zeros((0, 0)))
                 hit = (inverse, primal, idx, 0)
-            self.factorisations += 1
-            self._bytes += hit[0].nbytes
-            while self._entries and (len(self._entries) >= self.max_entries
-                                     or self._bytes > self.max_bytes):
-                self._bytes -= self._entries.pop(next(iter(self._entries)))[0].nbytes
-        self._entries[key] = hit
+        self._keep(key, hit, fresh)
         return hit[0], hit[1]
 
     def _updated(self, source: NDArray, idx: NDArray, primal: bool

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 from scipy.linalg import lu_factor, lu_solve
 from scipy.sparse.linalg import LinearOperator, cg, gmres, minres
 
-from sim.lcp import LCPResult, _kkt_violation, _set_update
+from sim.lcp import KeptBlocks, LCPResult, _kkt_violation, _set_update
 
 __all__ = ["KRYLOV_RTOL", "BlockFactors", "KrylovFailure", "StepProducts", "direct_size",
            "krylov_solve", "restricted", "solve_operator_lcp"]
@@ -114,7 +114,7 @@ def direct_size(n: int, reused: bool = False) -> int:
     return int((DIRECT_REUSED if reused else DIRECT_FACTOR) * math.isqrt(n))
 
 
-class BlockFactors:
+class BlockFactors(KeptBlocks):
     """LU factors of blocks of an operator's W and What, kept per (step size, set) (LRU).
 
     At most ``max_entries`` blocks and ``max_bytes`` (default 2 n^2 bytes: a quarter of one
@@ -131,33 +131,25 @@ class BlockFactors:
     """
 
     def __init__(self, n: int, max_entries: int = 64, max_bytes: float | None = None) -> None:
-        self._entries: dict[tuple[object, bool, bytes], tuple] = {}
+        super().__init__(max_entries, 2.0 * n * n if max_bytes is None else max_bytes)
         self._seen: dict[tuple[object, bool, bytes], None] = {}
-        self.max_entries = max_entries
-        self.max_bytes = 2.0 * n * n if max_bytes is None else max_bytes
-        self._bytes = 0
-        self.factorisations = 0
 
     def solve(self, products: StepProducts, idx: NDArray, inverse: bool,
               rhs: NDArray) -> NDArray | None:
         """``block(idx, inverse)^{-1} rhs``, the block factorised once per step and set; None
         for a set above ``direct_size(n)`` on its first visit (the caller iterates)."""
         key = (products.key, inverse, idx.tobytes())
-        hit = self._entries.pop(key, None)
+        hit = self._take(key)
         if hit is None and idx.size > direct_size(products.n):
             if key not in self._seen:
                 self._seen[key] = None
                 if len(self._seen) > 4 * self.max_entries:
                     self._seen.pop(next(iter(self._seen)))
                 return None
-        if hit is None:
+        fresh = hit is None
+        if fresh:
             hit = lu_factor(products.block(idx, inverse), check_finite=False)
-            self.factorisations += 1
-            self._bytes += hit[0].nbytes
-            while self._entries and (len(self._entries) >= self.max_entries
-                                     or self._bytes > self.max_bytes):
-                self._bytes -= self._entries.pop(next(iter(self._entries)))[0].nbytes
-        self._entries[key] = hit
+        self._keep(key, hit, fresh)
         return lu_solve(hit, rhs, check_finite=False)
 
 
