@@ -21,6 +21,7 @@ import math
 
 from passivity_cert.model.errors import ParameterError
 from passivity_cert.model.operator_base import available_memory, format_bytes
+from sim.timestepping.step import STEP_MATRICES
 
 __all__ = ["KRYLOV_LOOP_MATRICES", "LOOP_MATRICES", "choose_step_matrices",
            "loop_memory_estimate", "require_loop_memory"]
@@ -59,7 +60,7 @@ def choose_step_matrices(requested: str, elements: int, simulated: int, why: str
         ``step_matrices`` for an unknown choice or products that do not fit; else as
         ``require_loop_memory`` (the dense form does not fit, nor the products when auto).
     """
-    if requested not in ("auto", "dense", "krylov"):
+    if requested not in ("auto", *STEP_MATRICES):
         raise ParameterError("step_matrices", f"expected auto, dense or krylov, got "
                                               f"{requested!r}")
     free = available_memory() if available is None else available

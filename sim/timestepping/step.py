@@ -301,7 +301,8 @@ def step_operator(mass: NDArray, stiffness: NDArray, damping: NDArray,
         return StepOperator(mass, stiffness, damping,
                             None if coupling is None else np.eye(n) + coupling.dense(),
                             damping_update=None if damping_update is None
-                            else (damping_update.left, damping_update.right))
+                            else (damping_update.scale * damping_update.left,
+                                  damping_update.right))
     if step_matrices != "krylov":
         raise ValueError(f"step_matrices: expected one of {STEP_MATRICES}, got "
                          f"{step_matrices!r}")
