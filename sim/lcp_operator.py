@@ -4,8 +4,9 @@ The problem of ``sim.lcp``: find lambda and w with ``w = W lambda + b``, ``lo <=
 and complementarity, for the step matrix W of the theta step (symmetric positive definite for
 the plant; with a positive definite symmetric part for an observer with output injection).
 Here W and its inverse What are known only through products (``StepProducts``, one product a
-few passes over n numbers per row of the modal basis), so no n x n block is formed or
-factorised and the memory stays that of the basis.
+few passes over n numbers per row of the modal basis; a principal block's product through the
+basis's rows of the block, ``restricted_times``), so no n x n block is formed or factorised
+and the memory stays that of the basis.
 
 Method: the primal-dual active-set rule of ``sim.lcp`` (a semismooth Newton method, the same
 set update from ``lambda - w / W_ii``), with each set's linear system solved by a
@@ -15,14 +16,15 @@ preconditioned Krylov method on the smaller of its two index sets, F (free) and 
 * primal, A the smaller: ``What_AA w_A = lambda_A + r_A`` with r = What b, preconditioned by
   W_AA; then ``lambda_F = (What w - r)_F`` (w_F = 0).
 
-A set whose smaller side has at most ``direct_size(n)`` = 12 sqrt(n) entries, or up to
-``DIRECT_REUSED`` = 40 sqrt(n) on its second visit in the same step size, is solved directly
-instead: its block (``StepProducts.block``, at most 1600 n numbers: O(n) memory, never n x n)
-is formed through the modal basis (2 k^2 n flops), factorised once per set and step size and
-kept (``BlockFactors``, within a budget of n^2 numbers per operator), so the joint Newton's
-LCPs on one set cost two products and two triangular solves.  A large set seen once goes to
-the Krylov method: in the first day of the 50 x 50 loop 802 blocks formed for 1217 set solves
-cost more (0.12 s each) than the iterations they replaced.
+A set whose smaller side has at most ``direct_size(n)`` = 12 sqrt(n) entries is solved
+directly instead: its block (``StepProducts.block``, at most 144 n numbers: O(n) memory, never
+n x n) is formed through the modal basis (2 k^2 n flops), factorised once per set and step
+size and kept (``BlockFactors``, within a budget of n^2 / 4 numbers per operator), so the
+joint Newton's LCPs on one set cost two products and two triangular solves.  A larger set
+goes to the Krylov method, started on a revisit from the span of its earlier solutions
+(``SetSolutions``): in the first two days of the 50 x 50 loop half of the 1328 set solves were
+revisits, but 458 of 677 sets were seen only once and 145 twice, so factorising a block on a
+set's second visit (up to 40 sqrt(n), as before) cost 135 CPU s against 67 s without it.
 
 Each preconditioner is the other operator's block: by the Schur complement identity
 ``(W_FF)^{-1} = What_FF - What_FA (What_AA)^{-1} What_AF``, so the preconditioned matrix is the
@@ -43,8 +45,9 @@ that was not checked.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,8 +56,8 @@ from scipy.sparse.linalg import LinearOperator, cg, gmres, minres
 
 from sim.lcp import KeptBlocks, LCPResult, _kkt_violation, _set_update
 
-__all__ = ["KRYLOV_RTOL", "BlockFactors", "KrylovFailure", "StepProducts", "direct_size",
-           "krylov_solve", "restricted", "solve_operator_lcp"]
+__all__ = ["KRYLOV_RTOL", "BlockFactors", "KrylovFailure", "KrylovSolution", "SetSolutions",
+           "StepProducts", "direct_size", "krylov_solve", "solve_operator_lcp"]
 
 KRYLOV_RTOL = 1e-12
 """Relative residual of every Krylov solve of the operator LCP and the step's Newton method."""
@@ -84,34 +87,34 @@ class StepProducts(Protocol):
     def block(self, idx: NDArray, inverse: bool) -> NDArray:  # W[idx, idx] or What[idx, idx]
         ...
 
+    def restricted_times(self, idx: NDArray, inverse: bool) -> Callable[[NDArray], NDArray]:
+        ...  # x_I -> What_II x_I (inverse) or W_II x_I
+
     factors: BlockFactors  # the kept factorisations of its blocks (shared by step sizes)
+    solutions: SetSolutions  # earlier Krylov solutions per set (shared by step sizes)
     key: object  # which step size the products are of (hashable)
 
 
 DIRECT_FACTOR = 12
 """``direct_size(n) = DIRECT_FACTOR sqrt(n)``: on the 20 x 20 fault's 360-day loop 16.3 CPU s
-against 33.6 s with 4 sqrt(n) (20 sqrt(n): 15.8 s)."""
-
-DIRECT_REUSED = 40
-"""Sets up to ``DIRECT_REUSED`` sqrt(n) are factorised on their second visit."""
+against 33.6 s with 4 sqrt(n) (20 sqrt(n): 15.8 s); on the first two days of the 50 x 50
+loop 67 CPU s against 63 s with 6 sqrt(n) and 158 s with 20 sqrt(n)."""
 
 
-def direct_size(n: int, reused: bool = False) -> int:
-    """Largest smaller side of a set that the LCP solves by a factorised block.
+def direct_size(n: int) -> int:
+    """Largest smaller side of a set that the LCP solves by a factorised block
+    (``DIRECT_FACTOR`` sqrt(n)).
 
     Parameters
     ----------
     n : int
         The LCP's size.
-    reused : bool
-        False: on a set's first visit (``DIRECT_FACTOR`` sqrt(n)); True: once the set has
-        been seen in the same step size (``DIRECT_REUSED`` sqrt(n)).
 
     Returns
     -------
     int
     """
-    return int((DIRECT_REUSED if reused else DIRECT_FACTOR) * math.isqrt(n))
+    return int(DIRECT_FACTOR * math.isqrt(n))
 
 
 class BlockFactors(KeptBlocks):
@@ -132,20 +135,12 @@ class BlockFactors(KeptBlocks):
 
     def __init__(self, n: int, max_entries: int = 64, max_bytes: float | None = None) -> None:
         super().__init__(max_entries, 2.0 * n * n if max_bytes is None else max_bytes)
-        self._seen: dict[tuple[object, bool, bytes], None] = {}
 
     def solve(self, products: StepProducts, idx: NDArray, inverse: bool,
-              rhs: NDArray) -> NDArray | None:
-        """``block(idx, inverse)^{-1} rhs``, the block factorised once per step and set; None
-        for a set above ``direct_size(n)`` on its first visit (the caller iterates)."""
+              rhs: NDArray) -> NDArray:
+        """``block(idx, inverse)^{-1} rhs``, the block factorised once per step and set."""
         key = (products.key, inverse, idx.tobytes())
         hit = self._take(key)
-        if hit is None and idx.size > direct_size(products.n):
-            if key not in self._seen:
-                self._seen[key] = None
-                if len(self._seen) > 4 * self.max_entries:
-                    self._seen.pop(next(iter(self._seen)))
-                return None
         fresh = hit is None
         if fresh:
             hit = lu_factor(products.block(idx, inverse), check_finite=False)
@@ -157,23 +152,23 @@ class KrylovFailure(RuntimeError):
     """A Krylov solve did not reach its tolerance."""
 
 
-def restricted(times: Callable[[NDArray], NDArray], idx: NDArray, n: int
-               ) -> Callable[[NDArray], NDArray]:
-    """x_S -> (P embed(x_S))_S: the principal block of an operator on the index set ``idx``."""
+class KrylovSolution(NamedTuple):
+    """A Krylov solve that reached its tolerance: x, the iterations taken and ``product`` = A x
+    (the product of the true-residual check, kept by ``SetSolutions``)."""
 
-    def apply(x: NDArray) -> NDArray:
-        full = np.zeros(n)
-        full[idx] = x
-        return times(full)[idx]
-
-    return apply
+    x: NDArray[np.float64]
+    iterations: int
+    product: NDArray[np.float64]
 
 
 def krylov_solve(apply: Callable[[NDArray], NDArray], rhs: NDArray, *,
                  preconditioner: Callable[[NDArray], NDArray] | None = None,
                  x0: NDArray | None = None, kind: str = "cg",
-                 rtol: float = KRYLOV_RTOL) -> tuple[NDArray, int]:
+                 rtol: float = KRYLOV_RTOL) -> KrylovSolution:
     """Solve ``A x = rhs`` for the operator ``apply`` by CG, MINRES or GMRES.
+
+    From a start x0 the method solves for the correction ``A d = rhs - A x0`` to the same
+    absolute residual, and returns x0 itself (no iteration) when it already meets ``rtol``.
 
     Parameters
     ----------
@@ -188,16 +183,29 @@ def krylov_solve(apply: Callable[[NDArray], NDArray], rhs: NDArray, *,
 
     Returns
     -------
-    (x, iterations)
+    KrylovSolution
 
     Raises
     ------
     KrylovFailure
         When the method stops above ``rtol`` (the iteration count and the method named).
     """
+    if kind not in ("cg", "minres", "gmres"):
+        raise ValueError(f"kind: expected 'cg', 'minres' or 'gmres', got {kind!r}")
     k = rhs.size
     if k == 0 or not np.any(rhs):
-        return np.zeros(k), 0
+        return KrylovSolution(np.zeros(k), 0, np.zeros(k))
+    norm = np.linalg.norm(rhs)
+    x = np.zeros(k)
+    residual = rhs
+    if x0 is not None and np.any(x0):
+        x = np.asarray(x0, dtype=float)
+        product = apply(x)
+        residual = rhs - product
+        start = np.linalg.norm(residual)
+        if start <= rtol * norm:
+            return KrylovSolution(x, 0, product)
+    relative = rtol * norm / np.linalg.norm(residual)
     a = LinearOperator((k, k), matvec=apply, dtype=float)
     m = None if preconditioner is None else LinearOperator((k, k), matvec=preconditioner,
                                                           dtype=float)
@@ -207,41 +215,87 @@ def krylov_solve(apply: Callable[[NDArray], NDArray], rhs: NDArray, *,
         count[0] += 1
 
     if kind == "cg":
-        x, info = cg(a, rhs, x0=x0, rtol=rtol, atol=0.0, maxiter=KRYLOV_MAXITER, M=m,
+        d, info = cg(a, residual, rtol=relative, atol=0.0, maxiter=KRYLOV_MAXITER, M=m,
                      callback=counted)
     elif kind == "minres":
-        x, info = minres(a, rhs, x0=x0, rtol=rtol, maxiter=KRYLOV_MAXITER, M=m,
+        d, info = minres(a, residual, rtol=relative, maxiter=KRYLOV_MAXITER, M=m,
                          callback=counted)
-    elif kind == "gmres":
-        x, info = gmres(a, rhs, x0=x0, rtol=rtol, atol=0.0, restart=60,
+    else:
+        d, info = gmres(a, residual, rtol=relative, atol=0.0, restart=60,
                         maxiter=KRYLOV_MAXITER, M=m, callback=counted,
                         callback_type="pr_norm")
-    else:
-        raise ValueError(f"kind: expected 'cg', 'minres' or 'gmres', got {kind!r}")
+    x = x + d
     # the true residual, one more product: scipy's MINRES reports success (info 0) on its
     # least-squares and ill-conditioning stops, and measures ||r|| / (||A|| ||x||)
-    achieved = (np.linalg.norm(rhs - apply(x)) / np.linalg.norm(rhs)
-                if np.all(np.isfinite(x)) else np.inf)
+    product = apply(x) if np.all(np.isfinite(x)) else None
+    achieved = np.inf if product is None else np.linalg.norm(rhs - product) / norm
     if info != 0 or not achieved <= TRUE_RESIDUAL_FACTOR * rtol:
         raise KrylovFailure(f"{kind} stopped after {count[0]} iterations at a relative "
                             f"residual {achieved:.3g} above {rtol:g} (info {info})")
-    return x, count[0]
+    return KrylovSolution(x, count[0], product)
+
+
+SPACE_COLUMNS = 8
+"""Earlier solutions kept per set (``SetSolutions``): within one step size the LCP data of a
+set vary in the q pressure directions and the observer's output, q + 2 = 6 on the paper's
+fault."""
+
+
+class SetSolutions:
+    """Earlier Krylov solutions on each set, to start the next solve on that set from their span.
+
+    Within a step the joint plant-controller Newton solves the same friction LCP under
+    different pressures, and on one set the right-hand sides then differ only in the q
+    pressure directions (the thresholds are affine in p).  For each (step size, operator side,
+    set) the last ``SPACE_COLUMNS`` pairs (x_i, A x_i) are kept, and a new right-hand side r
+    starts from ``x0 = X c`` with c minimising ``||r - (A X) c||`` (the projection of Fischer,
+    "Projection techniques for iterative solution of Ax = b with successive right-hand sides",
+    Comput. Methods Appl. Mech. Engrg. 163, 1998, in its minimal-residual form for a
+    non-symmetric A): one product checks it (``krylov_solve``), and a right-hand side in the
+    span needs no iteration.  At most ``max_entries`` sets (least recently used dropped).
+    """
+
+    def __init__(self, max_entries: int = 128) -> None:
+        self._spaces: dict[tuple[object, bool, bytes], deque] = {}
+        self.max_entries = max_entries
+
+    def start(self, key: tuple[object, bool, bytes], rhs: NDArray) -> NDArray | None:
+        """The projection start for ``rhs`` on the set ``key``, None without earlier solves."""
+        pairs = self._spaces.get(key)
+        if not pairs:
+            return None
+        X = np.column_stack([x for x, _ in pairs])
+        AX = np.column_stack([ax for _, ax in pairs])
+        c = np.linalg.lstsq(AX, rhs, rcond=1e-10)[0]
+        return X @ c
+
+    def add(self, key: tuple[object, bool, bytes], solution: KrylovSolution) -> None:
+        """Keep a solution (x, A x) of the set ``key``."""
+        pairs = self._spaces.pop(key, None)
+        if pairs is None:
+            pairs = deque(maxlen=SPACE_COLUMNS)
+            while len(self._spaces) >= self.max_entries:
+                self._spaces.pop(next(iter(self._spaces)))
+        pairs.append((solution.x, solution.product))
+        self._spaces[key] = pairs
 
 
 def _block_solve(W: StepProducts, idx: NDArray, inverse: bool, rhs: NDArray,
                  x0: NDArray | None) -> tuple[NDArray, int]:
     """``What_II^{-1} rhs`` (``inverse``) or ``W_II^{-1} rhs``, I = idx: a factorised block
-    (``BlockFactors.solve``), else the Krylov method preconditioned by the other operator's
-    block.  Returns (x, Krylov iterations)."""
-    if idx.size <= direct_size(W.n, reused=True):
-        x = W.factors.solve(W, idx, inverse, rhs)
-        if x is not None:
-            return x, 0
-    n = W.n
-    times, other = ((W.inverse_times, W.__matmul__) if inverse
-                    else (W.__matmul__, W.inverse_times))
-    return krylov_solve(restricted(times, idx, n), rhs, preconditioner=restricted(other, idx, n),
-                        x0=x0, kind="cg" if W.symmetric else "gmres")
+    (``BlockFactors.solve``) up to ``direct_size(n)``, else the Krylov method preconditioned
+    by the other operator's block and started from the set's earlier solutions
+    (``SetSolutions``).  Returns (x, Krylov iterations)."""
+    if idx.size <= direct_size(W.n):
+        return W.factors.solve(W, idx, inverse, rhs), 0
+    key = (W.key, inverse, idx.tobytes())
+    start = W.solutions.start(key, rhs)
+    solution = krylov_solve(W.restricted_times(idx, inverse), rhs,
+                            preconditioner=W.restricted_times(idx, not inverse),
+                            x0=x0 if start is None else start,
+                            kind="cg" if W.symmetric else "gmres")
+    W.solutions.add(key, solution)
+    return solution.x, solution.iterations
 
 
 def _solve_set(W: StepProducts, b: NDArray, r: NDArray | None, lam: NDArray,

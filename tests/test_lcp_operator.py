@@ -14,7 +14,13 @@ from passivity_cert.model.parameters import load_parameters
 from sim import lcp_operator
 from sim.controllers import build_closed_loop
 from sim.lcp import solve_box_lcp
-from sim.lcp_operator import BlockFactors, KrylovFailure, krylov_solve, solve_operator_lcp
+from sim.lcp_operator import (
+    BlockFactors,
+    KrylovFailure,
+    SetSolutions,
+    krylov_solve,
+    solve_operator_lcp,
+)
 from sim.timestepping import integrate
 from sim.timestepping.products import LowRank
 from sim.timestepping.step import step_operator
@@ -33,6 +39,7 @@ class DenseProducts:
         self.diag = np.diag(W).copy()
         self._inverse = np.linalg.inv(W)
         self.factors = BlockFactors(self.n)
+        self.solutions = SetSolutions()
         self.key = None
 
     def __matmul__(self, x):
@@ -43,6 +50,9 @@ class DenseProducts:
 
     def block(self, idx, inverse):
         return (self._inverse if inverse else self.W)[np.ix_(idx, idx)]
+
+    def restricted_times(self, idx, inverse):
+        return self.block(idx, inverse).__matmul__
 
 
 def _problem(seed: int, n: int, skew: float):
@@ -65,8 +75,8 @@ def test_operator_lcp_equals_the_dense_solution(seed, n, skew, direct):
     W, b, lo, hi = _problem(seed, n, skew)
     dense = solve_box_lcp(W, b, lo, hi)
     assert dense.solved
-    with mock.patch.object(lcp_operator, "direct_size", (lambda n, reused=False: n) if direct
-                           else (lambda n, reused=False: -1)):
+    with mock.patch.object(lcp_operator, "direct_size", (lambda n: n) if direct
+                           else (lambda n: -1)):
         res = solve_operator_lcp(DenseProducts(W), b, lo, hi)
     assert res.solved and res.residual <= 1e-9
     np.testing.assert_array_equal(res.active, dense.active)
@@ -102,7 +112,7 @@ def test_krylov_failure_is_raised_not_returned():
     A = np.diag(np.logspace(0, 12, 200))
     with pytest.raises(KrylovFailure, match="cg stopped"):
         krylov_solve(lambda x: A @ x, np.ones(200), rtol=1e-14)
-    x, its = krylov_solve(lambda x: A[:5, :5] @ x, np.ones(5))
+    x, its, _ = krylov_solve(lambda x: A[:5, :5] @ x, np.ones(5))
     np.testing.assert_allclose(A[:5, :5] @ x, np.ones(5), rtol=1e-11)
     assert 0 < its <= 5
 
@@ -147,6 +157,13 @@ def test_products_equal_the_dense_step_matrices(paper, h, coupled):
                                    atol=1e-10 * scale)
         np.testing.assert_allclose(P.block(idx, True), what[np.ix_(idx, idx)], rtol=1e-14,
                                    atol=1e-14 * np.abs(what).max())
+        x_i = X[idx, 1]
+        np.testing.assert_allclose(P.restricted_times(idx, False)(x_i),
+                                   W[np.ix_(idx, idx)] @ x_i, rtol=0,
+                                   atol=1e-10 * scale * np.abs(x_i).max())
+        np.testing.assert_allclose(P.restricted_times(idx, True)(x_i),
+                                   what[np.ix_(idx, idx)] @ x_i, rtol=0,
+                                   atol=1e-12 * np.abs(what).max() * np.abs(x_i).max())
         assert P.symmetric == (update is None)
         v = X[:, 0]
         np.testing.assert_allclose(products.damping_times(h, 1.0, v),
@@ -263,22 +280,62 @@ class _Identity:
         return (3.0 if inverse else 2.0) * np.eye(idx.size)
 
 
-def test_block_factors_keep_w_and_what_apart_and_reuse_large_sets():
-    n = 10_000  # direct_size 1200 on a first visit, 4000 on a second
+def test_block_factors_keep_w_and_what_apart_within_their_bytes():
+    n = 10_000
     factors = BlockFactors(n)
     products = _Identity(n)
     small, large = np.arange(50), np.arange(1500)
     np.testing.assert_allclose(factors.solve(products, small, False, np.ones(50)), 0.5)
     np.testing.assert_allclose(factors.solve(products, small, True, np.ones(50)), 1 / 3)
+    np.testing.assert_allclose(factors.solve(products, small, False, np.ones(50)), 0.5)
     assert factors.factorisations == 2
-    assert factors.solve(products, large, False, np.ones(1500)) is None  # first visit
-    np.testing.assert_allclose(factors.solve(products, large, False, np.ones(1500)), 0.5)
-    assert factors.factorisations == 3
     tight = BlockFactors(n, max_bytes=8 * 1500**2)  # room for the large block only
     tight.solve(products, small, False, np.ones(50))
     tight.solve(products, large, False, np.ones(1500))
     tight.solve(products, large, False, np.ones(1500))
     assert tight._bytes <= tight.max_bytes and len(tight._entries) == 1
+    assert tight.factorisations == 2
+
+
+@pytest.mark.parametrize("skew", [0.0, 0.05])
+def test_a_revisited_set_starts_from_its_earlier_solutions(skew):
+    """``SetSolutions``: a right-hand side in the span of a set's earlier ones is solved
+    without an iteration (one product checks it), one outside it by the Krylov method from the
+    projection; another set or the other operator side does not see them."""
+    W, _, _, _ = _problem(4, 60, skew)
+    products = DenseProducts(W)
+    idx = np.arange(5, 45)
+    block = W[np.ix_(idx, idx)]
+    rng = np.random.default_rng(2)
+    r1, r2, r3 = rng.standard_normal((3, idx.size))
+    with mock.patch.object(lcp_operator, "direct_size", lambda n: -1):
+        solve = lcp_operator._block_solve
+        for r in (r1, r2):
+            x, its = solve(products, idx, False, r, None)
+            assert its > 2
+        x, its = solve(products, idx, False, 0.3 * r1 - 2.0 * r2, None)
+        assert its == 0
+        np.testing.assert_allclose(block @ x, 0.3 * r1 - 2.0 * r2, rtol=0,
+                                   atol=1e-11 * np.abs(r1).max())
+        x, its = solve(products, idx, False, r1 + 1e-3 * r3, None)
+        assert 0 < its
+        np.testing.assert_allclose(block @ x, r1 + 1e-3 * r3, rtol=0,
+                                   atol=1e-11 * np.abs(r1).max())
+        assert solve(products, idx, True, r1, None)[1] > 0
+        assert solve(products, idx[1:], False, r1[1:], None)[1] > 0
+
+
+def test_krylov_from_a_start_solves_for_the_correction():
+    A = np.diag(np.linspace(1.0, 50.0, 40))
+    rhs = np.ones(40)
+    exact = rhs / np.diag(A)
+    x, its, product = krylov_solve(lambda x: A @ x, rhs, x0=exact)
+    assert its == 0 and x is not None
+    np.testing.assert_array_equal(product, A @ exact)
+    x, its, product = krylov_solve(lambda x: A @ x, rhs, x0=exact * (1 + 1e-6))
+    assert 0 < its < krylov_solve(lambda x: A @ x, rhs).iterations  # the correction's rtol
+    assert np.linalg.norm(rhs - A @ x) <= 1e-12 * np.linalg.norm(rhs) * 1.01
+    np.testing.assert_allclose(product, A @ x, rtol=1e-15)
 
 
 class _InexactBlocks(DenseProducts):

@@ -23,20 +23,56 @@ of to rounding.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.lcp_operator import BlockFactors
+from sim.lcp_operator import BlockFactors, SetSolutions
 
-__all__ = ["LowRank", "ModalProducts", "ProductStepOperator"]
+__all__ = ["LowRank", "ModalProducts", "ModalRows", "ProductStepOperator"]
 
 _DIAG_ROWS = 1024
 """Rows of V per block when diag(W) is summed (a block of V^2 instead of an n x n one)."""
 
 _BLOCK_COLUMNS = 1024
 """Columns of V per pass when a block of W is formed (k x 1024 at a time, never k x n)."""
+
+ROWS_FRACTION = 0.5
+"""Bytes of the rows V_I kept per operator (``ModalRows``), as a fraction of V's: 200 MB at
+n = 10,000, a set of 2500 elements or several smaller ones."""
+
+
+class ModalRows:
+    """The rows V_I of the modal basis for the sets the LCP solves on, kept per set (LRU).
+
+    A principal block's product ``W_II x = S_I V_I diag(1 / g) V_I^T S_I x`` through V_I
+    costs 2 k n flops for a set of k elements instead of the 2 n^2 of a product with W, and
+    the rows do not depend on the step size: one gather serves every step size and both of
+    W and What.  At most ``ROWS_FRACTION`` of V's bytes are kept; a larger set is gathered
+    for each use.
+    """
+
+    def __init__(self, V: NDArray) -> None:
+        self._V = V
+        self._kept: dict[bytes, NDArray] = {}
+        self._bytes = 0
+        self.max_bytes = ROWS_FRACTION * V.nbytes
+
+    def __call__(self, idx: NDArray) -> NDArray:
+        """V[idx] (k, n), C-contiguous."""
+        key = idx.tobytes()
+        rows = self._kept.pop(key, None)
+        if rows is None:
+            rows = self._V[idx]
+            if rows.nbytes > self.max_bytes:
+                return rows
+            self._bytes += rows.nbytes
+            while self._kept and self._bytes > self.max_bytes:
+                self._bytes -= self._kept.pop(next(iter(self._kept))).nbytes
+        self._kept[key] = rows
+        return rows
 
 
 @dataclass(frozen=True)
@@ -97,6 +133,7 @@ class ModalProducts:
             diag -= np.einsum("ik,ik->i", self._low_rank[0], self._low_rank[2])
         self.diag = diag
         self.factors = op.factors
+        self.solutions = op.solutions
         self.key = (h, theta)
 
     def _base_times(self, x: NDArray) -> NDArray:
@@ -118,9 +155,10 @@ class ModalProducts:
         if inverse:
             return self.op.what_block(self.a, self.b, idx)
         block = np.zeros((idx.size, idx.size))
+        V_I = self.op.rows(idx)
         for start in range(0, self.n, _BLOCK_COLUMNS):
             cols = slice(start, start + _BLOCK_COLUMNS)
-            rows = self._V[idx, cols]
+            rows = V_I[:, cols]
             block += (rows * self._ginv[cols]) @ rows.T
         s = self._scale[idx]
         block *= s[:, None] * s[None, :]
@@ -128,6 +166,32 @@ class ModalProducts:
             corrected, _, vw = self._low_rank
             block -= corrected[idx] @ vw[idx].T
         return block
+
+    def restricted_times(self, idx: NDArray, inverse: bool) -> Callable[[NDArray], NDArray]:
+        """x_I -> What_II x_I (``inverse``) or W_II x_I through the rows V_I (``ModalRows``):
+        ``S_I^-1 V_I diag(g) V_I^T S_I^-1`` for What0 (M + a D + b K in the modal basis),
+        ``S_I V_I diag(1 / g) V_I^T S_I`` for W0, and the low-rank terms' rows and columns I
+        (2 k n flops, nothing n x n)."""
+        V_I = self.op.rows(idx)
+        s = self._scale[idx]
+        if inverse:
+            outer, inner = 1.0 / s, 1.0 / self._ginv
+            left, right = self.op.inverse_update(self.a, self.b)
+            low = (left[idx], right[:, idx], 1.0) if left.shape[1] else None
+        else:
+            outer, inner = s, self._ginv
+            low = None
+            if self._low_rank is not None:
+                corrected, _, vw = self._low_rank
+                low = (corrected[idx], vw[idx].T, -1.0)
+
+        def apply(x: NDArray) -> NDArray:
+            y = outer * (V_I @ (inner * (V_I.T @ (outer * x))))
+            if low is not None:
+                y = y + low[2] * (low[0] @ (low[1] @ x))
+            return y
+
+        return apply
 
     def inverse_times(self, x: NDArray) -> NDArray:
         """What x = M x + theta h G0 x + theta^2 h^2 K B x (``ProductStepOperator.what_times``)."""
@@ -167,6 +231,8 @@ class ProductStepOperator:
         self._cache: dict[tuple[float, float], ModalProducts] = {}
         self._cache_size = cache_size
         self.factors = BlockFactors(self._mass_diag.size)
+        self.solutions = SetSolutions()
+        self.rows = ModalRows(modal[0])
 
     def mass_times(self, v: NDArray) -> NDArray:
         """M v (M diagonal)."""

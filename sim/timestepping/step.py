@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from passivity_cert.model.friction import FrictionLaw
 from sim.lcp import FactorCache, LCPResult, solve_box_lcp, solve_warm
-from sim.lcp_operator import KrylovFailure, krylov_solve, restricted, solve_operator_lcp
+from sim.lcp_operator import KrylovFailure, krylov_solve, solve_operator_lcp
 from sim.timestepping.products import LowRank, ModalProducts, ProductStepOperator
 
 __all__ = ["MODAL_MIN_N", "STEP_MATRICES", "MechanicalStep", "PreparedStep", "StepFailure",
@@ -571,17 +571,17 @@ class _ProductBlocks:
         return self.products @ rhs
 
     def restrict(self, S: NDArray) -> None:
-        self._what_ss = restricted(self.products.inverse_times, S, self.products.n)
-        self._w_ss = restricted(self.products.__matmul__, S, self.products.n)
+        self._what_ss = self.products.restricted_times(S, True)
+        self._w_ss = self.products.restricted_times(S, False)
 
     def times(self, v_s: NDArray) -> NDArray:
         return self._what_ss(v_s)
 
     def newton_step(self, shift: NDArray, rhs: NDArray) -> NDArray:
         try:
-            dv, _ = krylov_solve(lambda x: self._what_ss(x) + shift * x, rhs,
+            dv = krylov_solve(lambda x: self._what_ss(x) + shift * x, rhs,
                                  preconditioner=self._w_ss,
-                                 kind="minres" if self.products.symmetric else "gmres")
+                                 kind="minres" if self.products.symmetric else "gmres").x
         except KrylovFailure as exc:
             raise StepFailure(f"slip-dependent friction: {exc}") from None
         return dv
