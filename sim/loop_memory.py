@@ -8,7 +8,8 @@ after a parameter set of 5450 MiB, 5000 simulated elements) they take 20.3 x 8 n
 (``step_matrices = "krylov"``, ``sim.timestepping.products``) the n x n arrays are the modal
 eigenvectors of the plant's and the nominal model's K (two when they differ, as on the
 generated faults), the nominal model's diagonal mass, the LCP's kept block factors (a quarter
-each for plant and observer) and the eigendecomposition's transient
+each for plant and observer), the basis rows kept for the sets' products (at most a half each,
+``sim.timestepping.products.ModalRows``) and the eigendecomposition's transient
 (``KRYLOV_LOOP_MATRICES``).  ``choose_step_matrices`` takes the dense form where it fits and
 the products where only they fit; a loop that fits in
 neither is refused with the estimate and what fits (the mirror fold, a smaller grid) instead
@@ -30,10 +31,11 @@ LOOP_MATRICES = 24
 """Dense n x n float64 matrices of the closed loop's simulator per simulated element count n
 (20.3 measured at n = 5000, with a margin)."""
 
-KRYLOV_LOOP_MATRICES = 9
+KRYLOV_LOOP_MATRICES = 10
 """The same with the step matrices as products: measured by tracemalloc on the 40 x 40 loop
-(one day, the parameter set excluded) 3.4 held and a 4.73 peak, plus LAPACK's eigh
-workspace (about 2, not traced), with a margin."""
+(one day, the parameter set excluded) 3.4 held and a 4.73 peak before the basis rows were
+kept, plus LAPACK's eigh workspace (about 2, not traced), with a margin; the rows add at most
+one (half of V for each of plant and observer)."""
 
 
 def loop_memory_estimate(simulated: int, step_matrices: str = "dense") -> int:

@@ -184,19 +184,24 @@ def test_krylov_needs_the_modal_structure(paper):
                       step_matrices="sparse")
 
 
-def test_closed_loop_on_products_follows_the_dense_loop(paper):
+@pytest.mark.parametrize("direct", [True, False])
+def test_closed_loop_on_products_follows_the_dense_loop(paper, direct):
     """Ten days of the observer-fed actuated loop (slip weakening, the joint Newton, output
     injection): the same accepted steps and modes; the states within a hundredth of the step
     control's absolute tolerance (rtol atol: 1e-7); the pressures within twice the joint
     Newton's resolution newton_tol max sigma' (4.3 Pa: each run's within it of the exact
-    one)."""
+    one).  Every set of the paper's 100 elements is below ``direct_size``; without
+    ``direct`` each is solved by the Krylov methods through the basis's rows, restarted from
+    the set's earlier solutions."""
     runs = {}
     rtol = 1e-3
     for step_matrices in ("dense", "krylov"):
         loop = build_closed_loop(paper, "actuated", observer=True, step_matrices=step_matrices)
-        runs[step_matrices] = integrate(loop.plant, (0.0, 10 * DAY), loop.initial_state,
-                                        controller=loop.controller, rtol=rtol, atol=ATOL,
-                                        h0=1.0, h_max=2e4, step_matrices=step_matrices)
+        with mock.patch.object(lcp_operator, "direct_size",
+                               lcp_operator.direct_size if direct else (lambda n: -1)):
+            runs[step_matrices] = integrate(loop.plant, (0.0, 10 * DAY), loop.initial_state,
+                                            controller=loop.controller, rtol=rtol, atol=ATOL,
+                                            h0=1.0, h_max=2e4, step_matrices=step_matrices)
     dense, krylov = runs["dense"], runs["krylov"]
     assert dense.status == krylov.status == "success"
     np.testing.assert_array_equal(krylov.t, dense.t)
@@ -383,3 +388,15 @@ def test_the_modal_check_covers_every_row_block():
     with pytest.raises(ValueError, match="krylov"):
         step_operator(M, K, D, step_matrices="krylov")
     assert StepOperator(M, K, D).modal is None
+
+
+def test_modal_rows_are_the_basis_rows_kept_within_their_bytes():
+    from sim.timestepping.products import ModalRows
+
+    V = np.arange(100.0 * 100).reshape(100, 100)
+    rows = ModalRows(V)  # half of V's bytes: 50 rows
+    for idx in (np.arange(30), np.arange(10, 40), np.arange(60, 90), np.arange(80)):
+        np.testing.assert_array_equal(rows(idx), V[idx])
+        assert rows._bytes <= rows.max_bytes == 0.5 * V.nbytes
+    assert len(rows._kept) == 1 and rows(np.arange(60, 90)) is rows(np.arange(60, 90))
+    assert rows(np.arange(80)) is not rows(np.arange(80))  # above the budget: not kept

@@ -47,7 +47,7 @@ def test_a_loop_that_fits_or_an_unknown_memory_passes(monkeypatch):
 def test_controlled_exits_2_before_simulating(monkeypatch, capsys, tmp_path):
     """`python -m experiments controlled` with too little memory for its loop: exit 2 and the
     field named, before any simulation (the paper's 100 elements run unfolded; 100 kB fit
-    neither the dense 1.92 MB nor the products' 0.72 MB)."""
+    neither the dense 1.92 MB nor the products' 0.8 MB)."""
     monkeypatch.setattr(loop_memory, "available_memory", lambda: 10**5)
     code = experiments_cli.main(["controlled", "--quick", "--no-figures", "--no-cache",
                                  "--out", str(tmp_path)])
@@ -58,11 +58,11 @@ def test_controlled_exits_2_before_simulating(monkeypatch, capsys, tmp_path):
 
 
 def test_step_matrices_as_products_where_only_they_fit():
-    """auto: dense where 24 x 8 n^2 fits, the products (9 x 8 n^2) where only they fit; an
+    """auto: dense where 24 x 8 n^2 fits, the products (10 x 8 n^2) where only they fit; an
     explicit choice is checked as asked; an unknown one names the field."""
-    assert loop_memory.loop_memory_estimate(10_000, "krylov") == 9 * 8 * 10**8
+    assert loop_memory.loop_memory_estimate(10_000, "krylov") == 10 * 8 * 10**8
     choice, why = loop_memory.choose_step_matrices("auto", 10_000, 10_000, "", 10 * GB)
-    assert choice == "krylov" and "19.2 GB" in why and "7.2 GB" in why
+    assert choice == "krylov" and "19.2 GB" in why and "about 8 GB" in why
     assert loop_memory.choose_step_matrices("auto", 10_000, 10_000, "", 20 * GB)[0] == "dense"
     assert loop_memory.choose_step_matrices("krylov", 10_000, 10_000, "", 8 * GB) == (
         "krylov", "asked for")
@@ -71,11 +71,11 @@ def test_step_matrices_as_products_where_only_they_fit():
     assert info.value.key == "mirror"
     with pytest.raises(ParameterError) as info:
         loop_memory.choose_step_matrices("krylov", 10_000, 10_000, "", 4 * GB)
-    assert info.value.key == "step_matrices" and "at most about 7453 elements" in str(
+    assert info.value.key == "step_matrices" and "at most about 7071 elements" in str(
         info.value)
     with pytest.raises(ParameterError) as info:
         loop_memory.choose_step_matrices("auto", 10_000, 10_000, "", GB)
-    assert info.value.key == "fault.nx" and "krylov about 7.2 GB" in str(info.value)
+    assert info.value.key == "fault.nx" and "krylov about 8 GB" in str(info.value)
     with pytest.raises(ParameterError, match="expected auto, dense or krylov"):
         loop_memory.choose_step_matrices("sparse", 100, 100, "")
 
@@ -87,7 +87,7 @@ def test_controlled_names_an_unknown_step_matrices(capsys, tmp_path):
 
 
 def test_controlled_takes_the_products_where_only_they_fit(monkeypatch, tmp_path):
-    """1 MB available (the products' estimate 0.72 MB, dense 1.92 MB): the paper's loop
+    """1 MB available (the products' estimate 0.8 MB, dense 1.92 MB): the paper's loop
     runs with its step matrices as products, and its summary says so and why."""
     monkeypatch.setattr(loop_memory, "available_memory", lambda: 10**6)
     code = experiments_cli.main(["controlled", "--quick", "--no-figures", "--no-cache",
