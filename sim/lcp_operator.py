@@ -23,8 +23,10 @@ size and kept (``BlockFactors``, within a budget of n^2 / 4 numbers per operator
 joint Newton's LCPs on one set cost two products and two triangular solves.  A larger set
 goes to the Krylov method, started on a revisit from the span of its earlier solutions
 (``SetSolutions``): in the first two days of the 50 x 50 loop half of the 1328 set solves were
-revisits, but 458 of 677 sets were seen only once and 145 twice, so factorising a block on a
-set's second visit (up to 40 sqrt(n), as before) cost 135 CPU s against 67 s without it.
+revisits, but 458 of 677 sets were seen only once and 145 twice, so a block factorised on a
+set's second or third visit is seldom used again: with the rows and the restarts those two
+days took 83 CPU s with blocks from the third visit (up to 40 sqrt(n)) and 67 s without (135 s
+before the three changes, blocks from the second visit).
 
 Each preconditioner is the other operator's block: by the Schur complement identity
 ``(W_FF)^{-1} = What_FF - What_FA (What_AA)^{-1} What_AF``, so the preconditioned matrix is the

@@ -35,7 +35,9 @@ KRYLOV_LOOP_MATRICES = 10
 """The same with the step matrices as products: measured by tracemalloc on the 40 x 40 loop
 (one day, the parameter set excluded) 3.4 held and a 4.73 peak before the basis rows were
 kept, plus LAPACK's eigh workspace (about 2, not traced), with a margin; the rows add at most
-one (half of V for each of plant and observer)."""
+one (half of V for each of plant and observer): at 920ba61 the same measurement gives 5.51
+held and a 6.06 peak (the solutions kept per set, ``sim.lcp_operator.SetSolutions``, grow
+with n, not n^2: 0.6 of these at n = 1600, 0.1 at n = 10,000)."""
 
 
 def loop_memory_estimate(simulated: int, step_matrices: str = "dense") -> int:
