@@ -61,8 +61,12 @@ from sim.lcp import KeptBlocks, LCPResult, _kkt_violation, _set_update
 __all__ = ["KRYLOV_RTOL", "BlockFactors", "KrylovFailure", "KrylovSolution", "SetSolutions",
            "StepProducts", "direct_size", "krylov_solve", "solve_operator_lcp"]
 
-KRYLOV_RTOL = 1e-12
-"""Relative residual of every Krylov solve of the operator LCP and the step's Newton method."""
+KRYLOV_RTOL = 1e-13
+"""Relative residual of every Krylov solve of the operator LCP and the step's Newton method.
+The joint plant-controller Newton (``sim.timestepping.joint``, finite-difference Jacobians of
+relative step 1e-7) needs the LCPs this tight: on the first 5 days of the 50 x 50 loop 1e-12
+took 356 joint evaluations and 3 rejected steps (274 CPU s), 1e-13 171 and none (151 s),
+1e-14 170 (175 s), 1e-15 180 (188 s)."""
 
 TRUE_RESIDUAL_FACTOR = 1e3
 """A Krylov solve fails when its true relative residual ||rhs - A x|| / ||rhs||, recomputed
