@@ -104,7 +104,7 @@ class StepProducts(Protocol):
 DIRECT_FACTOR = 12
 """``direct_size(n) = DIRECT_FACTOR sqrt(n)``: on the 20 x 20 fault's 360-day loop 16.3 CPU s
 against 33.6 s with 4 sqrt(n) (20 sqrt(n): 15.8 s); on the first two days of the 50 x 50
-loop 67 CPU s against 63 s with 6 sqrt(n) and 158 s with 20 sqrt(n)."""
+loop (Krylov solves to 1e-12 then) 67 CPU s against 63 s with 6 sqrt(n), 158 s with 20 sqrt(n)."""
 
 
 def direct_size(n: int) -> int:
