@@ -53,7 +53,7 @@ from sim.closed_loop import Actuator, IntegralAction, PlantState
 from sim.lcp import solve_box_lcp
 from sim.system import FrictionSystem, shifted_origin
 from sim.timestepping.products import LowRank
-from sim.timestepping.step import PreparedStep, step_operator, theta_step
+from sim.timestepping.step import LCPStarts, PreparedStep, step_operator, theta_step
 
 if TYPE_CHECKING:
     from passivity_cert.model.parameters import ParameterSet
@@ -275,7 +275,7 @@ class HighGainObserver:
         self.op = step_operator(m0, self.nominal.stiffness, self.nominal.viscosity, coupling,
                                 LowRank(self.injection_v, self.output), step_matrices)
         self._impulse: NDArray[np.float64] | None = None
-        self._active: NDArray[np.int8] | None = None
+        self._starts: LCPStarts | None = None
         self._prep_key: tuple | None = None
         self._prep: tuple | None = None
 
@@ -304,16 +304,16 @@ class HighGainObserver:
             out = theta_step(self.op, h, theta, x1 + self.slip_star, x2, x3, modes0,
                              self.load + self.injection_v @ y_theta, nominal.friction,
                              strength, impulse_guess=self._impulse, drift=drift,
-                             exact_slip=False)
+                             exact_slip=False, starts=self._starts)
         else:
             out = theta_step(self.op, h, theta, prep.slip0, x2, x3, modes0, None,
                              nominal.friction, strength, impulse_guess=self._impulse,
                              exact_slip=False, prepared=prep,
                              extra_rhs=h * (self.injection_v @ y_theta),
                              extra_free=inject @ y_theta,
-                             active_guess=-modes0 if self._active is None else self._active)
+                             active_guess=-modes0, starts=self._starts)
         self._impulse = out.impulse
-        self._active = out.active
+        self._starts = out.starts
         return out
 
     def _prepared(self, h: float, theta: float, xhat0: NDArray):
@@ -327,7 +327,7 @@ class HighGainObserver:
                             xhat0[2 * n:], self.load)
         self._prep = (prep, h * (prep.W @ self.injection_v))
         self._prep_key = (h, theta, np.array(xhat0, dtype=float))
-        self._active = None
+        self._starts = None
         return self._prep
 
     def derivative(self, xhat: NDArray, y: NDArray, pressure: NDArray,

@@ -96,6 +96,9 @@ class StepProducts(Protocol):
     def restricted_times(self, idx: NDArray, inverse: bool) -> Callable[[NDArray], NDArray]:
         ...  # x_I -> What_II x_I (inverse) or W_II x_I
 
+    def block_times(self, rows: NDArray, cols: NDArray, x: NDArray) -> NDArray:
+        ...  # W[rows, cols] x
+
     factors: BlockFactors  # the kept factorisations of its blocks (shared by step sizes)
     solutions: SetSolutions  # earlier Krylov solutions per set (shared by step sizes)
     key: object  # which step size the products are of (hashable)
@@ -170,7 +173,7 @@ class KrylovSolution(NamedTuple):
 def krylov_solve(apply: Callable[[NDArray], NDArray], rhs: NDArray, *,
                  preconditioner: Callable[[NDArray], NDArray] | None = None,
                  x0: NDArray | None = None, kind: str = "cg",
-                 rtol: float = KRYLOV_RTOL) -> KrylovSolution:
+                 rtol: float = KRYLOV_RTOL, scale: float | None = None) -> KrylovSolution:
     """Solve ``A x = rhs`` for the operator ``apply`` by CG, MINRES or GMRES.
 
     From a start x0 the method solves for the correction ``A d = rhs - A x0`` to the same
@@ -185,7 +188,9 @@ def krylov_solve(apply: Callable[[NDArray], NDArray], rhs: NDArray, *,
     x0 : start, or None (zero)
     kind : ``"cg"`` (A symmetric positive definite), ``"minres"`` (symmetric, possibly
         indefinite) or ``"gmres"`` (any)
-    rtol : relative residual ||rhs - A x|| / ||rhs||
+    rtol : relative residual ||rhs - A x|| / scale
+    scale : the norm the residual is relative to, or None (||rhs||): a correction's
+        right-hand side is measured against the size of the equations it corrects
 
     Returns
     -------
@@ -201,7 +206,7 @@ def krylov_solve(apply: Callable[[NDArray], NDArray], rhs: NDArray, *,
     k = rhs.size
     if k == 0 or not np.any(rhs):
         return KrylovSolution(np.zeros(k), 0, np.zeros(k))
-    norm = np.linalg.norm(rhs)
+    norm = np.linalg.norm(rhs) if scale is None else scale
     x = np.zeros(k)
     residual = rhs
     if x0 is not None and np.any(x0):
@@ -287,47 +292,82 @@ class SetSolutions:
 
 
 def _block_solve(W: StepProducts, idx: NDArray, inverse: bool, rhs: NDArray,
-                 x0: NDArray | None) -> tuple[NDArray, int]:
+                 scale: float | None = None) -> tuple[NDArray, int]:
     """``What_II^{-1} rhs`` (``inverse``) or ``W_II^{-1} rhs``, I = idx: a factorised block
     (``BlockFactors.solve``) up to ``direct_size(n)``, else the Krylov method preconditioned
     by the other operator's block and started from the set's earlier solutions
-    (``SetSolutions``).  Returns (x, Krylov iterations)."""
+    (``SetSolutions``), to ``KRYLOV_RTOL`` relative to ``scale`` (default ||rhs||).
+    Returns (x, Krylov iterations)."""
     if idx.size <= direct_size(W.n):
         return W.factors.solve(W, idx, inverse, rhs), 0
     key = (W.key, inverse, idx.tobytes())
-    start = W.solutions.start(key, rhs)
     solution = krylov_solve(W.restricted_times(idx, inverse), rhs,
                             preconditioner=W.restricted_times(idx, not inverse),
-                            x0=x0 if start is None else start,
+                            x0=W.solutions.start(key, rhs), scale=scale,
                             kind="cg" if W.symmetric else "gmres")
     W.solutions.add(key, solution)
     return solution.x, solution.iterations
 
 
+class _Current(NamedTuple):
+    """w = W lam + b of the current lam, kept as the product ``w`` of an earlier lam and the
+    entries moved since (``moved``, by ``delta``: the set rule put them on their bounds)."""
+
+    w: NDArray
+    moved: NDArray
+    delta: NDArray
+
+    def rows(self, W: StepProducts, idx: NDArray) -> NDArray:
+        """(W lam + b)[idx]: ``W[idx, moved] delta`` through ``block_times``, nothing whole."""
+        if not self.moved.size:
+            return self.w[idx]
+        return self.w[idx] + W.block_times(idx, self.moved, self.delta)
+
+
+def _moved(w: NDArray, diag: NDArray, lo: NDArray, hi: NDArray, lam: NDArray,
+           state: NDArray) -> tuple[_Current, bool]:
+    """The set rule (``sim.lcp._set_update``) from w = W lam + b: the new set's ``_Current``
+    and whether the set changed."""
+    before = lam.copy()
+    changed = _set_update(diag, w, lo, hi, lam, state)
+    moved = np.flatnonzero(lam != before)
+    return _Current(w, moved, lam[moved] - before[moved]), changed
+
+
 def _solve_set(W: StepProducts, b: NDArray, r: NDArray | None, lam: NDArray,
-               state: NDArray) -> tuple[int, NDArray | None]:
-    """Put lam on the set ``state`` (bound entries fixed): (Krylov iterations, r)."""
+               state: NDArray, current: _Current | None
+               ) -> tuple[int, NDArray | None, NDArray | None]:
+    """Put lam on the set ``state`` (bound entries fixed).
+
+    ``current``: W lam + b before the solve, or None.  Returns (Krylov iterations, r = What b,
+    W lam + b after the solve when the solve gives it: the primal side's w).
+    """
     n = W.n
     free = state == 0
     nf = int(np.count_nonzero(free))
     if nf == 0:
-        return 0, r
+        return 0, r, None
     if n - nf < nf:
-        # primal: What_AA w_A = lam_A + r_A, lam_F = (What w - r)_F
+        # primal: What_AA w_A = lam_A + r_A, lam_F = (What w - r)_F, w_F = 0
         if r is None:
             r = W.inverse_times(b)
         idx = np.flatnonzero(~free)
         w = np.zeros(n)
         its = 0
         if idx.size:
-            w[idx], its = _block_solve(W, idx, True, lam[idx] + r[idx], None)
+            w[idx], its = _block_solve(W, idx, True, lam[idx] + r[idx])
         lam[free] = (W.inverse_times(w) - r)[free]
-        return its, r
+        return its, r, w
+    # dual: W_FF lam_F = -(b + W_FA lam_A)_F, solved for the correction of the current
+    # lam_F, whose residual is -(W lam + b)_F
     idx = np.flatnonzero(free)
-    fixed = np.where(free, 0.0, lam)
-    rhs = -(b + (W @ fixed))[idx]
-    lam[idx], its = _block_solve(W, idx, False, rhs, lam[idx])
-    return its, r
+    if current is None:
+        current = _Current(W @ lam + b, idx[:0], lam[:0])
+    residual = -current.rows(W, idx)
+    scale = max(np.linalg.norm(b[idx]), np.linalg.norm(residual + b[idx]))
+    correction, its = _block_solve(W, idx, False, residual, scale)
+    lam[idx] += correction
+    return its, r, None
 
 
 def solve_operator_lcp(W: StepProducts, b: NDArray, lo: NDArray, hi: NDArray,
@@ -359,28 +399,31 @@ def solve_operator_lcp(W: StepProducts, b: NDArray, lo: NDArray, hi: NDArray,
     if active0 is not None:
         state[:] = active0
         lam = np.where(state == -1, lo, np.where(state == 1, hi, lam))
+        current = None
     else:
-        _set_update(W.diag, W @ lam + b, lo, hi, lam, state)
+        current = _moved(W @ lam + b, W.diag, lo, hi, lam, state)[0]
     r = inverse_b
     seen: set[bytes] = set()
     iterations = 0
-    w = None
+    fresh = None  # W lam + b by a product with W (the check), None once lam moved
     try:
         for _ in range(max_iter):
             key = state.tobytes()
             if key in seen:
                 break  # the set rule cycles (a degenerate LCP): the check below decides
             seen.add(key)
-            its, r = _solve_set(W, b, r, lam, state)
+            its, r, w = _solve_set(W, b, r, lam, state, current)
             iterations += its
-            w = W @ lam + b
-            if not _set_update(W.diag, w, lo, hi, lam, state):
+            fresh = None
+            if w is None:
+                w = fresh = W @ lam + b
+            current, changed = _moved(w, W.diag, lo, hi, lam, state)
+            if not changed:
                 break
-            w = None  # lam moved onto the new set's bounds
+            fresh = None
     except KrylovFailure:
-        w = None
-    if w is None:
-        w = W @ lam + b
+        fresh = None
+    w = W @ lam + b if fresh is None else fresh
     residual = float(_kkt_violation(w - b, b, lo, hi, lam, w))
     return LCPResult(lam=lam, w=w, status="solved" if residual <= tol else "failed", sweeps=0,
                      iterations=iterations, method="operator_pdas", residual=residual,

@@ -54,6 +54,9 @@ class DenseProducts:
     def restricted_times(self, idx, inverse):
         return self.block(idx, inverse).__matmul__
 
+    def block_times(self, rows, cols, x):
+        return self.W[np.ix_(rows, cols)] @ x
+
 
 def _problem(seed: int, n: int, skew: float):
     rng = np.random.default_rng(seed)
@@ -130,9 +133,9 @@ def _observer_operators(params, step_matrices):
 @pytest.mark.parametrize("h", [1.0, 3e3, 2e4])
 @pytest.mark.parametrize("coupled", [False, True])
 def test_products_equal_the_dense_step_matrices(paper, h, coupled):
-    """W (modal + Woodbury), What, diag(W) and G of the products against the dense operator,
-    for the plant and for the observer with output injection (and a coupling B = I -
-    lambda1 L1 C_m when ``coupled``)."""
+    """W (modal + Woodbury), What, diag(W), blocks, block products and G of the products
+    against the dense operator, for the plant and for the observer with output injection
+    (and a coupling B = I - lambda1 L1 C_m when ``coupled``)."""
     n = paper.n
     M, K, D = paper.nominal_mass, paper.nominal_stiffness, paper.nominal_viscosity
     rng = np.random.default_rng(1)
@@ -164,6 +167,10 @@ def test_products_equal_the_dense_step_matrices(paper, h, coupled):
         np.testing.assert_allclose(P.restricted_times(idx, True)(x_i),
                                    what[np.ix_(idx, idx)] @ x_i, rtol=0,
                                    atol=1e-12 * np.abs(what).max() * np.abs(x_i).max())
+        cols = np.sort(rng.choice(n, 9, replace=False))  # rows and columns overlapping
+        x_c = X[cols, 2]
+        np.testing.assert_allclose(P.block_times(idx, cols, x_c), W[np.ix_(idx, cols)] @ x_c,
+                                   rtol=0, atol=1e-10 * scale * np.abs(x_c).max())
         assert P.symmetric == (update is None)
         v = X[:, 0]
         np.testing.assert_allclose(products.damping_times(h, 1.0, v),

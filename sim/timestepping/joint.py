@@ -29,6 +29,7 @@ from sim.closed_loop import Controller, ControllerStepFailure, PlantState, impli
 from sim.modes import has_switching_surfaces
 from sim.system import FrictionSystem
 from sim.timestepping.step import (
+    LCPStarts,
     MechanicalStep,
     PreparedStep,
     StepFailure,
@@ -158,15 +159,16 @@ class JointStepper:
 
     def plant_step(self, st: IntegratorState, h: float, pressure: NDArray | None,
                    prepared: tuple[PreparedStep, NDArray | None] | None = None,
-                   active: NDArray | None = None) -> MechanicalStep:
-        """The plant's theta step under ``pressure`` (``prepared`` from ``prepare``)."""
+                   starts: LCPStarts | None = None) -> MechanicalStep:
+        """The plant's theta step under ``pressure`` (``prepared`` from ``prepare``; the LCPs
+        warm-started from ``starts``, an earlier evaluation's, else from the step's start)."""
         sys_ = self.system
         prep, guess = prepared if prepared is not None else self.prepare(st, h)
         strength = sys_.area * sys_.effective_stress(pressure)
         out = theta_step(self.op, h, self.theta, st.slip, st.u, st.v, st.modes, None,
                          sys_.friction, strength, impulse_guess=guess,
                          exact_slip=self.exact_slip, prepared=prep,
-                         active_guess=-st.modes if active is None else active)
+                         active_guess=-st.modes, starts=starts)
         self.counters["rhs_evals"] += 1
         self.counters["lcp_solves"] += out.lcp_solves
         self.counters["frozen_thresholds"] += int(not out.exact)
@@ -190,11 +192,11 @@ class JointStepper:
             new = self._state_from(st, h, mech, st.z, None)
             return new, self._increment(st, new, mech, h, None)
         plant0 = st.plant()
-        last: list[NDArray | None] = [None]
+        last: list[LCPStarts | None] = [None]
 
         def evaluate(p: NDArray) -> tuple[NDArray, MechanicalStep, NDArray]:
             mech = self.plant_step(st, h, p, prepared, last[0])
-            last[0] = mech.active
+            last[0] = mech.starts
             plant1 = PlantState(st.t + h, mech.slip, mech.u, mech.v, mech.direction,
                                 (mech.v - st.v) / h)
             try:

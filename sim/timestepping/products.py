@@ -193,6 +193,17 @@ class ModalProducts:
 
         return apply
 
+    def block_times(self, rows: NDArray, cols: NDArray, x: NDArray) -> NDArray:
+        """W[rows, cols] x = S_R V_R diag(1 / g) V_C^T S_C x through the kept rows V_R
+        (``ModalRows``) and a gather of V_C, minus the Woodbury term's rows R and columns C:
+        (|R| + |C|) n flops instead of a product with W's 2 n^2."""
+        y = self._ginv * (self._V[cols].T @ (self._scale[cols] * x))
+        out = self._scale[rows] * (self.op.rows(rows) @ y)
+        if self._low_rank is not None:
+            corrected, _, vw = self._low_rank
+            out -= corrected[rows] @ (vw[cols].T @ x)
+        return out
+
     def inverse_times(self, x: NDArray) -> NDArray:
         """What x = M x + theta h G0 x + theta^2 h^2 K B x (``ProductStepOperator.what_times``)."""
         return self.op.what_times(self.a, self.b, x)

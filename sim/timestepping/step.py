@@ -36,8 +36,8 @@ from sim.lcp import FactorCache, LCPResult, solve_box_lcp, solve_warm
 from sim.lcp_operator import KrylovFailure, krylov_solve, solve_operator_lcp
 from sim.timestepping.products import LowRank, ModalProducts, ProductStepOperator
 
-__all__ = ["MODAL_MIN_N", "STEP_MATRICES", "MechanicalStep", "PreparedStep", "StepFailure",
-           "StepOperator", "max_abs", "step_operator", "theta_step"]
+__all__ = ["MODAL_MIN_N", "STEP_MATRICES", "LCPStarts", "MechanicalStep", "PreparedStep",
+           "StepFailure", "StepOperator", "max_abs", "step_operator", "theta_step"]
 
 
 class StepFailure(RuntimeError):
@@ -331,6 +331,24 @@ class MechanicalStep:
     lcp_solves: int
     exact: bool = True
     active: NDArray[np.int8] | None = None
+    starts: LCPStarts | None = None
+    """Warm starts for another evaluation of the same step (``LCPStarts``)."""
+
+
+@dataclass(frozen=True)
+class LCPStarts:
+    """(active set, impulse) of the two friction LCPs of a theta step without the exact slip:
+    the predictor's (thresholds at the guessed slip) and the frozen-threshold one's (None
+    before it has run), to warm-start each LCP of another evaluation of the same step.
+
+    The joint plant-controller Newton evaluates one step under trial pressures that differ
+    slightly: each LCP's solution is then close to its own earlier one, while the two LCPs'
+    solutions differ by the slip of the step (on the 100 x 100 fault at h = 2e4 s 2348
+    against 3666 free elements of the observer's).
+    """
+
+    predictor: tuple[NDArray[np.int8], NDArray[np.float64]]
+    frozen: tuple[NDArray[np.int8], NDArray[np.float64]] | None = None
 
 
 class PreparedStep:
@@ -422,7 +440,8 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
                drift: NDArray | None = None, max_sets: int = 50, exact_slip: bool = True,
                *, prepared: PreparedStep | None = None, extra_rhs: NDArray | None = None,
                extra_free: NDArray | None = None,
-               active_guess: NDArray | None = None) -> MechanicalStep:
+               active_guess: NDArray | None = None,
+               starts: LCPStarts | None = None) -> MechanicalStep:
     """One theta step with the friction solved exactly and mu at the end of the step.
 
     The box LCP (``sim.lcp``) with the thresholds at the predicted slip identifies the stuck
@@ -451,6 +470,9 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
     extra_rhs, extra_free : a force impulse added to the prepared ``rhs`` and its free
         velocity ``W extra_rhs`` (the observer's output injection)
     active_guess : the LCP active set of a previous solution (``MechanicalStep.active``)
+    starts : the ``MechanicalStep.starts`` of an earlier evaluation of this step (other
+        thresholds): each LCP starts from its own earlier solution (instead of
+        ``impulse_guess`` and ``active_guess``)
 
     Raises
     ------
@@ -474,6 +496,8 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
     bound = np.where(stuck0, h * fs, kinetic_bound)
     lam = None if impulse_guess is None else np.asarray(impulse_guess, dtype=float)
     active = active_guess
+    if starts is not None:
+        active, lam = starts.predictor
     solves = 0
     while True:
         res = _lcp(factors, free, bound, lam, active, rhs)
@@ -485,6 +509,8 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
         if not broke.any():
             break
         bound = np.where(broke, kinetic_bound, bound)
+    predictor = (active, lam)
+    frozen_start = None if starts is None else starts.frozen
     v1 = res.w.copy()
     stuck = (active == 0) | (np.abs(v1) <= vtiny)
     v1[stuck] = 0.0
@@ -511,11 +537,14 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
             # asked for: the LCP with the thresholds frozen at the predicted end-of-step slip.
             exact = False
             frozen = h * np.where(stuck0, fs1, fk1)
+            if frozen_start is not None:
+                active, lam = frozen_start
             res = _lcp(factors, free, frozen, lam, active, rhs)
             solves += 1
             if not res.solved:
                 raise StepFailure("friction LCP not solved") from None
             lam, active = res.lam, res.active
+            frozen_start = (active, lam)
             v1 = res.w.copy()
             stuck = (active == 0) | (np.abs(v1) <= vtiny)
             v1[stuck] = 0.0
@@ -529,7 +558,8 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
     direction = np.where(stuck, np.where(lam > 0, -1.0, 1.0), sign1)
     return MechanicalStep(slip=slip1, u=u0 + h * step_u, v=v1, v_theta=v_theta, impulse=lam,
                           modes=modes, direction=direction, static=fs1, kinetic=fk1,
-                          lcp_solves=solves, exact=exact, active=active)
+                          lcp_solves=solves, exact=exact, active=active,
+                          starts=LCPStarts(predictor, frozen_start))
 
 
 class _DenseBlocks:
