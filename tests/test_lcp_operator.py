@@ -281,6 +281,77 @@ def test_partial_slip_step_by_the_active_set_newton(paper, monkeypatch, h, ampli
                                atol=1e-9 * np.abs(dense.impulse).max())
 
 
+@pytest.mark.parametrize("step_matrices", ["dense", "krylov"])
+def test_each_lcp_of_a_step_starts_from_its_own_earlier_solution(paper, monkeypatch,
+                                                                 step_matrices):
+    """The joint Newton's second evaluation of a step (another pressure): the predictor LCP
+    starts from the first evaluation's predictor solution and the frozen-threshold LCP from
+    its frozen one (``LCPStarts``), and the step equals the one solved without them."""
+    from sim.system import FrictionSystem, shifted_origin
+    from sim.timestepping import step
+
+    plant = FrictionSystem.from_parameters(paper)
+    d_star, u_star, _ = shifted_origin(paper)
+    u0 = u_star * (1 + 1e-2 * np.random.default_rng(7).uniform(0, 1, paper.n))
+    strength = plant.area * plant.effective_stress(None)
+    op = step.step_operator(plant.mass, plant.stiffness, plant.viscosity,
+                            step_matrices=step_matrices)
+    starts_seen = []
+    lcp = step._lcp
+    monkeypatch.setattr(step, "_lcp", lambda factors, free, bound, lam, active, rhs:
+                        starts_seen.append(active) or lcp(factors, free, bound, lam, active,
+                                                          rhs))
+
+    def evaluate(scale, starts=None):
+        starts_seen.clear()
+        return step.theta_step(op, 0.1, 1.0, d_star, u0, np.zeros(paper.n),
+                               np.zeros(paper.n, np.int8), None, plant.friction,
+                               scale * strength, exact_slip=False, starts=starts)
+
+    first = evaluate(1.0)
+    assert not first.exact and first.starts.frozen is not None
+    predictor, frozen = first.starts.predictor[0], first.starts.frozen[0]
+    assert np.count_nonzero(predictor != frozen) > 0  # the two LCPs' sets differ
+    second = evaluate(1.0 + 1e-6, first.starts)
+    np.testing.assert_array_equal(starts_seen[0], predictor)
+    np.testing.assert_array_equal(starts_seen[-1], frozen)
+    cold = evaluate(1.0 + 1e-6)
+    np.testing.assert_array_equal(second.modes, cold.modes)
+    np.testing.assert_allclose(second.v, cold.v, rtol=0, atol=1e-9 * np.abs(cold.v).max())
+    np.testing.assert_allclose(second.impulse, cold.impulse, rtol=0,
+                               atol=1e-9 * np.abs(cold.impulse).max())
+
+
+def test_the_joint_newton_passes_each_evaluation_the_last_ones_starts(paper, monkeypatch):
+    """Two days of the observer-fed loop: every evaluation of a step after the first gives
+    the plant's and the observer's steps the previous evaluation's ``LCPStarts``."""
+    from sim import controllers
+    from sim.timestepping import joint
+
+    calls = {"plant": [], "observer": []}
+
+    def recording(name, step_function):
+        def wrapped(*args, **kwargs):
+            out = step_function(*args, **kwargs)
+            calls[name].append((kwargs.get("starts"), out.starts))
+            return out
+        return wrapped
+
+    monkeypatch.setattr(joint, "theta_step", recording("plant", joint.theta_step))
+    monkeypatch.setattr(controllers, "theta_step", recording("observer",
+                                                             controllers.theta_step))
+    loop = build_closed_loop(paper, "actuated", observer=True)
+    res = integrate(loop.plant, (0.0, 2 * DAY), loop.initial_state, controller=loop.controller,
+                    rtol=1e-3, atol=ATOL, h0=1.0, h_max=2e4)
+    assert res.status == "success"
+    for name, seen in calls.items():
+        passed = [(given, earlier) for (given, _), (_, earlier) in zip(seen[1:], seen[:-1],
+                                                                      strict=True)
+                  if given is not None]
+        assert len(passed) > len(seen) / 2, name  # the joint Newton's later evaluations
+        assert all(given is earlier for given, earlier in passed), name
+
+
 class _Identity:
     """A products stub of size n whose blocks are a multiple of the identity (2 for W,
     3 for What), for the block cache's bookkeeping."""
