@@ -37,7 +37,10 @@ KRYLOV_LOOP_MATRICES = 10
 kept, plus LAPACK's eigh workspace (about 2, not traced), with a margin; the rows add at most
 one (half of V for each of plant and observer): at 920ba61 the same measurement gives 5.51
 held and a 6.06 peak (the solutions kept per set, ``sim.lcp_operator.SetSolutions``, grow
-with n, not n^2: 0.6 of these at n = 1600, 0.1 at n = 10,000)."""
+with n, not n^2: 0.6 of these at n = 1600, 0.1 at n = 10,000).  Below 9216 elements the block
+factors may take up to 16 blocks of 12 sqrt(n) elements (``sim.lcp_operator.FLOOR_BLOCKS``:
+O(n), 46 MB at n = 2500) instead of a quarter of an array each, not counted here, as the
+interpreter's own few hundred MB."""
 
 
 def loop_memory_estimate(simulated: int, step_matrices: str = "dense") -> int:
