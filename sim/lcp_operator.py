@@ -12,14 +12,20 @@ Method: the primal-dual active-set rule of ``sim.lcp`` (a semismooth Newton meth
 set update from ``lambda - w / W_ii``), with each set's linear system solved by a
 preconditioned Krylov method on the smaller of its two index sets, F (free) and A (at a bound):
 
-* dual, F the smaller: ``W_FF lambda_F = -(b + W_FA lambda_A)_F``, preconditioned by What_FF;
+* dual, F the smaller: ``W_FF lambda_F = -(b + W_FA lambda_A)_F``, preconditioned by What_FF,
+  solved for the correction d of the current lambda_F: ``W_FF d = -(W lambda + b)_F``.  The
+  product w = W lambda + b of the previous set is kept, and the entries the set rule moved
+  onto their bounds enter through ``StepProducts.block_times`` (W[F, moved] times their
+  move: (|F| + |moved|) n flops), so no product with the whole basis forms the right-hand
+  side;
 * primal, A the smaller: ``What_AA w_A = lambda_A + r_A`` with r = What b, preconditioned by
-  W_AA; then ``lambda_F = (What w - r)_F`` (w_F = 0).
+  W_AA; then ``lambda_F = (What w - r)_F`` (w_F = 0), and the set rule takes w from the solve.
 
 A set whose smaller side has at most ``direct_size(n)`` = 12 sqrt(n) entries is solved
 directly instead: its block (``StepProducts.block``, at most 144 n numbers: O(n) memory, never
 n x n) is formed through the modal basis (2 k^2 n flops), factorised once per set and step
-size and kept (``BlockFactors``, within a budget of n^2 / 4 numbers per operator), so the
+size and kept (``BlockFactors``, within a budget of n^2 / 4 numbers per operator, at least
+16 blocks of the direct size), so the
 joint Newton's LCPs on one set cost two products and two triangular solves.  A larger set
 goes to the Krylov method, started on a revisit from the span of its earlier solutions
 (``SetSolutions``): in the first two days of the 50 x 50 loop half of the 1328 set solves were
@@ -38,7 +44,8 @@ Accuracy criterion: the result is ``solved`` when the scaled KKT residual of ``s
 largest violation of complementarity over max(|b|, |W lambda|), bound violations over the
 box's width), evaluated on a fresh product ``w = W lambda + b`` after the last set, is at most
 ``tol`` (1e-9, the dense solver's threshold).  The Krylov solves run to ``KRYLOV_RTOL``
-relative residual, far below it.  However the iteration ends (the set unchanged, a set
+relative residual, far below it (the dual correction's relative to max(||b_F||,
+||(W lambda)_F||), the size of the terms of the equations it corrects).  However the iteration ends (the set unchanged, a set
 revisited in a degenerate LCP, the iteration budget spent, a Krylov method that did not
 converge), that check decides: ``failed`` with the residual above ``tol``, never a solution
 that was not checked.
