@@ -196,7 +196,8 @@ def krylov_solve(apply: Callable[[NDArray], NDArray], rhs: NDArray, *,
     """Solve ``A x = rhs`` for the operator ``apply`` by CG, MINRES or GMRES.
 
     From a start x0 the method solves for the correction ``A d = rhs - A x0`` to the same
-    absolute residual, and returns x0 itself (no iteration) when it already meets ``rtol``.
+    absolute residual, and returns x0 itself (no iteration) when it already meets ``rtol``
+    (zero when rhs does, relative to a ``scale`` above ||rhs||).
 
     Parameters
     ----------
@@ -227,14 +228,13 @@ def krylov_solve(apply: Callable[[NDArray], NDArray], rhs: NDArray, *,
         return KrylovSolution(np.zeros(k), 0, np.zeros(k))
     norm = np.linalg.norm(rhs) if scale is None else scale
     x = np.zeros(k)
-    residual = rhs
+    residual, product = rhs, np.zeros(k)
     if x0 is not None and np.any(x0):
         x = np.asarray(x0, dtype=float)
         product = apply(x)
         residual = rhs - product
-        start = np.linalg.norm(residual)
-        if start <= rtol * norm:
-            return KrylovSolution(x, 0, product)
+    if np.linalg.norm(residual) <= rtol * norm:
+        return KrylovSolution(x, 0, product)
     relative = rtol * norm / np.linalg.norm(residual)
     a = LinearOperator((k, k), matvec=apply, dtype=float)
     m = None if preconditioner is None else LinearOperator((k, k), matvec=preconditioner,

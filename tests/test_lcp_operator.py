@@ -419,6 +419,13 @@ def test_krylov_from_a_start_solves_for_the_correction():
     assert 0 < its < krylov_solve(lambda x: A @ x, rhs).iterations  # the correction's rtol
     assert np.linalg.norm(rhs - A @ x) <= 1e-12 * np.linalg.norm(rhs) * 1.01
     np.testing.assert_allclose(product, A @ x, rtol=1e-15)
+    # a correction's right-hand side measured against the equations it corrects (scale)
+    small = 1e-3 * rhs
+    x, its, _ = krylov_solve(lambda x: A @ x, small, scale=1e14 * np.linalg.norm(small))
+    assert its == 0 and not np.any(x)
+    x, its, _ = krylov_solve(lambda x: A @ x, small, scale=1e3 * np.linalg.norm(small))
+    assert 0 < its < krylov_solve(lambda x: A @ x, small).iterations
+    assert np.linalg.norm(small - A @ x) <= 1e-9 * np.linalg.norm(small)
 
 
 class _InexactBlocks(DenseProducts):
