@@ -47,8 +47,8 @@ box's width), evaluated on a fresh product ``w = W lambda + b`` after the last s
 relative residual, far below it (the dual correction's relative to max(||b_F||,
 ||(W lambda)_F||), the size of the terms of the equations it corrects).  However the
 iteration ends (the set unchanged, a set revisited in a degenerate LCP, the iteration budget
-spent, a Krylov method that did not converge), that check decides: ``failed`` with the residual above ``tol``, never a solution
-that was not checked.
+spent, a Krylov method that did not converge), that check decides: ``failed`` with the
+residual above ``tol``, never a solution that was not checked.
 """
 
 from __future__ import annotations
