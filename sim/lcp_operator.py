@@ -66,8 +66,8 @@ from scipy.sparse.linalg import LinearOperator, cg, gmres, minres
 from sim.lcp import KeptBlocks, LCPResult, _kkt_violation, _set_update
 
 __all__ = ["FLOOR_BLOCKS", "KRYLOV_RTOL", "BlockFactors", "KrylovFailure",
-           "KrylovSolution", "SetSolutions", "StepProducts", "direct_size", "krylov_solve",
-           "solve_operator_lcp"]
+           "KrylovSolution", "SetSolutions", "StepProducts", "block_floor_bytes", "direct_size",
+           "krylov_solve", "solve_operator_lcp"]
 
 KRYLOV_RTOL = 1e-13
 """Relative residual of every Krylov solve of the operator LCP and the step's Newton method.
@@ -136,10 +136,25 @@ def direct_size(n: int) -> int:
 
 FLOOR_BLOCKS = 16
 """Blocks of the largest direct size that ``BlockFactors`` keeps at least, whatever n
-(16 x 144 n numbers: 7.4 MB at n = 400, 46 MB at n = 2500, below the 2 n^2 bytes from
-n = 9216): at n = 400 the 2 n^2 bytes alone hold one block of 200 elements, and two sets used
-in turn (a step's predictor and frozen-threshold LCPs) then factorised their blocks again at
-every use (the 20 x 20 year: 5954 factorisations against 2014)."""
+(``block_floor_bytes``): at n = 400 the 2 n^2 bytes alone hold one block of 200 elements,
+and two sets used in turn (a step's predictor and frozen-threshold LCPs) then factorised
+their blocks again at every use (the 20 x 20 year: 5954 factorisations against 2078)."""
+
+
+def block_floor_bytes(n: int) -> int:
+    """Bytes of ``FLOOR_BLOCKS`` blocks of the largest directly solved side, min(12 sqrt(n),
+    n / 2): O(n), 7.4 MB at n = 400, 46 MB at n = 2500, below 2 n^2 from n = 9216.
+
+    Parameters
+    ----------
+    n : int
+        The operator's size.
+
+    Returns
+    -------
+    int
+    """
+    return 8 * FLOOR_BLOCKS * min(direct_size(n), n // 2) ** 2
 
 
 class BlockFactors(KeptBlocks):
@@ -147,7 +162,7 @@ class BlockFactors(KeptBlocks):
 
     At most ``max_entries`` blocks and ``max_bytes`` (default 2 n^2 bytes, a quarter of one
     n x n array, 200 MB at n = 10,000, shared by every step size of the operator; at least
-    ``FLOOR_BLOCKS`` blocks of ``direct_size(n)``).
+    ``block_floor_bytes(n)``).
 
     Parameters
     ----------
@@ -160,9 +175,8 @@ class BlockFactors(KeptBlocks):
     """
 
     def __init__(self, n: int, max_entries: int = 64, max_bytes: float | None = None) -> None:
-        floor = 8.0 * FLOOR_BLOCKS * direct_size(n) ** 2
-        super().__init__(max_entries, max(2.0 * n * n, floor) if max_bytes is None
-                         else max_bytes)
+        super().__init__(max_entries, max(2.0 * n * n, block_floor_bytes(n))
+                         if max_bytes is None else max_bytes)
 
     def solve(self, products: StepProducts, idx: NDArray, inverse: bool,
               rhs: NDArray) -> NDArray:

@@ -22,6 +22,7 @@ import math
 
 from passivity_cert.model.errors import ParameterError
 from passivity_cert.model.operator_base import available_memory, format_bytes
+from sim.lcp_operator import block_floor_bytes
 from sim.timestepping.step import STEP_MATRICES
 
 __all__ = ["KRYLOV_LOOP_MATRICES", "LOOP_MATRICES", "choose_step_matrices",
@@ -38,15 +39,20 @@ kept, plus LAPACK's eigh workspace (about 2, not traced), with a margin; the row
 one (half of V for each of plant and observer): at 920ba61 the same measurement gives 5.51
 held and a 6.06 peak (the solutions kept per set, ``sim.lcp_operator.SetSolutions``, grow
 with n, not n^2: 0.6 of these at n = 1600, 0.1 at n = 10,000).  Below 9216 elements the block
-factors may take up to 16 blocks of 12 sqrt(n) elements (``sim.lcp_operator.FLOOR_BLOCKS``:
-O(n), 46 MB at n = 2500) instead of a quarter of an array each, not counted here, as the
-interpreter's own few hundred MB."""
+factors may take more than a quarter of an array each, ``sim.lcp_operator.block_floor_bytes``
+(O(n)), which ``loop_memory_estimate`` adds: at da9650b tracemalloc on the 40 x 40 loop (10
+days) gives 8.27 held and an 8.91 peak (the floor 2.9 of them; the estimate 12.4), on the
+50 x 50 loop 5.56 and 6.10 (the estimate 11.3)."""
 
 
 def loop_memory_estimate(simulated: int, step_matrices: str = "dense") -> int:
-    """Bytes of the closed loop's simulator on ``simulated`` elements (a priori estimate)."""
-    count = LOOP_MATRICES if step_matrices == "dense" else KRYLOV_LOOP_MATRICES
-    return count * 8 * simulated * simulated
+    """Bytes of the closed loop's simulator on ``simulated`` elements (a priori estimate);
+    with products plus the block factors' floor of plant and observer above their quarter
+    of an array (``sim.lcp_operator.block_floor_bytes``)."""
+    n2 = simulated * simulated
+    if step_matrices == "dense":
+        return LOOP_MATRICES * 8 * n2
+    return KRYLOV_LOOP_MATRICES * 8 * n2 + 2 * max(0, block_floor_bytes(simulated) - 2 * n2)
 
 
 def choose_step_matrices(requested: str, elements: int, simulated: int, why: str,

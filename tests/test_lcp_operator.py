@@ -363,6 +363,14 @@ class _Identity:
         return (3.0 if inverse else 2.0) * np.eye(idx.size)
 
 
+def test_block_factors_keep_sixteen_direct_blocks_at_small_n():
+    """At n = 400 a quarter of an n x n array holds one block of 200 elements; the floor
+    keeps 16 of the largest direct blocks (min(12 sqrt(n), n / 2) = 200 elements)."""
+    assert lcp_operator.direct_size(400) == 240
+    assert BlockFactors(400).max_bytes == 16 * 8 * 200**2 == lcp_operator.block_floor_bytes(400)
+    assert BlockFactors(10_000).max_bytes == 2 * 10_000**2  # the quarter array above n = 9216
+
+
 def test_block_factors_keep_w_and_what_apart_within_their_bytes():
     n = 10_000
     factors = BlockFactors(n)

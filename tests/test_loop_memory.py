@@ -61,6 +61,9 @@ def test_step_matrices_as_products_where_only_they_fit():
     """auto: dense where 24 x 8 n^2 fits, the products (10 x 8 n^2) where only they fit; an
     explicit choice is checked as asked; an unknown one names the field."""
     assert loop_memory.loop_memory_estimate(10_000, "krylov") == 10 * 8 * 10**8
+    # below 9216 elements the block factors' floor counts: at n = 1600 tracemalloc measured
+    # an 8.91-array peak, plus about 2 for eigh (sim.loop_memory.KRYLOV_LOOP_MATRICES)
+    assert loop_memory.loop_memory_estimate(1600, "krylov") >= 10.9 * 8 * 1600**2
     choice, why = loop_memory.choose_step_matrices("auto", 10_000, 10_000, "", 10 * GB)
     assert choice == "krylov" and "19.2 GB" in why and "about 8 GB" in why
     assert loop_memory.choose_step_matrices("auto", 10_000, 10_000, "", 20 * GB)[0] == "dense"
@@ -87,9 +90,10 @@ def test_controlled_names_an_unknown_step_matrices(capsys, tmp_path):
 
 
 def test_controlled_takes_the_products_where_only_they_fit(monkeypatch, tmp_path):
-    """1 MB available (the products' estimate 0.8 MB, dense 1.92 MB): the paper's loop
-    runs with its step matrices as products, and its summary says so and why."""
-    monkeypatch.setattr(loop_memory, "available_memory", lambda: 10**6)
+    """1.6 MB available (the products' estimate 1.4 MB with the block factors' floor, dense
+    1.92 MB): the paper's loop runs with its step matrices as products, and its summary
+    says so and why."""
+    monkeypatch.setattr(loop_memory, "available_memory", lambda: 16 * 10**5)
     code = experiments_cli.main(["controlled", "--quick", "--no-figures", "--no-cache",
                                  "--out", str(tmp_path)])
     assert code in (0, 1)  # the quick run's verdicts (docs/experiments.md), not a refusal
