@@ -30,7 +30,13 @@ __all__ = ["KRYLOV_LOOP_MATRICES", "LOOP_MATRICES", "choose_step_matrices",
 
 LOOP_MATRICES = 24
 """Dense n x n float64 matrices of the closed loop's simulator per simulated element count n
-(20.3 measured at n = 5000, with a margin)."""
+(20.3 measured at n = 5000, with a margin).  Calibrated where the step operator keeps its
+minimum of 2 step sizes (from n = 3062: ``StepOperator`` keeps up to 6e8 bytes of W and What
+per operator, at most 8 step sizes, each with a ``sim.lcp.FactorCache`` of at least 2e8
+bytes): below it the loop holds more arrays per n^2 than this counts.  Measured at 6c8f149 by
+tracemalloc (the unfolded loop, 20 days, the parameter set excluded): 36.4 held and a 65.9
+peak at n = 1600, 24.1 and 40.2 at n = 2500, bounded in bytes (1.35 and 2.0 GB) but above
+this estimate: an open defect of the dense estimate below n = 5000."""
 
 KRYLOV_LOOP_MATRICES = 10
 """The same with the step matrices as products: measured by tracemalloc on the 40 x 40 loop
