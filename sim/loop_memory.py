@@ -31,7 +31,7 @@ __all__ = ["KRYLOV_LOOP_MATRICES", "LOOP_MATRICES", "choose_step_matrices",
 LOOP_MATRICES = 24
 """Dense n x n float64 matrices of the closed loop's simulator per simulated element count n
 (20.3 measured at n = 5000, with a margin).  Calibrated where the step operator keeps its
-minimum of 2 step sizes (from n = 3062: ``StepOperator`` keeps up to 6e8 bytes of W and What
+minimum of 2 step sizes (from n = 3536: ``StepOperator`` keeps up to 6e8 bytes of W and What
 per operator, at most 8 step sizes, each with a ``sim.lcp.FactorCache`` of at least 2e8
 bytes): below it the loop holds more arrays per n^2 than this counts.  Measured at 6c8f149 by
 tracemalloc (the unfolded loop, 20 days, the parameter set excluded): 36.4 held and a 65.9
