@@ -143,7 +143,7 @@ their blocks again at every use (the 20 x 20 year: 5954 factorisations against 2
 
 def block_floor_bytes(n: int) -> int:
     """Bytes of ``FLOOR_BLOCKS`` blocks of the largest directly solved side, min(12 sqrt(n),
-    n / 2): O(n), 7.4 MB at n = 400, 46 MB at n = 2500, below 2 n^2 from n = 9216.
+    n / 2): O(n), 5.1 MB at n = 400, 46 MB at n = 2500, below 2 n^2 from n = 9216.
 
     Parameters
     ----------
