@@ -438,7 +438,7 @@ def solve_operator_lcp(W: StepProducts, b: NDArray, lo: NDArray, hi: NDArray,
     r = inverse_b
     seen: set[bytes] = set()
     iterations = 0
-    fresh = None  # W lam + b by a product with W (the check), None once lam moved
+    fresh = None  # W lam + b of the current lam by a product with W (the check), or None
     try:
         for _ in range(max_iter):
             key = state.tobytes()
@@ -447,15 +447,14 @@ def solve_operator_lcp(W: StepProducts, b: NDArray, lo: NDArray, hi: NDArray,
             seen.add(key)
             its, r, w = _solve_set(W, b, r, lam, state, current)
             iterations += its
-            fresh = None
             if w is None:
                 w = fresh = W @ lam + b
             current, changed = _moved(w, W.diag, lo, hi, lam, state)
             if not changed:
                 break
-            fresh = None
+            fresh = None  # lam moved onto the new set's bounds
     except KrylovFailure:
-        fresh = None
+        pass  # lam is that of the last set solved: the check below decides
     w = W @ lam + b if fresh is None else fresh
     residual = float(_kkt_violation(w - b, b, lo, hi, lam, w))
     return LCPResult(lam=lam, w=w, status="solved" if residual <= tol else "failed", sweeps=0,

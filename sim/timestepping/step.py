@@ -330,7 +330,6 @@ class MechanicalStep:
     kinetic: NDArray[np.float64]
     lcp_solves: int
     exact: bool = True
-    active: NDArray[np.int8] | None = None
     starts: LCPStarts | None = None
     """Warm starts for another evaluation of the same step (``LCPStarts``)."""
 
@@ -469,7 +468,7 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
         across calls that differ only in the thresholds (then force and drift are ignored)
     extra_rhs, extra_free : a force impulse added to the prepared ``rhs`` and its free
         velocity ``W extra_rhs`` (the observer's output injection)
-    active_guess : the LCP active set of a previous solution (``MechanicalStep.active``)
+    active_guess : the LCP active set of a previous solution (-1 / 0 / +1; e.g. -modes)
     starts : the ``MechanicalStep.starts`` of an earlier evaluation of this step (other
         thresholds): each LCP starts from its own earlier solution (instead of
         ``impulse_guess`` and ``active_guess``)
@@ -530,7 +529,6 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
                 solved = None
         if solved is not None:
             v1, lam, stuck, fs1 = solved
-            active = np.where(stuck, 0, -np.sign(v1)).astype(np.int8)
             fk1 = law.mu(slip0 + h * np.abs(c + theta * v1)) * strength
         else:
             # Degenerate sliding along the threshold (non-monotone weakening at large h), or
@@ -558,7 +556,7 @@ def theta_step(op: StepOperator, h: float, theta: float, slip0: NDArray, u0: NDA
     direction = np.where(stuck, np.where(lam > 0, -1.0, 1.0), sign1)
     return MechanicalStep(slip=slip1, u=u0 + h * step_u, v=v1, v_theta=v_theta, impulse=lam,
                           modes=modes, direction=direction, static=fs1, kinetic=fk1,
-                          lcp_solves=solves, exact=exact, active=active,
+                          lcp_solves=solves, exact=exact,
                           starts=LCPStarts(predictor, frozen_start))
 
 
