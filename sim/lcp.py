@@ -42,7 +42,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
-__all__ = ["FactorCache", "KeptBlocks", "LCPResult", "solve_box_lcp", "solve_warm", "warm_up"]
+__all__ = ["FactorCache", "KeptBlocks", "LCPResult", "factor_cache_bytes", "solve_box_lcp",
+           "solve_warm", "warm_up"]
 
 _AT_LO, _FREE, _AT_HI = -1, 0, 1
 
@@ -386,6 +387,44 @@ def _cached_round(W, src, b, r, lo, hi, lam, state, diag, inv, primal,
     return _set_update(diag, w, lo, hi, lam, state), w
 
 
+FACTOR_BYTES = 2e8
+"""Default memory bound of a ``FactorCache``'s kept inverses (bytes), for W up to 50 MB."""
+
+FACTOR_W_MULTIPLE = 4.0
+"""For a larger W the bound is this many times W's bytes (n = 5000: 800 MB, 12 of the
+2500 x 2500 blocks of a half-stuck fault)."""
+
+FACTOR_MAX_ENTRIES = 32
+"""Default number of sets whose inverses a ``FactorCache`` keeps."""
+
+
+def _default_factor_bytes(n: int) -> float:
+    """``FactorCache``'s default ``max_bytes`` for an n x n W."""
+    return max(FACTOR_BYTES, FACTOR_W_MULTIPLE * 8 * n * n)
+
+
+def factor_cache_bytes(n: int) -> float:
+    """Most bytes of inverses a default ``FactorCache`` of an n x n W with its inverse known
+    keeps (an a priori bound for ``sim.loop_memory``).
+
+    With W^{-1} known each kept inverse is of the smaller of the free and the bound set
+    (``FactorCache.block_inverse``), at most (n / 2)^2 numbers; the cache keeps at most
+    ``FACTOR_MAX_ENTRIES`` of them and drops the oldest beyond ``max_bytes``, except the one
+    just computed.
+
+    Parameters
+    ----------
+    n : int
+        The size of W.
+
+    Returns
+    -------
+    float
+    """
+    block = 8.0 * (n // 2) ** 2
+    return min(FACTOR_MAX_ENTRIES * block, max(_default_factor_bytes(n), block))
+
+
 class KeptBlocks:
     """Factorised blocks kept per key, least recently used dropped first, within
     ``max_entries`` blocks and ``max_bytes`` (the bytes of each entry's first array).
@@ -437,13 +476,14 @@ class FactorCache(KeptBlocks):
         as ``sim.timestepping.step.StepOperator`` builds it); None tests it
     """
 
-    def __init__(self, W: NDArray, inverse: NDArray | None = None, *, max_entries: int = 32,
-                 max_bytes: float | None = None, symmetric: bool | None = None) -> None:
+    def __init__(self, W: NDArray, inverse: NDArray | None = None, *,
+                 max_entries: int = FACTOR_MAX_ENTRIES, max_bytes: float | None = None,
+                 symmetric: bool | None = None) -> None:
         self.W = np.ascontiguousarray(W, dtype=float)
         self.inverse = None if inverse is None else np.ascontiguousarray(inverse, dtype=float)
         self.diag = np.ascontiguousarray(np.diag(self.W))
         self.symmetric = bool(_exactly_symmetric(self.W)) if symmetric is None else symmetric
-        super().__init__(max_entries, max(FACTOR_BYTES, FACTOR_W_MULTIPLE * self.W.nbytes)
+        super().__init__(max_entries, _default_factor_bytes(self.W.shape[0])
                          if max_bytes is None else max_bytes)
 
     def block_inverse(self, state: NDArray) -> tuple[NDArray, bool]:
@@ -516,13 +556,6 @@ class FactorCache(KeptBlocks):
             inv_kk = full[np.ix_(order, order)]
         return inv_kk, primal, idx, generation + 1
 
-
-FACTOR_BYTES = 2e8
-"""Default memory bound of a ``FactorCache``'s kept inverses (bytes), for W up to 50 MB."""
-
-FACTOR_W_MULTIPLE = 4.0
-"""For a larger W the bound is this many times W's bytes (n = 5000: 800 MB, 12 of the
-2500 x 2500 blocks of a half-stuck fault)."""
 
 _SPD_MIN = 512
 """Smallest free-set block of a symmetric W inverted through its Cholesky factor

@@ -1,42 +1,51 @@
 """The closed loop's memory, checked before its simulator is built (issue #23's bad input).
 
 The time-stepping closed loop holds dense matrices of the elements it simulates: M, K, H, the
-observer's nominal copies, the step matrices W per step size and the friction LCP's cache of
-block inverses.  Measured on the folded 100 x 100 loop (`benchmarks/scaling.md`: 9318 MiB peak
-after a parameter set of 5450 MiB, 5000 simulated elements) they take 20.3 x 8 n^2 bytes;
-``LOOP_MATRICES`` adds a fifth as margin.  With the step matrices as products
-(``step_matrices = "krylov"``, ``sim.timestepping.products``) the n x n arrays are the modal
-eigenvectors of the plant's and the nominal model's K (two when they differ, as on the
-generated faults), the nominal model's diagonal mass, the LCP's kept block factors (a quarter
-each for plant and observer), the basis rows kept for the sets' products (at most a half each,
-``sim.timestepping.products.ModalRows``) and the eigendecomposition's transient
+observer's nominal copies, the modal bases, and per step operator (plant and observer) the
+step matrices W and What of each step size it keeps with the friction LCP's kept block
+inverses (``sim.timestepping.step.step_operator_bytes``, from the caches' own bounds).  The
+estimate is those bounds plus ``LOOP_BASE_MATRICES`` for the rest.  With the step matrices as
+products (``step_matrices = "krylov"``, ``sim.timestepping.products``) the n x n arrays are
+the modal eigenvectors of the plant's and the nominal model's K (two when they differ, as on
+the generated faults), the nominal model's diagonal mass, the LCP's kept block factors (a
+quarter each for plant and observer), the basis rows kept for the sets' products (at most a
+half each, ``sim.timestepping.products.ModalRows``) and the eigendecomposition's transient
 (``KRYLOV_LOOP_MATRICES``).  ``choose_step_matrices`` takes the dense form where it fits and
-the products where only they fit; a loop that fits in
-neither is refused with the estimate and what fits (the mirror fold, a smaller grid) instead
-of being killed by the kernel halfway through its year.
+the products where only they fit; a loop that fits in neither is refused with the estimate and
+what fits (the mirror fold, a smaller grid) instead of being killed by the kernel halfway
+through its year.
 """
 
 from __future__ import annotations
 
-import math
-
 from passivity_cert.model.errors import ParameterError
 from passivity_cert.model.operator_base import available_memory, format_bytes
 from sim.lcp_operator import block_floor_bytes
-from sim.timestepping.step import STEP_MATRICES
+from sim.timestepping.step import MODAL_W_KEPT, STEP_MATRICES, step_operator_bytes
 
-__all__ = ["KRYLOV_LOOP_MATRICES", "LOOP_MATRICES", "choose_step_matrices",
+__all__ = ["KRYLOV_LOOP_MATRICES", "LOOP_BASE_BYTES", "LOOP_BASE_MATRICES",
+           "LOOP_STEP_OPERATORS", "choose_step_matrices", "largest_loop",
            "loop_memory_estimate", "require_loop_memory"]
 
-LOOP_MATRICES = 24
-"""Dense n x n float64 matrices of the closed loop's simulator per simulated element count n
-(20.3 measured at n = 5000, with a margin).  Calibrated where the step operator keeps its
-minimum of 2 step sizes (from n = 3536: ``StepOperator`` keeps up to 6e8 bytes of W and What
-per operator, at most 8 step sizes, each with a ``sim.lcp.FactorCache`` of at least 2e8
-bytes): below it the loop holds more arrays per n^2 than this counts.  Measured at 6c8f149 by
-tracemalloc (the unfolded loop, 20 days, the parameter set excluded): 36.4 held and a 65.9
-peak at n = 1600, 24.1 and 40.2 at n = 2500, bounded in bytes (1.35 and 2.0 GB) but above
-this estimate: an open defect of the dense estimate below n = 5000."""
+LOOP_STEP_OPERATORS = 2
+"""Dense step operators of the closed loop: the plant's and the high-gain observer's."""
+
+LOOP_BASE_MATRICES = 12
+"""n x n float64 arrays of the dense closed loop besides its step operators' caches: the
+system matrices of plant and nominal model, the modal bases and eigendecompositions kept, and
+the transients of forming a step size's W; the modal W of
+``sim.timestepping.step.MODAL_W_KEPT`` step sizes are counted apart.  Measured by tracemalloc
+(the unfolded loop on the generated faults, 20 days, the parameter set excluded), besides the
+caches: 7.4 held and 3.5 of transient at n = 900, 6.8 and 4.3 at n = 1600."""
+
+LOOP_BASE_BYTES = 5e7
+"""Bytes of the dense closed loop that do not grow like n^2 (modules imported on the first
+step, the records of the run's first days, the controller's matrices): the same measurements
+leave 16.4 MB held at n = 100 and 39.6 MB at n = 400 besides the caches (transients 1.2 and
+5.2 MB).  Earlier the estimate was a flat 24 arrays calibrated at n = 5000 (20.3 measured
+there), below what the caches may hold at smaller n (at 6c8f149: 36.4 held and a 65.9 peak at
+n = 1600, 24.1 and 40.2 at n = 2500) and, at n = 100, below what the loop held (273 arrays at
+its peak, 22 MB)."""
 
 KRYLOV_LOOP_MATRICES = 10
 """The same with the step matrices as products: measured by tracemalloc on the 40 x 40 loop
@@ -52,13 +61,30 @@ days) gives 8.27 held and an 8.91 peak (the floor 2.9 of them; the estimate 12.4
 
 
 def loop_memory_estimate(simulated: int, step_matrices: str = "dense") -> int:
-    """Bytes of the closed loop's simulator on ``simulated`` elements (a priori estimate);
-    with products plus the block factors' floor of plant and observer above their quarter
-    of an array (``sim.lcp_operator.block_floor_bytes``)."""
+    """Bytes of the closed loop's simulator on ``simulated`` elements (a priori estimate).
+
+    Both count ``LOOP_BASE_BYTES``.  Dense: ``LOOP_BASE_MATRICES`` and the modal W kept,
+    plus the bound of each step operator's caches
+    (``sim.timestepping.step.step_operator_bytes``); with products ``KRYLOV_LOOP_MATRICES``
+    plus the block factors' floor of plant and observer above their quarter of an array
+    (``sim.lcp_operator.block_floor_bytes``).
+    """
     n2 = simulated * simulated
     if step_matrices == "dense":
-        return LOOP_MATRICES * 8 * n2
-    return KRYLOV_LOOP_MATRICES * 8 * n2 + 2 * max(0, block_floor_bytes(simulated) - 2 * n2)
+        return int((LOOP_BASE_MATRICES + MODAL_W_KEPT) * 8 * n2 + LOOP_BASE_BYTES
+                   + LOOP_STEP_OPERATORS * step_operator_bytes(simulated))
+    return int(KRYLOV_LOOP_MATRICES * 8 * n2 + LOOP_BASE_BYTES
+               + 2 * max(0, block_floor_bytes(simulated) - 2 * n2))
+
+
+def largest_loop(available: int, step_matrices: str = "dense") -> int:
+    """The largest element count n whose loop, and every smaller one's, fits in ``available``
+    bytes by ``loop_memory_estimate`` (which is not monotone in n: a step operator keeps fewer
+    step sizes as n grows)."""
+    n = 0
+    while loop_memory_estimate(n + 1, step_matrices) <= available:
+        n += 1
+    return n
 
 
 def choose_step_matrices(requested: str, elements: int, simulated: int, why: str,
@@ -91,7 +117,7 @@ def choose_step_matrices(requested: str, elements: int, simulated: int, why: str
                 f"the closed loop on {simulated} elements with its step matrices as products "
                 f"needs about {format_bytes(krylov)}, more than the {format_bytes(free)} "
                 f"available (MemAvailable); expected a grid of at most about "
-                f"{math.isqrt(free // (8 * KRYLOV_LOOP_MATRICES))} elements"))
+                f"{largest_loop(free, 'krylov')} elements"))
         return "krylov", "asked for"
     if requested == "auto" and free is not None and dense > free >= krylov:
         return "krylov", (f"dense step matrices need about {format_bytes(dense)}, more than "
@@ -128,7 +154,7 @@ def require_loop_memory(elements: int, simulated: int, why: str,
     need = loop_memory_estimate(simulated)
     if free is None or need <= free:
         return
-    largest = math.isqrt(free // (8 * LOOP_MATRICES))
+    largest = largest_loop(free)
     message = (f"the closed loop on {simulated} simulated elements ({elements} on the fault) "
                f"needs about {format_bytes(need)} for its simulator, more than the "
                f"{format_bytes(free)} available (MemAvailable); ")

@@ -32,12 +32,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from passivity_cert.model.friction import FrictionLaw
-from sim.lcp import FactorCache, LCPResult, solve_box_lcp, solve_warm
+from sim.lcp import FactorCache, LCPResult, factor_cache_bytes, solve_box_lcp, solve_warm
 from sim.lcp_operator import KrylovFailure, krylov_solve, solve_operator_lcp
 from sim.timestepping.products import LowRank, ModalProducts, ProductStepOperator
 
-__all__ = ["MODAL_MIN_N", "STEP_MATRICES", "LCPStarts", "MechanicalStep", "PreparedStep",
-           "StepFailure", "StepOperator", "max_abs", "step_operator", "theta_step"]
+__all__ = ["MODAL_MIN_N", "MODAL_W_KEPT", "STEP_MATRICES", "LCPStarts", "MechanicalStep",
+           "PreparedStep", "StepFailure", "StepOperator", "cached_step_sizes", "max_abs",
+           "step_operator", "step_operator_bytes", "theta_step"]
 
 
 class StepFailure(RuntimeError):
@@ -74,6 +75,35 @@ _MODAL_W: dict[tuple[bytes, float, float], NDArray] = {}
 """The last modal ``Q diag(1 / g) Q^T`` built, per (basis digest, h, theta): the plant builds
 W of a new step size, and the observer's operator on the same basis takes it (adding its
 low-rank Woodbury term) instead of a second n x n product."""
+
+MODAL_W_KEPT = 2
+"""Entries ``_MODAL_W`` keeps."""
+
+STEP_CACHE_BYTES = 6e8
+"""Bytes of W and What that a ``StepOperator`` keeps across its step sizes, above its minimum
+of two step sizes (``cached_step_sizes``; n = 2500: 6 step sizes)."""
+
+
+def cached_step_sizes(n: int, cache_size: int = 8) -> int:
+    """Step sizes a ``StepOperator`` of n elements keeps: ``cache_size``, at least 2, and at
+    most as many as ``STEP_CACHE_BYTES`` hold (two n x n arrays each)."""
+    return max(2, min(cache_size, int(STEP_CACHE_BYTES // (16 * n * n + 1))))
+
+
+def step_operator_bytes(n: int) -> float:
+    """Most bytes of the arrays a dense ``StepOperator`` of n elements keeps per step size
+    (W, What and the ``sim.lcp.FactorCache`` of W), over all its step sizes.
+
+    Parameters
+    ----------
+    n : int
+        The operator's size.
+
+    Returns
+    -------
+    float
+    """
+    return cached_step_sizes(n) * (16.0 * n * n + factor_cache_bytes(n))
 
 
 def _digest(*matrices: NDArray) -> bytes:
@@ -217,8 +247,7 @@ class StepOperator:
         self._mass_diag = (mass_diag if np.array_equal(self.mass, np.diag(mass_diag))
                            else None)
         self._cache: dict[tuple[float, float], tuple[NDArray, NDArray, FactorCache]] = {}
-        # each entry holds two n x n matrices: at most about 0.6 GB of them (n = 2500: 6)
-        self._cache_size = max(2, min(cache_size, int(6e8 // (16 * self.mass.size + 1))))
+        self._cache_size = cached_step_sizes(self.mass.shape[0], cache_size)
 
     def mass_times(self, v: NDArray) -> NDArray:
         """M v (by the diagonal when M is diagonal: the same numbers as the product)."""
@@ -237,7 +266,7 @@ class StepOperator:
             else:
                 W = (Q / g) @ Q.T
                 W = 0.5 * (W + W.T)
-            _remember(_MODAL_W, key, W, 2)
+            _remember(_MODAL_W, key, W, MODAL_W_KEPT)
         return W
 
     def _inverse(self, what: NDArray, h: float, theta: float) -> NDArray:
