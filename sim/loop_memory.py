@@ -39,13 +39,15 @@ the transients of forming a step size's W; the modal W of
 caches: 7.4 held and 3.5 of transient at n = 900, 6.8 and 4.3 at n = 1600."""
 
 LOOP_BASE_BYTES = 5e7
-"""Bytes of the dense closed loop that do not grow like n^2 (modules imported on the first
-step, the records of the run's first days, the controller's matrices): the same measurements
-leave 16.4 MB held at n = 100 and 39.6 MB at n = 400 besides the caches (transients 1.2 and
-5.2 MB).  Earlier the estimate was a flat 24 arrays calibrated at n = 5000 (20.3 measured
-there), below what the caches may hold at smaller n (at 6c8f149: 36.4 held and a 65.9 peak at
-n = 1600, 24.1 and 40.2 at n = 2500) and, at n = 100, below what the loop held (273 arrays at
-its peak, 22 MB)."""
+"""Bytes of the closed loop (dense or products) that do not grow like n^2 (modules imported
+on the first step, the records of the run's first days, the controller's matrices): the same
+measurements leave 16.4 MB held at n = 100 and 39.6 MB at n = 400 besides the caches
+(transients 1.2 and 5.2 MB).  A year's records grow with its steps (about 5 n numbers per
+step, and a copy when the result is built: about 1.5 GB for 1800 steps at n = 10,000), which
+no a priori count here includes.  Earlier the dense estimate was a flat 24 arrays calibrated
+at n = 5000 (20.3 measured there), below what the caches may hold at smaller n (at 6c8f149:
+36.4 held and a 65.9 peak at n = 1600, 24.1 and 40.2 at n = 2500) and, at n = 100, below what
+the loop held (273 arrays at its peak, 22 MB)."""
 
 KRYLOV_LOOP_MATRICES = 10
 """The same with the step matrices as products: measured by tracemalloc on the 40 x 40 loop
