@@ -263,6 +263,10 @@ class LoopMonitor:
         return None
 
 
+LOOP_H_MAX = 2e4
+"""The loop's largest step (s), as the controlled experiment's h_max_s."""
+
+
 def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
               feedback: str = "observer", fold: str = "mirror", operator: str | None = None,
               cap: float | None = None, progress: str | None = None,
@@ -290,7 +294,8 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
     # the loop the controlled experiment runs: folded onto one element of each mirror pair
     # when it is mirror symmetric (sim.mirror_loop), unless "unfolded"
     loop, reduction = mirrored_closed_loop(params, "actuated", observer=observer,
-                                           mirror=fold == "mirror", step_matrices=step_matrices)
+                                           mirror=fold == "mirror", step_matrices=step_matrices,
+                                           steps=int(days * DAY / LOOP_H_MAX))
     keys = {"n": params.n, "d_max": params.d_max, "t_op": params.t_op,
             **_operator_keys(params, operator)}
     x0 = loop.initial_state
@@ -298,7 +303,7 @@ def case_loop(nx: int | None, nz: int | None, days: float = 360.0,
     del params          # the folded loop holds its own (n/2) matrices
     monitor = LoopMonitor(cap, progress)
     res = integrate(loop.plant, (0.0, days * DAY), x0, controller=loop.controller, rtol=1e-3,
-                    atol=dict(ATOL), h0=1.0, h_max=2e4, stop=monitor,
+                    atol=dict(ATOL), h0=1.0, h_max=LOOP_H_MAX, stop=monitor,
                     step_matrices=loop.step_matrices)
     res = expand_loop_result(res, reduction, loop.controller)
     wall, cpu = time.perf_counter() - t, time.process_time() - cpu

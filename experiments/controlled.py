@@ -163,7 +163,8 @@ def closed_loop(params: ParameterSet, opts: dict[str, Any], context: RunContext,
         p, opts["law"], observer=opts["observer"],
         initial_estimate=None if error is None else error.estimate(), sensor_noise=noise,
         mirror=bool(opts["mirror"]) and opts["method"] == "timestepping",
-        step_matrices=str(opts["step_matrices"]))
+        step_matrices=str(opts["step_matrices"]),
+        steps=int(opts["t_end_days"] * DAY / opts["h_max_s"]))
     stop = expand_stop(stop, reduction, loop.controller)
     products = {"step_matrices": "krylov"} if loop.step_matrices == "krylov" else {}
     if products and opts["method"] == "events":

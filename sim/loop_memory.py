@@ -24,7 +24,7 @@ from sim.lcp_operator import block_floor_bytes
 from sim.timestepping.step import MODAL_W_KEPT, STEP_MATRICES, step_operator_bytes
 
 __all__ = ["KRYLOV_LOOP_MATRICES", "LOOP_BASE_BYTES", "LOOP_BASE_MATRICES",
-           "LOOP_STEP_OPERATORS", "choose_step_matrices", "largest_loop",
+           "LOOP_STEP_OPERATORS", "RECORD_NUMBERS", "choose_step_matrices", "largest_loop",
            "loop_memory_estimate", "require_loop_memory"]
 
 LOOP_STEP_OPERATORS = 2
@@ -42,12 +42,19 @@ LOOP_BASE_BYTES = 5e7
 """Bytes of the closed loop (dense or products) that do not grow like n^2 (modules imported
 on the first step, the records of the run's first days, the controller's matrices): the same
 measurements leave 16.4 MB held at n = 100 and 39.6 MB at n = 400 besides the caches
-(transients 1.2 and 5.2 MB).  A year's records grow with its steps (about 5 n numbers per
-step, and a copy when the result is built: about 1.5 GB for 1800 steps at n = 10,000), which
-no a priori count here includes.  Earlier the dense estimate was a flat 24 arrays calibrated
+(transients 1.2 and 5.2 MB).  The records of a long run are counted apart
+(``RECORD_NUMBERS``).  Earlier the dense estimate was a flat 24 arrays calibrated
 at n = 5000 (20.3 measured there), below what the caches may hold at smaller n (at 6c8f149:
 36.4 held and a 65.9 peak at n = 1600, 24.1 and 40.2 at n = 2500) and, at n = 100, below what
 the loop held (273 arrays at its peak, 22 MB)."""
+
+RECORD_NUMBERS = 8
+"""float64 numbers a run records per simulated element and accepted step
+(``sim.timestepping.recorder``): slip, u and v, and the observer loop's controller state (its
+estimates and the integral and actuator states: 4 n + 8 numbers at n = 100), the modes and the
+pressures, with a margin.  The result copies the recorded rows once (``build_result``) and a
+folded run's result holds them again on every element (``expand_loop_result``): at n = 10,000
+a year of 1800 steps records about 1 GB and needs about 2 GB at its end."""
 
 KRYLOV_LOOP_MATRICES = 10
 """The same with the step matrices as products: measured by tracemalloc on the 40 x 40 loop
@@ -62,8 +69,11 @@ days) gives 8.27 held and an 8.91 peak (the floor 2.9 of them; the estimate 12.4
 50 x 50 loop 5.56 and 6.10 (the estimate 11.3)."""
 
 
-def loop_memory_estimate(simulated: int, step_matrices: str = "dense") -> int:
-    """Bytes of the closed loop's simulator on ``simulated`` elements (a priori estimate).
+def loop_memory_estimate(simulated: int, step_matrices: str = "dense", steps: int = 0,
+                         elements: int | None = None) -> int:
+    """Bytes of the closed loop's simulator on ``simulated`` elements (a priori estimate),
+    with the records of ``steps`` accepted steps (``RECORD_NUMBERS``: twice, and once more
+    on the fault's ``elements`` when the loop is folded onto fewer).
 
     Both count ``LOOP_BASE_BYTES``.  Dense: ``LOOP_BASE_MATRICES`` and the modal W kept,
     plus the bound of each step operator's caches
@@ -72,25 +82,27 @@ def loop_memory_estimate(simulated: int, step_matrices: str = "dense") -> int:
     (``sim.lcp_operator.block_floor_bytes``).
     """
     n2 = simulated * simulated
+    folded = 0 if elements is None or elements == simulated else elements
+    records = LOOP_BASE_BYTES + 8 * RECORD_NUMBERS * steps * (2 * simulated + folded)
     if step_matrices == "dense":
-        return int((LOOP_BASE_MATRICES + MODAL_W_KEPT) * 8 * n2 + LOOP_BASE_BYTES
+        return int((LOOP_BASE_MATRICES + MODAL_W_KEPT) * 8 * n2 + records
                    + LOOP_STEP_OPERATORS * step_operator_bytes(simulated))
-    return int(KRYLOV_LOOP_MATRICES * 8 * n2 + LOOP_BASE_BYTES
+    return int(KRYLOV_LOOP_MATRICES * 8 * n2 + records
                + 2 * max(0, block_floor_bytes(simulated) - 2 * n2))
 
 
-def largest_loop(available: int, step_matrices: str = "dense") -> int:
-    """The largest element count n whose loop, and every smaller one's, fits in ``available``
-    bytes by ``loop_memory_estimate`` (which is not monotone in n: a step operator keeps fewer
-    step sizes as n grows)."""
+def largest_loop(available: int, step_matrices: str = "dense", steps: int = 0) -> int:
+    """The largest element count n whose loop on every element, and every smaller one's, fits
+    in ``available`` bytes by ``loop_memory_estimate`` with ``steps`` recorded (which is not
+    monotone in n: a step operator keeps fewer step sizes as n grows)."""
     n = 0
-    while loop_memory_estimate(n + 1, step_matrices) <= available:
+    while loop_memory_estimate(n + 1, step_matrices, steps) <= available:
         n += 1
     return n
 
 
 def choose_step_matrices(requested: str, elements: int, simulated: int, why: str,
-                         available: int | None = None) -> tuple[str, str]:
+                         available: int | None = None, steps: int = 0) -> tuple[str, str]:
     """How the loop's step operators hold W: ``(choice, reason)``.
 
     Parameters
@@ -98,7 +110,7 @@ def choose_step_matrices(requested: str, elements: int, simulated: int, why: str
     requested : str
         ``"auto"`` takes ``"dense"`` where its estimate fits in the memory available and
         ``"krylov"`` where only that fits; ``"dense"`` and ``"krylov"`` are checked as asked.
-    elements, simulated, why, available
+    elements, simulated, why, available, steps
         As ``require_loop_memory``.
 
     Raises
@@ -111,28 +123,28 @@ def choose_step_matrices(requested: str, elements: int, simulated: int, why: str
         raise ParameterError("step_matrices", f"expected auto, dense or krylov, got "
                                               f"{requested!r}")
     free = available_memory() if available is None else available
-    dense = loop_memory_estimate(simulated)
-    krylov = loop_memory_estimate(simulated, "krylov")
+    dense = loop_memory_estimate(simulated, "dense", steps, elements)
+    krylov = loop_memory_estimate(simulated, "krylov", steps, elements)
     if requested == "krylov":
         if free is not None and krylov > free:
             raise ParameterError("step_matrices", (
                 f"the closed loop on {simulated} elements with its step matrices as products "
                 f"needs about {format_bytes(krylov)}, more than the {format_bytes(free)} "
                 f"available (MemAvailable); expected a grid of at most about "
-                f"{largest_loop(free, 'krylov')} elements"))
+                f"{largest_loop(free, 'krylov', steps)} elements"))
         return "krylov", "asked for"
     if requested == "auto" and free is not None and dense > free >= krylov:
         return "krylov", (f"dense step matrices need about {format_bytes(dense)}, more than "
                           f"the {format_bytes(free)} available; the products need about "
                           f"{format_bytes(krylov)}")
-    require_loop_memory(elements, simulated, why, free)
+    require_loop_memory(elements, simulated, why, free, steps)
     return "dense", "asked for" if requested == "dense" else (
         "fits" if free is None else f"about {format_bytes(dense)} of the "
                                     f"{format_bytes(free)} available")
 
 
 def require_loop_memory(elements: int, simulated: int, why: str,
-                        available: int | None = None) -> None:
+                        available: int | None = None, steps: int = 0) -> None:
     """Refuse, before building it, a closed loop whose simulator would not fit in memory.
 
     Parameters
@@ -145,6 +157,8 @@ def require_loop_memory(elements: int, simulated: int, why: str,
         Why the loop runs on every element ("" when folded): the mirror fold's refusal.
     available : int or None
         Bytes available; ``None`` reads ``/proc/meminfo`` (no check if unreadable).
+    steps : int
+        Accepted steps the run records at least (its horizon over h_max).
 
     Raises
     ------
@@ -153,21 +167,22 @@ def require_loop_memory(elements: int, simulated: int, why: str,
         the memory available, why it is not folded and what fits; ``fault.nx`` otherwise.
     """
     free = available_memory() if available is None else available
-    need = loop_memory_estimate(simulated)
+    need = loop_memory_estimate(simulated, "dense", steps, elements)
     if free is None or need <= free:
         return
-    largest = largest_loop(free)
+    largest = largest_loop(free, "dense", steps)
+    records = f" and the records of at least {steps} steps" if steps else ""
     message = (f"the closed loop on {simulated} simulated elements ({elements} on the fault) "
-               f"needs about {format_bytes(need)} for its simulator, more than the "
+               f"needs about {format_bytes(need)} for its simulator{records}, more than the "
                f"{format_bytes(free)} available (MemAvailable); ")
-    half = loop_memory_estimate(elements // 2)
+    half = loop_memory_estimate(elements // 2, "dense", steps, elements)
     if simulated == elements and elements % 2 == 0 and half <= free:
         raise ParameterError("mirror", message + (
             f"it runs on every element ({why}); a mirror-symmetric run (mirror = true, no "
             f"asymmetry, an initial estimate error along a symmetric mode, symmetric sensors) "
             f"folds onto {elements // 2} elements and needs about {format_bytes(half)}; on "
             f"every element a grid of at most about {largest} elements fits"))
-    products = format_bytes(loop_memory_estimate(simulated, "krylov"))
+    products = format_bytes(loop_memory_estimate(simulated, "krylov", steps, elements))
     raise ParameterError("fault.nx", message + f"expected a grid of at most about {largest} "
                                                f"elements (dense step matrices; with "
                                                f"step_matrices = krylov about {products})")

@@ -289,7 +289,7 @@ def _reduced(reduction: LoopReduction | None) -> bool:
 def mirrored_closed_loop(params: ParameterSet, law: str = "actuated", *, observer: bool = False,
                          initial_estimate: NDArray | None = None,
                          sensor_noise: Callable[[float], NDArray] | None = None,
-                         mirror: bool = True, step_matrices: str = "auto"
+                         mirror: bool = True, step_matrices: str = "auto", steps: int = 0
                          ) -> tuple[Any, LoopReduction | None]:
     """``sim.controllers.build_closed_loop`` of the folded loop when ``mirror`` and the loop
     is mirror symmetric (``loop_reduction``), else of ``params`` itself.
@@ -300,7 +300,8 @@ def mirrored_closed_loop(params: ParameterSet, law: str = "actuated", *, observe
     full loop through ``expand_loop_result`` and ``expand_stop``.  ``step_matrices``
     (auto, dense, krylov) is resolved by ``sim.loop_memory.choose_step_matrices``: the
     loop's ``step_matrices`` and ``step_matrices_reason`` say which and why.  A loop whose
-    simulator would not fit in memory is refused first (ParameterError).
+    simulator, with the records of ``steps`` accepted steps (the run's horizon over its
+    h_max, at least), would not fit in memory is refused first (ParameterError).
     """
     from sim.controllers import build_closed_loop
 
@@ -314,12 +315,13 @@ def mirrored_closed_loop(params: ParameterSet, law: str = "actuated", *, observe
     if not _reduced(reduction):
         choice, why = choose_step_matrices(
             step_matrices, params.n, params.n, "mirror = false" if reduction is None
-            else f"fold {reduction.status}: {reduction.reason}")
+            else f"fold {reduction.status}: {reduction.reason}", steps=steps)
         loop = build_closed_loop(params, law, observer=observer,
                                  initial_estimate=initial_estimate,
                                  sensor_noise=sensor_noise, step_matrices=choice)
     else:
-        choice, why = choose_step_matrices(step_matrices, params.n, reduction.params.n, "")
+        choice, why = choose_step_matrices(step_matrices, params.n, reduction.params.n, "",
+                                           steps=steps)
         loop = build_closed_loop(reduction.params, law, observer=observer,
                                  initial_estimate=reduction.initial_estimate,
                                  sensor_noise=sensor_noise,

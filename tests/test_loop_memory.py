@@ -35,6 +35,25 @@ def test_a_loop_that_fits_folded_is_refused_naming_the_mirror():
         assert part in text, part
 
 
+def test_the_records_of_the_run_count():
+    """A year at h_max = 2e4 s records at least 1555 steps of RECORD_NUMBERS numbers per
+    element, held twice (the rows and the result's copy), once more on every element when
+    folded; a loop that fits only without them is refused, naming them."""
+    steps, numbers = 1555, 8 * loop_memory.RECORD_NUMBERS
+    for kind in ("dense", "krylov"):
+        assert (loop_memory.loop_memory_estimate(10_000, kind, steps)
+                - loop_memory.loop_memory_estimate(10_000, kind)) == numbers * steps * 20_000
+        assert (loop_memory.loop_memory_estimate(5000, kind, steps, 10_000)
+                - loop_memory.loop_memory_estimate(5000, kind)) == numbers * steps * 20_000
+    bare = loop_memory.loop_memory_estimate(5000)
+    loop_memory.require_loop_memory(10_000, 5000, "", available=bare)
+    with pytest.raises(ParameterError) as info:
+        loop_memory.require_loop_memory(10_000, 5000, "", available=bare, steps=steps)
+    assert "the records of at least 1555 steps" in str(info.value)
+    assert loop_memory.largest_loop(10 * GB, "krylov", steps) < loop_memory.largest_loop(
+        10 * GB, "krylov")
+
+
 def test_a_loop_that_fits_nowhere_is_refused_naming_the_grid():
     """Folded or on an odd count, with too little memory: ``fault.nx`` and the largest grid."""
     for simulated, elements in ((5000, 10_000), (9999, 9999)):
@@ -106,7 +125,7 @@ def test_controlled_takes_the_products_where_only_they_fit(monkeypatch, tmp_path
     assert code in (0, 1)  # the quick run's verdicts (docs/experiments.md), not a refusal
     summary = json.loads(next(tmp_path.rglob("summary.json")).read_text())
     assert summary["step_matrices"]["choice"] == "krylov"
-    assert "0.0639 GB" in summary["step_matrices"]["reason"]
+    assert "0.064 GB" in summary["step_matrices"]["reason"]
 
 
 def _spd(n: int, seed: int) -> np.ndarray:
@@ -180,16 +199,21 @@ loop, _ = mirrored_closed_loop(params, "actuated", observer=True, mirror=False,
 res = integrate(loop.plant, (0.0, 20 * 86400.0), loop.initial_state,
                 controller=loop.controller, rtol=1e-3, atol=dict(ATOL), h0=1.0, h_max=2e4,
                 step_matrices="dense")
+numbers = sum(getattr(res, name).shape[1] for name in
+              ("slip", "displacement", "velocity", "controller_state", "pressure"))
 print(json.dumps({"peak": tracemalloc.get_traced_memory()[1], "n": params.n,
-                  "status": res.status, "steps": res.counters["steps"]}))
+                  "status": res.status, "steps": res.counters["steps"],
+                  "numbers": numbers + params.n / 8}))
 """
 
 
 def test_the_dense_loop_stays_within_its_estimate():
     """tracemalloc of the unfolded observer loop on the generated 10 x 10 fault, 20 days, in a
     fresh interpreter as a user runs it (the parameter set built before tracing; what the
-    loop's first steps import counts): its peak is within the a priori estimate (measured
-    22 MB, where the flat 24 arrays of before gave 1.9 MB)."""
+    loop's first steps import counts): its peak is within the a priori estimate with the
+    records of its 86 steps at h_max (measured 22 MB, where the flat 24 arrays of before gave
+    1.9 MB), and what it records per step (slip, u, v, the controller state, the pressures,
+    the int8 modes: 7.1 numbers per element) within RECORD_NUMBERS."""
     import subprocess
 
     bench = Path(__file__).resolve().parents[1] / "benchmarks"
@@ -197,4 +221,15 @@ def test_the_dense_loop_stays_within_its_estimate():
                          capture_output=True, text=True, timeout=600)
     run = json.loads(out.stdout.splitlines()[-1])
     assert run["status"] == "success" and run["steps"] > 50
-    assert 1.5e7 < run["peak"] <= loop_memory.loop_memory_estimate(run["n"])
+    assert 1.5e7 < run["peak"] <= loop_memory.loop_memory_estimate(
+        run["n"], "dense", int(20 * 86400 / 2e4))
+    assert 7 * run["n"] < run["numbers"] <= loop_memory.RECORD_NUMBERS * run["n"]
+
+
+def test_controlled_counts_its_records(monkeypatch, capsys, tmp_path):
+    """`python -m experiments controlled --quick` (2 days at h_max 2e4 s: at least 8 recorded
+    steps) with records made large: exit 2 naming them, before any simulation."""
+    monkeypatch.setattr(loop_memory, "RECORD_NUMBERS", 10**9)
+    code = experiments_cli.main(["controlled", "--quick", "--no-figures", "--no-cache",
+                                 "--out", str(tmp_path)])
+    assert code == 2 and "the records of at least 8 steps" in capsys.readouterr().err
