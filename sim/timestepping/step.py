@@ -97,11 +97,13 @@ def step_operator_bytes(n: int) -> float:
     Parameters
     ----------
     n : int
-        The operator's size.
+        Elements of the operator (W is n x n).
 
     Returns
     -------
     float
+        ``cached_step_sizes(n)`` times (two n x n float64 arrays and
+        ``sim.lcp.factor_cache_bytes(n)``).
     """
     return cached_step_sizes(n) * (16.0 * n * n + factor_cache_bytes(n))
 
