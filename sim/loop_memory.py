@@ -4,7 +4,8 @@ The time-stepping closed loop holds dense matrices of the elements it simulates:
 observer's nominal copies, the modal bases, and per step operator (plant and observer) the
 step matrices W and What of each step size it keeps with the friction LCP's kept block
 inverses (``sim.timestepping.step.step_operator_bytes``, from the caches' own bounds).  The
-estimate is those bounds plus ``LOOP_BASE_MATRICES`` for the rest.  With the step matrices as
+estimate is those bounds plus ``LOOP_BASE_MATRICES`` and ``LOOP_BASE_BYTES`` for the rest, and
+the run's records (``RECORD_NUMBERS`` per element and recorded step).  With the step matrices as
 products (``step_matrices = "krylov"``, ``sim.timestepping.products``) the n x n arrays are
 the modal eigenvectors of the plant's and the nominal model's K (two when they differ, as on
 the generated faults), the nominal model's diagonal mass, the LCP's kept block factors (a
@@ -28,7 +29,7 @@ __all__ = ["KRYLOV_LOOP_MATRICES", "LOOP_BASE_BYTES", "LOOP_BASE_MATRICES",
            "loop_memory_estimate", "require_loop_memory"]
 
 LOOP_STEP_OPERATORS = 2
-"""Dense step operators of the closed loop: the plant's and the high-gain observer's."""
+"""Step operators of the closed loop: the plant's and the high-gain observer's."""
 
 LOOP_BASE_MATRICES = 12
 """n x n float64 arrays of the dense closed loop besides its step operators' caches: the
@@ -83,12 +84,14 @@ def loop_memory_estimate(simulated: int, step_matrices: str = "dense", steps: in
     """
     n2 = simulated * simulated
     folded = 0 if elements is None or elements == simulated else elements
-    records = LOOP_BASE_BYTES + 8 * RECORD_NUMBERS * steps * (2 * simulated + folded)
+    records = 8 * RECORD_NUMBERS * steps * (2 * simulated + folded)
     if step_matrices == "dense":
-        return int((LOOP_BASE_MATRICES + MODAL_W_KEPT) * 8 * n2 + records
-                   + LOOP_STEP_OPERATORS * step_operator_bytes(simulated))
-    return int(KRYLOV_LOOP_MATRICES * 8 * n2 + records
-               + 2 * max(0, block_floor_bytes(simulated) - 2 * n2))
+        arrays = LOOP_BASE_MATRICES + MODAL_W_KEPT
+        operators = step_operator_bytes(simulated)
+    else:
+        arrays = KRYLOV_LOOP_MATRICES
+        operators = max(0, block_floor_bytes(simulated) - 2 * n2)
+    return int(arrays * 8 * n2 + LOOP_BASE_BYTES + records + LOOP_STEP_OPERATORS * operators)
 
 
 def largest_loop(available: int, step_matrices: str = "dense", steps: int = 0) -> int:
