@@ -18,16 +18,16 @@ certified design ends its run with its slip-rate error inside the envelope of it
 rate and keeps :data:`OBSERVER_CLAIMS`.  Verdict ``prediction_<design>`` for each; every other
 verdict of the controlled loop is reported per design.
 
-The horizon is 30 days (quick: 15): the paper's estimate leaves the fault within days (0.55 mm
-of slip error at day 6.3, when the fault itself has slipped 26 um), while the certified
-design's verdicts are decided against tolerances relative to r(t), which needs r to have grown
-(at 15 days the certified design keeps them with a margin of 1.6, at 30 days of 12).  The
+The horizon is 30 days (quick: :data:`QUICK_DAYS`): the paper's estimate leaves the fault within
+days (0.55 mm of slip error at day 6.3, when the fault itself has slipped 26 um), while the
+certified designs' verdicts are decided against tolerances relative to r(t), which needs r to
+have grown (:data:`QUICK_DAYS`).  The
 start error is 1e-9 m: a larger one makes the paper's estimate hover at the verge of slip
 (each of its stick/slip flips makes p_bar jump and the joint plant-controller Newton fail,
 docs/experiments.md), the run crawls before its error grows.  The asymmetry is 1 %: at 5 %
 ``paper_fault_boreholes.toml`` is no longer certified (its sliding error grows at 0.046 1/s at the
-onset slip; 0.0057 1/s decay on the symmetric fault), while its 30-day run still holds (the
-slow instability does not show while the fault is mostly stuck): its prediction fails there.
+onset slip; 0.0057 1/s decay on the symmetric fault), and its 30-day run breaks
+``observer_error`` (slip error 5.8e-5 m), so its prediction holds there too (docs/experiments.md).
 """
 
 from __future__ import annotations
@@ -62,10 +62,23 @@ def designs() -> tuple[str, ...]:
     return tuple(name for name in DESIGNS if name in embedded)
 
 
+QUICK_DAYS = 25.0
+"""The quick run's horizon.  The certified designs' slip-error tolerance is 1 % of max r and
+their slip-rate floor 10 % of max r3, so r must have grown before their verdicts discriminate.
+Measured (``--set t_end_days=T``, asymmetry 1 %, e(0) = 1e-9 m), the slip error's margin
+(bound / largest error) and the slip-rate error's largest ratio to its envelope:
+``paper_fault_boreholes.toml`` 0.51 / 0.14 at 15 days (its prediction NOT confirmed: a slip
+error of 4.6e-6 m at day 14.8 against 2.4e-6 m), 1.19 / 0.15 at 20, 2.27 / 0.07 at 25, 3.84 /
+0.05 at 30; ``paper_fault_patch_sensors.toml`` 1.83 / 0.25, 3.86 / 0.93, 7.36 / 0.21, 10.8 /
+0.23 (the borehole design's error peaks at day 15 and does not grow after it; at 15 days
+it was 1.4e-7 m before that design's d_max = 0.35 m with per-well references, 651e71f).
+The paper's design stops at day 6.3 at every horizon.  The three runs take about 10 s."""
+
+
 def options(quick: bool) -> dict[str, Any]:
     """The controlled loop's options with the common perturbation and a 30-day horizon."""
     opts = controlled.options(quick)
-    opts.update({"t_end_days": 15.0 if quick else 30.0, "initial_estimate_error": 1e-9,
+    opts.update({"t_end_days": QUICK_DAYS if quick else 30.0, "initial_estimate_error": 1e-9,
                  "asymmetry": 0.01, "asymmetry_seed": 0, "stop_slip_error": 1e-3,
                  "designs": list(designs())})
     return opts

@@ -320,12 +320,21 @@ def test_paper_epsilon_lets_the_estimate_slide_while_the_fault_stays_stuck(paper
 
 @pytest.mark.slow
 def test_controlled_full_run_paper_result(tmp_path):
-    """The 360-day run with the observer: mean slip reaches d_max = 0.5 m, no seismic slip."""
+    """The 360-day run of the paper's design (not certified): the mean slip reaches d_max =
+    0.5 m with no seismic slip, while the whole-run verdicts show what the certificate said
+    (docs/experiments.md, "Whole-run observer verdict"): the estimate loses the fault in slip
+    (0.111 m at day 96) and the mean slip leaves its predicted lag (0.60 mm at day 108)."""
     s = run(registry.get("controlled"), out=tmp_path, write_figures=False).summary
     assert s["status"] == "success"
     assert s["feedback"] == "high-gain observer"
     assert s["verdicts"]["aseismic"]["verdict"] == "confirmed"
-    assert s["verdicts"]["tracking"]["verdict"] == "confirmed"
-    assert s["verdicts"]["observer_error"]["verdict"] == "confirmed"
+    observer = s["verdicts"]["observer_error"]
+    assert observer["verdict"] == "not confirmed"
+    assert observer["slip_rate_envelope"]["verdict"] == "not confirmed"
+    assert observer["max_slip_error_m"] > 10 * observer["slip_error_bound_m"]
+    assert 80 < observer["max_slip_error_day"] < 110
+    tracking = s["verdicts"]["tracking"]
+    assert tracking["verdict"] == "not confirmed"
+    assert tracking["max_deviation_m"] > tracking["tolerance_m"]
     assert s["final_mean_slip"] == pytest.approx(0.5, rel=0.02)
     assert 1e6 < s["max_fault_pressure_Pa"] < 2e7  # a few MPa
