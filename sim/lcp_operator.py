@@ -38,7 +38,9 @@ Each preconditioner is the other operator's block: by the Schur complement ident
 ``(W_FF)^{-1} = What_FF - What_FA (What_AA)^{-1} What_AF``, so the preconditioned matrix is the
 identity plus the coupling between the two sets.  On the generated faults (n = 900, cond(W) =
 25, any split of a disc of slipping elements) CG reaches a relative residual of 1e-12 in 10-13
-iterations this way, where Jacobi takes 20-46.  CG serves a symmetric W, GMRES the observer's.
+iterations this way, where Jacobi takes 20-46.  CG serves a symmetric W (the plant's, and an
+observer's whose injection is symmetric positive semidefinite, ``LowRank.symmetric_psd``),
+GMRES any other.
 
 Accuracy criterion: the result is ``solved`` when the scaled KKT residual of ``sim.lcp`` (the
 largest violation of complementarity over max(|b|, |W lambda|), bound violations over the
@@ -89,7 +91,7 @@ class StepProducts(Protocol):
     """The step matrix W and its inverse What as products (``sim.timestepping.products``)."""
 
     n: int
-    symmetric: bool
+    symmetric: bool  # W symmetric positive definite (CG), else GMRES
     diag: NDArray[np.float64]  # diag(W)
 
     def __matmul__(self, x: NDArray) -> NDArray:  # W x

@@ -141,12 +141,13 @@ def test_products_equal_the_dense_step_matrices(paper, h, coupled):
     rng = np.random.default_rng(1)
     output = np.asarray(paper.output, dtype=float)
     injection = LowRank(1e3 * rng.standard_normal((n, output.shape[0])), output)
+    passive = LowRank(output.T, output, 2e3)      # L2 = C_m^T Gamma: symmetric PSD
     coupling = LowRank(rng.standard_normal((n, output.shape[0])), output, -0.3) if coupled \
         else None
-    for update in (None, injection):
-        dense = step_operator(M, K, D, coupling if update is not None else None, update)
-        products = step_operator(M, K, D, coupling if update is not None else None, update,
-                                 "krylov")
+    for update in (None, injection, passive):
+        couple = coupling if update is not None else None
+        dense = step_operator(M, K, D, couple, update)
+        products = step_operator(M, K, D, couple, update, "krylov")
         W, what, _ = dense.entry(h, 1.0)
         P, _, _ = products.entry(h, 1.0)
         X = rng.standard_normal((n, 3))
@@ -171,13 +172,47 @@ def test_products_equal_the_dense_step_matrices(paper, h, coupled):
         x_c = X[cols, 2]
         np.testing.assert_allclose(P.block_times(idx, cols, x_c), W[np.ix_(idx, cols)] @ x_c,
                                    rtol=0, atol=1e-10 * scale * np.abs(x_c).max())
-        assert P.symmetric == (update is None)
+        assert P.symmetric == (couple is None and update is not injection)
+        if P.symmetric:                   # CG's operator: x^T W y = y^T W x to rounding
+            assert float(X[:, 0] @ (P @ X[:, 1])) == pytest.approx(
+                float(X[:, 1] @ (P @ X[:, 0])), rel=1e-12)
         v = X[:, 0]
         np.testing.assert_allclose(products.damping_times(h, 1.0, v),
                                    dense.damping_times(h, 1.0, v), rtol=1e-13,
                                    atol=1e-13 * np.abs(dense.damping_times(h, 1.0, v)).max())
         if coupling is not None and update is not None:
             np.testing.assert_allclose(products.coupling @ v, dense.coupling @ v, rtol=1e-14)
+
+
+
+def test_a_low_rank_update_is_symmetric_psd_only_as_u_s_ut_with_s_psd():
+    """``LowRank.symmetric_psd``: U S U^T with S symmetric positive semidefinite, to rounding;
+    a skew part, a negative eigenvalue or a right factor off U's span is refused."""
+    rng = np.random.default_rng(4)
+    n = 40
+    u = rng.standard_normal((n, 1))
+    assert LowRank(u, 3.0 * u.T).symmetric_psd()
+    assert not LowRank(u, 3.0 * u.T, -1.0).symmetric_psd()
+    assert not LowRank(u, -3.0 * u.T).symmetric_psd()
+    assert not LowRank(u, rng.standard_normal((1, n))).symmetric_psd()
+    assert LowRank(u, 0.0 * u.T).symmetric_psd()
+    U = rng.standard_normal((n, 2))
+    psd = np.array([[2.0, 1.0], [1.0, 3.0]])
+    assert LowRank(U, psd @ U.T).symmetric_psd()
+    assert LowRank(U, np.diag([2.0, 0.0]) @ U.T).symmetric_psd()
+    assert not LowRank(U, np.array([[1.0, 2.0], [2.0, 1.0]]) @ U.T).symmetric_psd()
+    skew = psd + 1e-9 * np.array([[0.0, 1.0], [-1.0, 0.0]])
+    assert not LowRank(U, skew @ U.T).symmetric_psd()
+    off_span = psd @ U.T + 1e-9 * rng.standard_normal((2, n))
+    assert not LowRank(U, off_span).symmetric_psd()
+
+
+def test_the_paper_observer_on_products_is_symmetric_like_the_dense_one(paper):
+    """The paper's averaged sensor with L2 = 1 (a passive injection, no L1): both step
+    operators of its observer are symmetric, so its LCPs run CG on products."""
+    for step_matrices in ("dense", "krylov"):
+        loop = build_closed_loop(paper, "actuated", observer=True, step_matrices=step_matrices)
+        assert loop.controller.observer.op.symmetric, step_matrices
 
 
 def test_krylov_needs_the_modal_structure(paper):

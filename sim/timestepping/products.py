@@ -75,6 +75,12 @@ class ModalRows:
         return rows
 
 
+SYMMETRY_RTOL = 1e-13
+"""Relative tolerance of ``LowRank.symmetric_psd``: far below any asymmetry of a designed
+injection, above the rounding of its least-squares test; CG's recurrences on an operator
+this close to symmetric still meet ``KRYLOV_RTOL`` within the true-residual check."""
+
+
 @dataclass(frozen=True)
 class LowRank:
     """The n x n matrix ``scale * left @ right`` kept as its factors (rank <= k).
@@ -94,6 +100,26 @@ class LowRank:
     def __matmul__(self, x: NDArray) -> NDArray:
         """The product with a vector or (n, j) columns, through the factors."""
         return self.scale * (self.left @ (self.right @ x))
+
+    def symmetric_psd(self, rtol: float = SYMMETRY_RTOL) -> bool:
+        """Whether the matrix is ``U S U^T`` with U = ``left`` and S symmetric positive
+        semidefinite, to ``rtol``: the observer's output injection M0 lambda2 L2 C_m when L2 =
+        C_m^T Gamma (a passive injection; the benchmarks' averaged sensor), which leaves the
+        step matrix W symmetric positive definite.
+
+        ``left S = scale right^T`` is solved by least squares (k x k, nothing n x n): the
+        matrix is then ``left S^T left^T``, accepted when the residual and S's skew part are
+        within ``rtol`` of their norms and S's eigenvalues are above ``-rtol ||S||``.
+        """
+        target = self.scale * self.right.T
+        size = float(np.linalg.norm(target))
+        if size == 0.0:
+            return True
+        S = np.linalg.lstsq(self.left, target, rcond=None)[0]
+        norm = float(np.linalg.norm(S))
+        return bool(np.linalg.norm(target - self.left @ S) <= rtol * size
+                    and np.linalg.norm(S - S.T) <= rtol * norm
+                    and np.min(np.linalg.eigvalsh(0.5 * (S + S.T))) >= -rtol * norm)
 
 
 class _Coupling:
@@ -238,7 +264,8 @@ class ProductStepOperator:
         self.coupling_update = coupling
         self.coupling = None if coupling is None else _Coupling(coupling)
         self._k_left = None if coupling is None else stiffness @ coupling.left
-        self.symmetric = coupling is None and damping_update is None
+        self.symmetric = coupling is None and (damping_update is None
+                                               or damping_update.symmetric_psd())
         self._cache: dict[tuple[float, float], ModalProducts] = {}
         self._cache_size = cache_size
         self.factors = BlockFactors(self._mass_diag.size)
