@@ -59,7 +59,6 @@ def test_the_papers_40_day_actuator_breaks_them(boreholes):
     assert wells["min_Pa"] < -2e7
 
 
-@pytest.mark.slow
 def test_readme_perturbed_run_confirms_every_verdict(tmp_path):
     """Item 5's command end to end: 360 days from the perturbed start, exit 0."""
     from experiments.__main__ import main

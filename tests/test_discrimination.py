@@ -199,7 +199,6 @@ def test_stop_threshold_ends_the_run(paper):
     assert observer["slip_rate_envelope"]["floor"] > 3 * perturbations.DEFAULT_NOISE_STD
 
 
-@pytest.mark.slow
 def test_discrimination_quick_confirms_every_prediction(tmp_path):
     """End to end (about a minute): the paper's design stops, the certified one holds."""
     from experiments import registry

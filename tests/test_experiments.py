@@ -318,7 +318,6 @@ def test_paper_epsilon_lets_the_estimate_slide_while_the_fault_stays_stuck(paper
     assert s["verdicts"]["observer_error"]["verdict"] == "not confirmed"
 
 
-@pytest.mark.slow
 def test_controlled_full_run_paper_result(tmp_path):
     """The 360-day run of the paper's design (not certified): the mean slip reaches d_max =
     0.5 m with no seismic slip, while the whole-run verdicts show what the certificate said

@@ -248,7 +248,6 @@ def test_shipped_borehole_design_has_at_most_8_sensors_off_the_fault_and_a_margi
     assert not np.allclose(p.output[:, mirror], p.output)      # not mirror symmetric
 
 
-@pytest.mark.slow
 def test_shipped_borehole_design_certifies_as_a_whole(capsys):
     """7 borehole gauges and the 5 x 5 wells of ``design --reference`` at its largest proved
     d_max: every check passes, each proved (docs/certificates.md, "The paper's target")."""
