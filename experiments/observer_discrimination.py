@@ -72,7 +72,9 @@ error of 4.6e-6 m at day 14.8 against 2.4e-6 m), 1.19 / 0.15 at 20, 2.27 / 0.07 
 0.05 at 30; ``paper_fault_patch_sensors.toml`` 1.83 / 0.25, 3.86 / 0.93, 7.36 / 0.21, 10.8 /
 0.23 (the borehole design's error peaks at day 15 and does not grow after it; at 15 days
 it was 1.4e-7 m before that design's d_max = 0.35 m with per-well references, 651e71f).
-The paper's design stops at day 6.3 at every horizon.  The three runs take about 10 s."""
+The paper's design stops at day 6.3 at every horizon.  At 25 days with ``asymmetry_seed`` 1,
+2, 3 every prediction is confirmed too (slip margins 2.84, 4.66, 4.49 and 7.22, 7.28, 7.51).
+The three runs take about 10 s."""
 
 
 def options(quick: bool) -> dict[str, Any]:
