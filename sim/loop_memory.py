@@ -9,8 +9,8 @@ the run's records (``RECORD_NUMBERS`` per element and recorded step).  With the 
 products (``step_matrices = "krylov"``, ``sim.timestepping.products``) the n x n arrays are
 the modal eigenvectors of the plant's and the nominal model's K (two when they differ, as on
 the generated faults), the nominal model's diagonal mass, the LCP's kept block factors (a
-quarter each for plant and observer), the basis rows kept for the sets' products (at most a
-half each, ``sim.timestepping.products.ModalRows``) and the eigendecomposition's transient
+quarter each for plant and observer), the buffers of the basis rows for the sets' products (at
+most one each, ``sim.timestepping.products.ModalRows``) and the eigendecomposition's transient
 (``KRYLOV_LOOP_MATRICES``).  ``choose_step_matrices`` takes the dense form where it fits and
 the products where only they fit; a loop that fits in neither is refused with the estimate and
 what fits (the mirror fold, a smaller grid) instead of being killed by the kernel halfway
@@ -57,7 +57,7 @@ pressures, with a margin.  The result copies the recorded rows once (``build_res
 folded run's result holds them again on every element (``expand_loop_result``): at n = 10,000
 a year of 1800 steps records about 1 GB and needs about 2 GB at its end."""
 
-KRYLOV_LOOP_MATRICES = 10
+KRYLOV_LOOP_MATRICES = 11
 """The same with the step matrices as products: measured by tracemalloc on the 40 x 40 loop
 (one day, the parameter set excluded) 3.4 held and a 4.73 peak before the basis rows were
 kept, plus LAPACK's eigh workspace (about 2, not traced), with a margin; the rows add at most
@@ -67,7 +67,9 @@ with n, not n^2: 0.6 of these at n = 1600, 0.1 at n = 10,000).  Below 9216 eleme
 factors may take more than a quarter of an array each, ``sim.lcp_operator.block_floor_bytes``
 (O(n)), which ``loop_memory_estimate`` adds: at da9650b tracemalloc on the 40 x 40 loop (10
 days) gives 8.27 held and an 8.91 peak (the floor 2.9 of them; the estimate 12.4), on the
-50 x 50 loop 5.56 and 6.10 (the estimate 11.3)."""
+50 x 50 loop 5.56 and 6.10 (the estimate 11.3).  The buffers the row gathers reuse
+(``ModalRows``, at most V's bytes per operator, the kept rows among them) add at most one
+more: on the 100 x 100 loop the peak went from 7.86 to 8.57 GB with them."""
 
 
 def loop_memory_estimate(simulated: int, step_matrices: str = "dense", steps: int = 0,

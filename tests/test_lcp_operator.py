@@ -528,3 +528,44 @@ def test_modal_rows_are_the_basis_rows_kept_within_their_bytes():
         assert rows._bytes <= rows.max_bytes == 0.5 * V.nbytes
     assert len(rows._kept) == 1 and rows(np.arange(60, 90)) is rows(np.arange(60, 90))
     assert rows(np.arange(80)) is not rows(np.arange(80))  # above the budget: not kept
+
+
+def test_modal_rows_write_into_idle_buffers_and_never_into_rows_in_use():
+    """Gathers reuse the memory of rows nobody holds (evicted, no view or closure left) and
+    leave every array, view or closure a caller still holds as it was; the buffers stay
+    within ``pool_bytes``, and a gather that finds no room returns a new array."""
+    from sim.timestepping.products import ModalRows
+
+    rng = np.random.default_rng(3)
+    V = rng.standard_normal((400, 40))
+    rows = ModalRows(V)  # kept: 200 rows; pool: 400 rows
+
+    def subset(k):
+        return np.sort(rng.choice(400, k, replace=False))
+
+    s1, s2, s3, s4 = subset(100), subset(100), subset(100), subset(90)
+    first = rows(s1).ctypes.data
+    rows(s2)
+    rows(s3)  # evicts s1, whose buffer nobody holds now
+    r4 = rows(s4)
+    assert r4.ctypes.data == first  # written into s1's buffer
+    np.testing.assert_array_equal(r4, V[s4])
+
+    s5 = subset(60)
+    view = rows(s5)[:, :5]  # only a view of the rows is held
+    held = rows(s2)
+    product = (lambda rows_: (lambda x: rows_ @ x))(rows(s3))  # a closure on s3's rows
+    for k in (30, 80, 120, 150, 95, 60, 180, 40, 110):
+        s = subset(k)
+        np.testing.assert_array_equal(rows(s), V[s])
+        assert sum(buf.rows.nbytes for buf in rows._buffers) <= rows.pool_bytes
+    np.testing.assert_array_equal(view, V[s5][:, :5])
+    np.testing.assert_array_equal(held, V[s2])
+    x = rng.standard_normal(40)
+    np.testing.assert_array_equal(product(x), V[s3] @ x)
+
+    sets = [subset(k) for k in (150, 150, 160)]
+    hold = [rows(s) for s in sets]  # the pool's room taken by rows in use
+    assert all(np.array_equal(h, V[s]) for h, s in zip(hold, sets, strict=True))
+    assert not any(np.shares_memory(hold[-1], buf.rows) for buf in rows._buffers)  # a new array
+    assert sum(buf.rows.nbytes for buf in rows._buffers) <= rows.pool_bytes

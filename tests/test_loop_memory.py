@@ -84,14 +84,14 @@ def test_controlled_exits_2_before_simulating(monkeypatch, capsys, tmp_path):
 
 
 def test_step_matrices_as_products_where_only_they_fit():
-    """auto: dense where its estimate fits, the products (10 x 8 n^2) where only they fit; an
+    """auto: dense where its estimate fits, the products (11 x 8 n^2) where only they fit; an
     explicit choice is checked as asked; an unknown one names the field."""
-    assert loop_memory.loop_memory_estimate(10_000, "krylov") == 10 * 8 * 10**8 + 5e7
+    assert loop_memory.loop_memory_estimate(10_000, "krylov") == 11 * 8 * 10**8 + 5e7
     # below 9216 elements the block factors' floor counts: at n = 1600 tracemalloc measured
     # an 8.91-array peak, plus about 2 for eigh (sim.loop_memory.KRYLOV_LOOP_MATRICES)
     assert loop_memory.loop_memory_estimate(1600, "krylov") >= 10.9 * 8 * 1600**2
     choice, why = loop_memory.choose_step_matrices("auto", 10_000, 10_000, "", 10 * GB)
-    assert choice == "krylov" and "30.4 GB" in why and "about 8.05 GB" in why
+    assert choice == "krylov" and "30.4 GB" in why and "about 8.85 GB" in why
     assert loop_memory.choose_step_matrices("auto", 10_000, 10_000, "", 32 * GB)[0] == "dense"
     assert loop_memory.choose_step_matrices("krylov", 10_000, 10_000, "", 9 * GB) == (
         "krylov", "asked for")
@@ -100,11 +100,11 @@ def test_step_matrices_as_products_where_only_they_fit():
     assert info.value.key == "mirror"
     with pytest.raises(ParameterError) as info:
         loop_memory.choose_step_matrices("krylov", 10_000, 10_000, "", 4 * GB)
-    assert info.value.key == "step_matrices" and "at most about 6973 elements" in str(
+    assert info.value.key == "step_matrices" and "at most about 6644 elements" in str(
         info.value)
     with pytest.raises(ParameterError) as info:
         loop_memory.choose_step_matrices("auto", 10_000, 10_000, "", GB)
-    assert info.value.key == "fault.nx" and "krylov about 8.05 GB" in str(info.value)
+    assert info.value.key == "fault.nx" and "krylov about 8.85 GB" in str(info.value)
     with pytest.raises(ParameterError, match="expected auto, dense or krylov"):
         loop_memory.choose_step_matrices("sparse", 100, 100, "")
 

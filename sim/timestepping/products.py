@@ -23,6 +23,8 @@ of to rounding.
 
 from __future__ import annotations
 
+import ctypes
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -40,8 +42,12 @@ _BLOCK_COLUMNS = 1024
 """Columns of V per pass when a block of W is formed (k x 1024 at a time, never k x n)."""
 
 ROWS_FRACTION = 0.5
-"""Bytes of the rows V_I kept per operator (``ModalRows``), as a fraction of V's: 200 MB at
-n = 10,000, a set of 2500 elements or several smaller ones."""
+"""Bytes of the rows V_I kept per operator (``ModalRows``), as a fraction of V's: 400 MB at
+n = 10,000, a set of 5000 elements or several smaller ones."""
+
+ROWS_POOL_FRACTION = 1.0
+"""Bytes of the buffers the gathers of ``ModalRows`` write into (the kept rows among them),
+as a fraction of V's."""
 
 
 class ModalRows:
@@ -52,6 +58,13 @@ class ModalRows:
     the rows do not depend on the step size: one gather serves every step size and both of
     W and What.  At most ``ROWS_FRACTION`` of V's bytes are kept; a larger set is gathered
     for each use.
+
+    Gathers write into buffers whose rows nobody uses any more (evicted, and no array,
+    view or closure of a caller left on them, ``_Buffer``) before new memory is taken, up to
+    ``ROWS_POOL_FRACTION`` of V's bytes in all (a new buffer has an eighth more rows than
+    its set, for the next, slightly larger sets): at n = 10,000 a set's rows are 160-360 MB,
+    and on this machine's virtual memory a first touch of fresh pages costs about 2.5 s per
+    GB, 20-40 x the gather itself (docs/simulator.md, "Step matrices as products").
     """
 
     def __init__(self, V: NDArray) -> None:
@@ -59,13 +72,15 @@ class ModalRows:
         self._kept: dict[bytes, NDArray] = {}
         self._bytes = 0
         self.max_bytes = ROWS_FRACTION * V.nbytes
+        self.pool_bytes = ROWS_POOL_FRACTION * V.nbytes
+        self._buffers: list[NDArray] = []
 
     def __call__(self, idx: NDArray) -> NDArray:
         """V[idx] (k, n), C-contiguous."""
         key = idx.tobytes()
         rows = self._kept.pop(key, None)
         if rows is None:
-            rows = self._V[idx]
+            rows = self._gather(idx)
             if rows.nbytes > self.max_bytes:
                 return rows
             self._bytes += rows.nbytes
@@ -73,6 +88,61 @@ class ModalRows:
                 self._bytes -= self._kept.pop(next(iter(self._kept))).nbytes
         self._kept[key] = rows
         return rows
+
+    def _gather(self, idx: NDArray) -> NDArray:
+        """V[idx] written into the smallest idle buffer it fits, else into a new buffer
+        within ``pool_bytes`` (idle buffers released to make room), else a new array."""
+        k = idx.size
+        best = min((buf for buf in self._buffers if buf.idle() and len(buf.rows) >= k),
+                   key=lambda buf: len(buf.rows), default=None)
+        if best is None:
+            row_bytes = self._V.shape[1] * self._V.itemsize
+            capacity = min(self._V.shape[0], k + k // 8)  # room for slightly larger sets
+            held = self._release(capacity * row_bytes)
+            if held + capacity * row_bytes > self.pool_bytes:
+                capacity = k
+            if held + capacity * row_bytes > self.pool_bytes:
+                return self._V[idx]
+            best = _Buffer(np.empty((capacity, self._V.shape[1]), dtype=self._V.dtype))
+            self._buffers.append(best)
+        return best.lend(self._V, idx)
+
+    def _release(self, need: int) -> int:
+        """Drop idle buffers, smallest first, until ``need`` more bytes fit within
+        ``pool_bytes``; the bytes the pool then holds."""
+        held = sum(buf.rows.nbytes for buf in self._buffers)
+        for buf in sorted((b for b in self._buffers if b.idle()), key=lambda b: len(b.rows)):
+            if held + need <= self.pool_bytes:
+                break
+            self._buffers.remove(buf)
+            held -= buf.rows.nbytes
+        return held
+
+
+class _Buffer:
+    """Memory for ``ModalRows``'s gathers, lent to one set's rows at a time.
+
+    The rows are handed out as an array on a ctypes view of the buffer (the loan): every
+    numpy array made from them (views, transposes, a closure's reference) keeps the loan
+    alive, so the buffer is idle exactly when the weak reference to its last loan is dead.
+    """
+
+    def __init__(self, rows: NDArray) -> None:
+        self.rows = rows
+        self._loan: weakref.ref | None = None
+
+    def idle(self) -> bool:
+        """No array of the last loan's rows left anywhere."""
+        return self._loan is None or self._loan() is None
+
+    def lend(self, V: NDArray, idx: NDArray) -> NDArray:
+        """V[idx] written into the buffer's first rows, as a new loan."""
+        k = idx.size
+        np.take(V, idx, axis=0, out=self.rows[:k], mode="clip")
+        loan = (ctypes.c_char * (k * self.rows.shape[1] * self.rows.itemsize)).from_buffer(
+            self.rows)
+        self._loan = weakref.ref(loan)
+        return np.frombuffer(loan, dtype=self.rows.dtype).reshape(k, self.rows.shape[1])
 
 
 SYMMETRY_RTOL = 1e-13
