@@ -72,6 +72,7 @@ def _registry(params: ParameterSet) -> dict[str, Callable[[], Check]]:
         "Ct_left_inverse": partial(structural.check_ct_left_inverse, p),
         "cond1_lambda_delta": partial(sector.check_cond1_lambda_delta, p, bounds),
         "cond1_lambda_v": partial(sector.check_cond1_lambda_v, p, bounds),
+        "theorem2_lambda_xi": partial(passivity_maps.check_integral_gain, p),
         "lemma1_passivity_map": partial(passivity_maps.check_lemma1_passivity_map, p, bounds),
         "observer_hurwitz": _guarded("observer_hurwitz", _NOMINAL_MASS,
                                      partial(observer.check_observer_hurwitz, p)),
@@ -121,7 +122,7 @@ CHECK_IDS: tuple[str, ...] = (
     "A2_mass_spd", "A3_stiffness_symmetric", "A3_stiffness_pd", "A3_viscosity_symmetric",
     "A3_viscosity_pd", "A3_diffusion_symmetric", "A3_diffusion_pd", "A4_mu_min", "A5_sector",
     "A6_relation_matrix", "Ct_left_inverse", "cond1_lambda_delta", "cond1_lambda_v",
-    "lemma1_passivity_map", "observer_hurwitz", "observer_sliding_detectable",
+    "theorem2_lambda_xi", "lemma1_passivity_map", "observer_hurwitz", "observer_sliding_detectable",
     "observer_sliding_hurwitz", "observer_friction_well_posed", "pressure_feasibility",
 )
 

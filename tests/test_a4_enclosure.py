@@ -29,7 +29,7 @@ def test_a4_exact_infimum_file_certifies_via_the_cli(capsys):
     code = main(["check", str(FILE)])
     out, err = capsys.readouterr()
     assert code == 0 and err == "", out
-    assert "CERTIFIED: 19/19 checks pass" in out
+    assert "CERTIFIED: 20/20 checks pass" in out
 
 
 @pytest.mark.parametrize("ratio", [1.0, 50.0, 180.0, 200.0, 400.0, 1000.0])

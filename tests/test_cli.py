@@ -169,7 +169,7 @@ def test_console_script_and_module_on_embedded_default():
     # every check proved but the feasibility: its path is enclosed only up to the fold of
     # the branch the loop starts on (docs/certificates.md)
     assert good.returncode == 1
-    assert "NOT CERTIFIED: 18/19 checks pass" in good.stdout
+    assert "NOT CERTIFIED: 19/20 checks pass" in good.stdout
     assert "pressure_feasibility not proved" in good.stdout
     bad = subprocess.run([sys.executable, "-m", "passivity_cert", "check",
                           str(DATA / "malformed_nan.toml")],

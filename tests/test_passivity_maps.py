@@ -19,6 +19,7 @@ from hypothesis.extra import numpy as hnp
 from passivity_cert import load_parameters, parameters_from_dict
 from passivity_cert.checks.passivity_maps import (
     actuator_dissipation_slack,
+    check_integral_gain,
     check_lemma1_passivity_map,
     friction_term,
     integral_map,
@@ -221,7 +222,9 @@ def test_step3_holds_when_pressure_error_is_nonpositive(params, data):
     mu_min = friction_bounds(params).mu_min
     slack = actuator_dissipation_slack(params, x1, x3, ptilde, mu_min)
     scale = float(ptilde @ ptilde + np.abs(x3) @ np.abs(params.relation_matrix @ ptilde))
-    assert slack >= -1e-12 * scale
+    # rounding is relative down to the normal range and absolute (multiples of the smallest
+    # subnormal) below it: a hypothesis example with terms of 1e-323 gave a slack of -1e-323
+    assert slack >= -1e-12 * scale - 64 * np.finfo(float).smallest_subnormal
 
 
 @SETTINGS
@@ -361,3 +364,43 @@ def test_psi_infimum_of_a_d_c_box_bounds_every_point_of_it():
         raw_law = {"law": "slip_weakening", "mu_res": 0.5, "dmu": -0.1, "d_c": d_c}
         check = check_lemma1_passivity_map(one_block(raw_law, 4e8, 1e7, 4.275e7))
         assert check.values["psi_min_enclosure"][0] >= lower(boxed.value)
+
+
+# --- Theorems 2 and 3's gain condition lambda_xi > 0 ---------------------------------------
+
+@pytest.mark.parametrize("gain, status", [(5e3, Status.PASS), (5e-324, Status.PASS),
+                                          (0.0, Status.FAIL), (-0.0, Status.FAIL),
+                                          (-1e4, Status.FAIL)])
+def test_integral_gain_condition_is_exact(gain, status):
+    """theorem2_lambda_xi passes exactly for lambda_xi > 0; a negative gain's witness is a
+    state where Step 2's map is negative, a zero gain says the integral action is off, and
+    the certificate of such a set is not certified."""
+    from passivity_cert.certify import certify
+
+    p = dataclasses.replace(VALID, lambda_xi=gain)
+    check = check_integral_gain(p)
+    assert check.status is status and check.margin.absolute == gain
+    if gain < 0:
+        assert check.witness["integral_map"] < 0
+        assert integral_map(p, np.zeros(p.n), np.ones(p.n), np.ones(p.q)) < 0
+    elif gain == 0:
+        assert check.witness == {"lambda_xi": 0.0} and "vanishes" in check.detail
+    cert = certify(p, checks=["theorem2_lambda_xi", "cond1_lambda_v"])
+    assert cert.certified is (status is Status.PASS)
+
+
+def test_integral_gain_condition_over_a_box():
+    """Over a box the condition holds when the gain's lower end is > 0; a box reaching 0 or
+    below fails at the vertex with the point check's witness."""
+    from passivity_cert.box.certify import READS, certify_box
+    from passivity_cert.box.keys import BoxAxis, ParameterBox
+
+    assert READS["theorem2_lambda_xi"] == frozenset({"lambda_xi"})
+    path = DATA / "valid_two_block.toml"
+    good = certify_box(path, ParameterBox((BoxAxis("control.lambda_xi", 1e3, 1e4),)),
+                       checks=["theorem2_lambda_xi"])
+    assert good.certified
+    for low, high in ((-1e4, 1e4), (0.0, 8192.0)):  # [0, 2^13]: a ball whose lower end is 0
+        bad = certify_box(path, ParameterBox((BoxAxis("control.lambda_xi", low, high),)),
+                          checks=["theorem2_lambda_xi"])
+        assert not bad.certified

@@ -252,7 +252,7 @@ def test_shipped_borehole_design_certifies_as_a_whole(capsys):
     """7 borehole gauges and the 5 x 5 wells of ``design --reference`` at its largest proved
     d_max: every check passes, each proved (docs/certificates.md, "The paper's target")."""
     assert main(["check", "paper_fault_boreholes.toml"]) == 0
-    assert "CERTIFIED: 19/19 checks pass, each proved" in capsys.readouterr().out
+    assert "CERTIFIED: 20/20 checks pass, each proved" in capsys.readouterr().out
 
 
 def test_cli_placement_stops_when_only_a_check_independent_of_the_sensors_fails(tmp_path,

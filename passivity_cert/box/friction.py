@@ -26,8 +26,8 @@ from passivity_cert.checks.sector import element_bounds
 from passivity_cert.results import Check, Margin, Status
 from passivity_cert.verify.enclosure import PRECISION, lower, nearest, point, precision, upper
 
-__all__ = ["check_cond1_lambda_delta", "check_cond1_lambda_v", "check_lemma1",
-           "check_mu_min", "check_sector"]
+__all__ = ["check_cond1_lambda_delta", "check_cond1_lambda_v", "check_integral_gain",
+           "check_lemma1", "check_mu_min", "check_sector"]
 
 
 def _method(model: BoxModel, what: str) -> str:
@@ -166,6 +166,19 @@ def check_cond1_lambda_v(model: BoxModel) -> Check:
         bound = l_v / mu_min if mu_min > 0 else None
         return _gain_check("cond1_lambda_v", gain, bound, "Pa s/m", "l_v/mu_min", model,
                            "is undefined: mu_min is not proved positive over the box")
+
+
+def check_integral_gain(model: BoxModel) -> Check:
+    """theorem2_lambda_xi over the box: lambda_xi > 0 at every point (its lower end)."""
+    gain = model.scalar("control.lambda_xi", model.reference.lambda_xi)
+    with precision():
+        ok = bool(gain > 0)
+        absolute = lower(gain)
+    return _check("theorem2_lambda_xi", ok, absolute, math.copysign(1.0, absolute) if absolute
+                  else 0.0, "Pa/m", _method(model, "the gain's lower end against 0"),
+                  f"lambda_xi in {_ends(gain)} Pa/m {'>' if ok else 'not proved >'} 0 over the "
+                  f"box (Theorems 2 and 3 need lambda_xi > 0)", {"lambda_xi_enclosure":
+                                                                  _ends(gain)})
 
 
 def check_lemma1(model: BoxModel) -> Check:

@@ -51,6 +51,7 @@ from passivity_cert.verify.enclosure import (
 
 __all__ = [
     "actuator_dissipation_slack",
+    "check_integral_gain",
     "check_lemma1_passivity_map",
     "friction_term",
     "integral_map",
@@ -109,6 +110,38 @@ def integral_map(params: ParameterSet, x1: NDArray[np.float64], x3: NDArray[np.f
     z = sign * (xi_e @ c_p.T)
     out = params.lambda_xi * b * ((z @ c_p) @ c_p.T)
     return np.sum((xi_e @ c_p.T) * out, axis=-1)
+
+
+def check_integral_gain(params: ParameterSet) -> Check:
+    """theorem2_lambda_xi: lambda_xi > 0, the gain condition Theorems 2 and 3 add to (cond1).
+
+    Exact (a binary64 number compared with 0).  With lambda_xi < 0 the witness is the state
+    x1 = 0, x3 = 1 m/s on every element, xi_e = 1 per well, where Step 2's map
+    ``integral_map`` is lambda_xi times a sum of nonnegative terms; with lambda_xi = 0 the
+    integral action of eq. (pt) vanishes and no tracking of r3 != 0 is claimed.
+    """
+    gain = float(params.lambda_xi)
+    ok = gain > 0.0
+    method = "exact: the binary64 gain compared with 0"
+    witness = None
+    if ok:
+        detail = f"lambda_xi = {gain:.6g} Pa/m > 0"
+    elif gain == 0.0:
+        detail = ("lambda_xi = 0: the integral action of eq. (pt) vanishes, so the tracking of "
+                  "Theorems 2 and 3 (r3 != 0) does not hold; they need lambda_xi > 0")
+        witness = {"lambda_xi": gain}
+    else:
+        x1, x3 = np.zeros(params.n), np.ones(params.n)
+        xi_e = np.ones(params.relation_matrix.shape[1])
+        value = float(integral_map(params, x1, x3, xi_e))
+        detail = (f"lambda_xi = {gain:.6g} Pa/m < 0: Step 2's map xi_e^T C_p^T L(C_p xi_e) = "
+                  f"{value:.6g} at x1 = 0, x3 = 1 m/s on every element, xi_e = 1 per well; "
+                  f"Theorems 2 and 3 need lambda_xi > 0")
+        witness = {"lambda_xi": gain, "x1": 0.0, "x3": 1.0, "xi_e": 1.0,
+                   "integral_map": value}
+    return Check(id="theorem2_lambda_xi", status=Status.PASS if ok else Status.FAIL,
+                 margin=Margin(gain, float(np.sign(gain)), "Pa/m"), method=method,
+                 detail=detail, witness=witness, values={"lambda_xi": gain})
 
 
 def actuator_dissipation_slack(params: ParameterSet, x1: NDArray[np.float64],
