@@ -44,11 +44,12 @@ perturbations of controlled and observer_discrimination (--set KEY=VALUE, docs/e
   initial_estimate_error=M  initial estimate error (m, largest element slip error) along the
                             most weakly observed unstable sliding mode (default 0)
   asymmetry=REL             seeded antisymmetric relative heterogeneity of sigma' and d_c, in
-                            [0, 1) (default 0); asymmetry_seed=N (default 0)
+                            [0, 1) (default 0); asymmetry_seed=N, an integer >= 0 (default 0)
   sensor_noise=true         seeded band-limited sensor noise, noise_std of [[observer.sensors]]
-                            or 1e-11 m/s (default false); noise_seed=N (default 0)
-  stop_slip_error=REL       stop the run once an element's slip error passes REL x d_max
-                            (default 0: never; observer_discrimination: 1e-3)
+                            or 1e-11 m/s (default false); noise_seed=N, an integer >= 0
+                            (default 0)
+  stop_slip_error=REL       stop the run once an element's slip error passes REL x d_max, a
+                            number >= 0 (default 0: never; observer_discrimination: 1e-3)
   mirror=false              run every element of a mirror-symmetric loop (default true: the
                             unperturbed loop on a uniform grid runs folded, sim.mirror_loop)
 """
@@ -86,7 +87,7 @@ def _parser(name: str | None = None) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     add_version_option(ap)
     ap.add_argument("name", help=f"experiment: {', '.join(NAMES)}")
-    ap.add_argument("--out", type=Path, default=None,
+    ap.add_argument("--out", default=None,
                     help="output directory; its parent must exist (default results/NAME, "
                          "results/NAME-STEM with --params STEM.toml, -quick appended with "
                          "--quick; created with its parents)")

@@ -28,9 +28,9 @@ from passivity_cert.outpaths import output_directory
 from passivity_cert.report import format_number
 from passivity_cert.results import jsonable as _jsonable
 
-__all__ = ["OPERATOR_OPTION", "Experiment", "ExperimentError", "RunContext", "RunOutput",
-           "add_progress_option", "default_out", "integrate", "jsonable", "override_options",
-           "run", "show_progress"]
+__all__ = ["OPERATOR_OPTION", "OPTION_RULES", "Experiment", "ExperimentError", "RunContext",
+           "RunOutput", "add_progress_option", "default_out", "integrate", "jsonable",
+           "override_options", "run", "show_progress"]
 
 Results = dict[str, Any]
 
@@ -284,19 +284,179 @@ def _write_result(res: Any, entry: Path | None, out_dir: Path, name: str) -> Non
 POSITIVE_OPTIONS = frozenset({"t_end", "t_end_days", "duration_s", "rtol", "atol", "h0",
                               "h_max_s"})
 """Options of any experiment that are time spans, tolerances or step sizes: a value given for
-one must be a positive finite number (other numbers may be 0, e.g. a perturbation turned off)."""
+one must be a positive finite number (``rtol`` below 1; ``atol`` may be a mapping where its
+default is one, :data:`ATOL_KEYS`)."""
+
+ATOL_KEYS = ("slip", "displacement", "velocity", "controller")
+"""The keys of a mapping ``atol`` (``sim.timestepping.integrate``), each a positive number."""
+
+METHODS = ("events", "timestepping", "auto")
+"""The integrators of :func:`integrate` (``--set method``)."""
+
+STEP_MATRICES = ("auto", "dense", "krylov")
+"""``--set step_matrices`` (``sim.loop_memory.choose_step_matrices``)."""
+
+Rule = Callable[[Any, Any], str | None]
+"""``rule(value, default)``: None when ``value`` is valid for an option whose default is
+``default``, else what was expected (``"a positive number (like 60.0)"``)."""
+
+
+def _show(value: Any) -> str:
+    try:
+        return json.dumps(value)
+    except (TypeError, ValueError):
+        return repr(value)
 
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
-def override_options(options: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """``options`` (an experiment's option table) with ``overrides`` (``--set``) replacing
-    entries, checked before any work.
+def _is_finite(value: Any) -> bool:
+    return _is_number(value) and math.isfinite(value)
 
-    Only existing keys, each with a value of its default's JSON type; a time span, tolerance
-    or step size (:data:`POSITIVE_OPTIONS`) must be a positive finite number.
+
+def _positive(value: Any, default: Any) -> str | None:
+    if _is_finite(value) and value > 0:
+        return None
+    return f"a positive number (like {json.dumps(default)})"
+
+
+def _rtol(value: Any, default: Any) -> str | None:
+    if _is_finite(value) and 0 < value < 1:
+        return None
+    return f"a positive number below 1 (like {json.dumps(default)})"
+
+
+def _atol(value: Any, default: Any) -> str | None:
+    if not isinstance(default, Mapping):
+        return _positive(value, default)
+    if _is_finite(value) and value > 0:
+        return None
+    if not isinstance(value, Mapping):
+        return (f"a positive number or a mapping of {', '.join(ATOL_KEYS)} to positive "
+                f"numbers (like {json.dumps(default)})")
+    for key, entry in value.items():
+        if key not in ATOL_KEYS:
+            return f"keys among {', '.join(ATOL_KEYS)} (unknown: {_show(key)})"
+        if not (_is_finite(entry) and entry > 0):
+            return (f"a positive number for {json.dumps(key)} (like "
+                    f"{_show(default.get(key, default))})")
+    return None
+
+
+def _non_negative(unit: str) -> Rule:
+    def rule(value: Any, default: Any) -> str | None:
+        if _is_finite(value) and value >= 0:
+            return None
+        return f"a number >= 0{unit} (like {json.dumps(default)})"
+    return rule
+
+
+def _fraction(closed_low: bool, closed_high: bool, what: str) -> Rule:
+    low, high = "[" if closed_low else "(", "]" if closed_high else ")"
+
+    def rule(value: Any, default: Any) -> str | None:
+        if _is_finite(value) and (value >= 0 if closed_low else value > 0) and (
+                value <= 1 if closed_high else value < 1):
+            return None
+        return f"{what} in {low}0, 1{high} (like {json.dumps(default)})"
+    return rule
+
+
+def _seed(value: Any, default: Any) -> str | None:
+    if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+        return None
+    return f"a seed, an integer >= 0 (like {json.dumps(default)})"
+
+
+def _flag(value: Any, default: Any) -> str | None:
+    return None if isinstance(value, bool) else "true or false"
+
+
+def _choice(values: tuple[str, ...]) -> Rule:
+    def rule(value: Any, default: Any) -> str | None:
+        if isinstance(value, str) and value in values:
+            return None
+        return f"one of {', '.join(json.dumps(v) for v in values)}"
+    return rule
+
+
+def _label(value: Any, default: Any) -> str | None:
+    if value == default:
+        return None
+    return (f"{json.dumps(default)} (what this experiment simulates, stated in its summary; "
+            f"not a choice)")
+
+
+def _designs(value: Any, default: Any) -> str | None:
+    from experiments.observer_discrimination import UNCERTIFIED, designs
+
+    known = designs()
+    expected = (f"a list of distinct designs among {', '.join(map(json.dumps, known))}, "
+                f"{json.dumps(UNCERTIFIED)} included (the main result)")
+    if (isinstance(value, list) and all(isinstance(v, str) and v in known for v in value)
+            and len(set(value)) == len(value) and UNCERTIFIED in value):
+        return None
+    return expected
+
+
+OPTION_RULES: dict[str, Rule] = {
+    "t_end": _positive, "t_end_days": _positive, "duration_s": _positive, "h0": _positive,
+    "h_max_s": _positive, "rtol": _rtol, "atol": _atol,
+    "method": _choice(METHODS), "step_matrices": _choice(STEP_MATRICES),
+    "law": _label, "loop": _label,
+    "observer": _flag, "sensor_noise": _flag, "mirror": _flag,
+    "perturbation": _positive, "scale": _positive,
+    "tail": _fraction(False, True, "a fraction of the run"),
+    "initial_estimate_error": _non_negative(" (m)"),
+    "asymmetry": _fraction(True, False, "a relative size"),
+    "asymmetry_seed": _seed, "noise_seed": _seed,
+    "stop_slip_error": _non_negative(" (relative to d_max; 0: never stop)"),
+    "designs": _designs,
+}
+"""The rule of every option of every experiment (:func:`override_options`), by its key."""
+
+
+def _like_default(value: Any, default: Any) -> str | None:
+    """The fallback for an option without a rule: a value of its default's JSON type."""
+    if isinstance(default, bool) != isinstance(value, bool) or (
+            _is_number(default) and not _is_number(value)) or (
+            isinstance(default, str) and not isinstance(value, str)):
+        return f"a value like {_show(default)}"
+    return None
+
+
+def _combinations(options: Mapping[str, Any]) -> None:
+    """Options valid one by one that do not go together."""
+    if options.get("method") == "events" and ("h0" in options or "h_max_s" in options):
+        raise ExperimentError("--set method: expected \"timestepping\" or \"auto\" (this "
+                              "experiment gives the integrator h0 and step options the "
+                              "event-driven one does not take), got \"events\"")
+    if options.get("observer") is False:
+        given = [k for k in ("initial_estimate_error", "sensor_noise") if options.get(k)]
+        if given:
+            raise ExperimentError(f"--set {', '.join(given)}: only with the observer "
+                                  f"(observer=true)")
+
+
+def override_options(options: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """``options`` (an experiment's option table) with ``overrides`` (``--set``, or a sweep
+    spec's ``set = {...}``) replacing entries, checked before any work: the one validation of
+    the experiments' options.
+
+    Only existing keys; each value by its key's rule (:data:`OPTION_RULES`): time spans, step
+    sizes (:data:`POSITIVE_OPTIONS`), ``perturbation`` and ``scale`` positive finite numbers,
+    ``rtol`` in (0, 1), ``atol`` a positive number or (where its default is a mapping) a
+    mapping of :data:`ATOL_KEYS` to positive numbers, ``method`` and ``step_matrices`` one of
+    :data:`METHODS` / :data:`STEP_MATRICES`, ``law`` and ``loop`` their default (labels),
+    ``observer``, ``sensor_noise``, ``mirror`` true or false, ``tail`` in (0, 1],
+    ``asymmetry`` in [0, 1), ``initial_estimate_error`` and ``stop_slip_error`` finite >= 0
+    (0: none, never stop), the seeds integers >= 0, ``designs`` distinct embedded designs with
+    the paper's; an option without a rule takes a value of its default's JSON type.  Then the
+    combinations: ``method = "events"`` not where the table has ``h0`` / ``h_max_s`` (the
+    time-stepping integrator's), ``initial_estimate_error`` and ``sensor_noise`` only with
+    ``observer = true``.
 
     Raises
     ------
@@ -308,17 +468,11 @@ def override_options(options: dict[str, Any], overrides: Mapping[str, Any]) -> d
         if key not in out:
             raise ExperimentError(f"--set {key}: unknown option; expected one of "
                                   f"{', '.join(sorted(out))}")
-        old = out[key]
-        if isinstance(old, bool) != isinstance(value, bool) or (
-                _is_number(old) and not _is_number(value)) or (
-                isinstance(old, str) and not isinstance(value, str)):
-            raise ExperimentError(f"--set {key}: expected a value like {json.dumps(old)}, "
-                                  f"got {json.dumps(value)}")
-        if key in POSITIVE_OPTIONS and _is_number(value) and not (math.isfinite(value)
-                                                                  and value > 0):
-            raise ExperimentError(f"--set {key}: expected a positive number (like "
-                                  f"{json.dumps(old)}), got {json.dumps(value)}")
+        expected = OPTION_RULES.get(key, _like_default)(value, out[key])
+        if expected is not None:
+            raise ExperimentError(f"--set {key}: expected {expected}, got {_show(value)}")
         out[key] = value
+    _combinations(out)
     return out
 
 
@@ -359,7 +513,8 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
         ``results/NAME-STEM`` for a parameter file, ``-quick`` appended with ``quick``),
         checked and created by :func:`passivity_cert.outpaths.output_directory` once the
         parameters and options are valid, before any simulation: an explicit one needs an
-        existing parent, the default may create its parents.
+        existing parent, the default may create its parents; an empty string is refused
+        (``Path("")`` would be the working directory).
     quick : bool
         Coarser, shorter variant used by the tests.
     use_cache : bool
@@ -387,8 +542,12 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
     passivity_cert.outpaths.OutputPathError
         When ``out`` cannot be used as the output directory.
     ExperimentError
-        For an invalid option, ``--set operator`` included (nothing is created).
+        For an invalid option, ``--set operator`` included, or an empty ``out`` (nothing is
+        created).
     """
+    if isinstance(out, str) and not out.strip():
+        raise ExperimentError(f"--out: expected a directory, got {out!r} (an empty path would "
+                              f"write into the working directory)")
     overrides = dict(overrides or {})
     p = _load_params(experiment, params, param_overrides, overrides.pop(OPERATOR_OPTION, None))
     options = override_options(experiment.options(quick), overrides)
