@@ -38,12 +38,42 @@ from experiments.sweep.store import RowStore
 from passivity_cert.cli import add_version_option
 from passivity_cert.outpaths import OutputPathError, output_directory
 
-__all__ = ["SweepOutcome", "main", "run_sweep"]
+__all__ = ["SweepOutcome", "main", "run_sweep", "scheduler_address"]
 
 EXIT_OK, EXIT_COUNTEREXAMPLE, EXIT_INPUT, EXIT_FAILED = 0, 1, 2, 3
 RETRIED = frozenset({"failed", "timeout"})
 """Row statuses computed again when a sweep is resumed (unless ``--no-retry``)."""
 _SINGLE_THREAD = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+_NETWORK_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+"""Dask's comm protocols with a host:port address (``inproc://`` is in-process only)."""
+
+
+def scheduler_address(value: str) -> str:
+    """``value`` if it is a Dask scheduler address, ``[PROTOCOL://]HOST:PORT`` (PROTOCOL one of
+    tcp, tls, ws, wss, ucx; tcp when omitted; an IPv6 host in brackets), or ``inproc://...``.
+
+    Raises
+    ------
+    ValueError
+        Saying what was expected (before any connection is tried).
+    """
+    expected = (f"expected a Dask scheduler address PROTOCOL://HOST:PORT such as "
+                f"tcp://scheduler:8786 (PROTOCOL one of {', '.join(_NETWORK_SCHEMES)}; "
+                f"tcp when omitted), got {value!r}")
+    scheme, sep, location = value.partition("://")
+    if not sep:
+        scheme, location = "tcp", value
+    if scheme == "inproc" and location:
+        return value
+    if scheme not in _NETWORK_SCHEMES:
+        raise ValueError(expected)
+    host, colon, port = location.rpartition(":")
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    if not colon or not host or any(c in host for c in "/[] ") or not port.isdigit() \
+            or not 0 < int(port) < 65536:
+        raise ValueError(expected)
+    return value
 
 
 @dataclass(frozen=True)
@@ -302,7 +332,7 @@ def _parser() -> argparse.ArgumentParser:
     add_version_option(ap)
     ap.add_argument("spec", help="the SPEC (TOML, docs/sweeps.md), or the name of an embedded "
                                  "one (e.g. dc_gradient_sweep.toml)")
-    ap.add_argument("--out", type=Path, required=True,
+    ap.add_argument("--out", required=True, metavar="DIR",
                     help="the sweep's directory (rows, table, figures; its parent must "
                          "exist); rerun with the same SPEC and DIR to resume")
     ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -325,6 +355,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.workers is not None and args.workers < 1:
         print("error: --workers: expected a positive integer", file=sys.stderr)
         return EXIT_INPUT
+    if not args.out.strip():            # Path("") is ".": the working directory
+        print("error: --out: expected a directory, got an empty path", file=sys.stderr)
+        return EXIT_INPUT
+    if args.scheduler is not None:
+        try:
+            scheduler_address(args.scheduler)
+        except ValueError as exc:
+            print(f"error: --scheduler: {exc}", file=sys.stderr)
+            return EXIT_INPUT
     try:
         spec = load_spec(args.spec)
     except SweepSpecError as exc:

@@ -34,8 +34,8 @@ from passivity_cert.model.parameters import (
     read_parameter_text,
 )
 
-__all__ = ["CONTROLLED", "Axis", "ExperimentRun", "Point", "SweepSpec", "SweepSpecError",
-           "embedded_specs", "load_spec", "spec_text"]
+__all__ = ["CONTROLLED", "MAX_AXIS_VALUES", "MAX_POINTS", "Axis", "ExperimentRun", "Point",
+           "SweepSpec", "SweepSpecError", "embedded_specs", "load_spec", "spec_text"]
 
 CONTROLLED = frozenset({"stabilization", "regulation", "controlled", "certify_then_simulate"})
 """Experiments that run a control law: a certified point where one of them is seismic is a
@@ -43,6 +43,13 @@ counterexample to the theory or to the implementation."""
 SEISMIC_RATE = 1e-4
 """Default element slip rate (m/s) from which a run counts as seismic (the aseismic bound of
 the controlled experiment)."""
+
+MAX_AXIS_VALUES = 10_000
+"""Most values of one axis (a list, a range's count, a random sample's ``samples``), checked
+before any value is generated."""
+MAX_POINTS = 100_000
+"""Most points of a SPEC (the product of its axes' lengths), checked before the grid is
+built."""
 
 _RANGE_KEYS = {"linspace", "logspace"}
 _RANDOM_KEYS = {"random", "low", "high", "mean", "std", "samples", "seed"}
@@ -151,8 +158,12 @@ def _number(value: Any, where: str, *, positive: bool = False) -> float:
 
 
 def _count(value: Any, where: str) -> int:
+    """A number of values of one axis: a positive integer of at most :data:`MAX_AXIS_VALUES`."""
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise _fail(where, f"expected a positive integer, got {value!r}")
+    if value > MAX_AXIS_VALUES:
+        raise _fail(where, f"expected at most {MAX_AXIS_VALUES:,} values per axis, got "
+                           f"{value:,}")
     return value
 
 
@@ -205,6 +216,9 @@ def _range(spec: Mapping[str, Any], where: str) -> tuple[tuple[float, ...], bool
         raise _fail(where, f"{kind}: expected [start, stop, count]")
     start, stop = (_number(a, f"{where}.{kind}") for a in args[:2])
     num = _count(args[2], f"{where}.{kind}")
+    if num > 1 and start == stop:
+        raise _fail(where, f"{kind}: expected start != stop for {num} values (they would all "
+                           f"be {start!r}: the same point {num} times)")
     if kind == "logspace":
         if not (start > 0 and stop > 0):
             raise _fail(where, "logspace: expected positive start and stop")
@@ -230,7 +244,11 @@ def _random(spec: Mapping[str, Any], where: str) -> tuple[tuple[float, ...], boo
         raise _fail(f"{where}.seed", f"expected a non-negative integer, got {seed!r}")
     rng = np.random.default_rng(seed)
     needed = ("mean", "std") if kind == "normal" else ("low", "high")
-    a, b = (_number(spec.get(k), f"{where}.{k}") for k in needed)
+    for key in needed:
+        if key not in spec:
+            raise _fail(f"{where}.{key}", f"missing required key ({kind}: "
+                                          f"{' and '.join(needed)})")
+    a, b = (_number(spec[k], f"{where}.{k}") for k in needed)
     if kind == "normal":
         if not b > 0:
             raise _fail(f"{where}.std", f"expected a positive number, got {b!r}")
@@ -247,15 +265,76 @@ def _random(spec: Mapping[str, Any], where: str) -> tuple[tuple[float, ...], boo
     return tuple(float(v) for v in draws), kind == "loguniform"
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _value_kind(value: Any) -> str | None:
+    """What an axis value is: ``number``, ``string``, ``boolean``, or ``list of K`` (a vector or
+    matrix: a non-empty list of numbers, or of lists of numbers); None for anything else (a
+    table, a date, an empty or mixed list), which a table column cannot hold."""
+    if isinstance(value, bool):
+        return "boolean"
+    if _is_number(value):
+        return "number"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, list) and value:
+        inner = {_value_kind(v) for v in value}
+        if len(inner) == 1 and (kind := inner.pop()) is not None and \
+                (kind == "number" or kind.startswith("list")):
+            return "list of " + ("numbers" if kind == "number" else
+                                 kind.replace("list of ", "lists of ", 1))
+    return None
+
+
+def _canonical(value: Any) -> str:
+    """A value's identity for duplicate detection (1 and 1.0 are the same value)."""
+    def norm(v: Any) -> Any:
+        if _is_number(v):
+            return float(v)
+        return [norm(x) for x in v] if isinstance(v, list) else v
+    return json.dumps(norm(value))
+
+
+def _values(key: str, values: tuple[Any, ...], where: str) -> tuple[Any, ...]:
+    """An axis' values, checked: at most :data:`MAX_AXIS_VALUES`, each a number, a string, a
+    boolean or a list of numbers (a vector, or nested: a matrix), all of one kind (one column
+    of the table), and no value twice (the same point twice)."""
+    if not values:
+        raise _fail(where, "expected at least one value")
+    if len(values) > MAX_AXIS_VALUES:
+        raise _fail(where, f"expected at most {MAX_AXIS_VALUES:,} values per axis, got "
+                           f"{len(values):,}")
+    kinds = []
+    for k, value in enumerate(values):
+        kind = _value_kind(value)
+        if kind is None:
+            raise _fail(f"{where}[{k}]", f"expected a number, a string, true/false or a "
+                                         f"non-empty list of numbers (a vector; nested: a "
+                                         f"matrix), got {value!r}")
+        if kinds and kind != kinds[0]:
+            raise _fail(f"{where}[{k}]", f"expected a {kinds[0]} like the axis' first value "
+                                         f"{values[0]!r}, got {value!r}: all values of an "
+                                         f"axis are of one kind")
+        kinds.append(kind)
+    seen: dict[str, int] = {}
+    for k, value in enumerate(values):
+        first = seen.setdefault(_canonical(value), k)
+        if first != k:
+            raise _fail(f"{where}[{k}]", f"{value!r} is also value [{first}]: expected "
+                                         f"distinct values (each is one point)")
+    return _whole(key, values, where)
+
+
 def _axis(key: str, spec: Any, where: str) -> Axis:
     _check_key(key, where)
     if isinstance(spec, list):
-        if not spec:
-            raise _fail(where, "expected at least one value")
-        return Axis(key, _whole(key, tuple(spec), where))
-    if not isinstance(spec, Mapping):
-        raise _fail(where, "expected a list of values, {linspace = [start, stop, count]}, "
-                           "{logspace = [...]} or {random = \"uniform\", ...}")
+        return Axis(key, _values(key, tuple(spec), where))
+    if not isinstance(spec, Mapping) or not spec:
+        raise _fail(where, f"expected a list of values, {{linspace = [start, stop, count]}}, "
+                           f"{{logspace = [...]}} or {{random = \"uniform\", ...}}, got "
+                           f"{spec!r}")
     if set(spec) & _RANGE_KEYS:
         if len(spec) != 1:
             raise _fail(where, "a range is one of linspace = [...] or logspace = [...]")
@@ -265,20 +344,47 @@ def _axis(key: str, spec: Any, where: str) -> Axis:
     else:
         raise _fail(where, f"expected linspace, logspace or random, got keys "
                            f"{', '.join(sorted(spec))}")
-    return Axis(key, _whole(key, values, where), log)
+    return Axis(key, _values(key, values, where), log)
 
 
-def _flatten(table: Mapping[str, Any], where: str) -> dict[str, Any]:
-    """``{"friction": {"d_c": v}}`` (TOML dotted keys) and ``{"friction.d_c": v}`` alike."""
+def _flatten(table: Any, where: str, *, top: bool = True) -> dict[str, Any]:
+    """``{"friction": {"d_c": v}}`` (TOML dotted keys) and ``{"friction.d_c": v}`` alike.
+
+    A key given both ways is refused, and so is a ``[fixed]`` or ``[axes]`` that is not a
+    table; an empty table below a section (``d_c = {}``) is kept as a value (refused later as
+    one), not dropped.
+    """
+    if not isinstance(table, Mapping):
+        raise _fail(where, f"expected a table of SECTION.KEY = value entries, got {table!r}")
     out: dict[str, Any] = {}
     for key, value in table.items():
         spec_like = isinstance(value, Mapping) and bool(set(value) & (_RANGE_KEYS | {"random"}))
-        if isinstance(value, Mapping) and not spec_like and "." not in key:
-            for sub, inner in _flatten(value, f"{where}.{key}").items():
-                out[f"{key}.{sub}"] = inner
+        if isinstance(value, Mapping) and not spec_like and "." not in key \
+                and (value or top):
+            items = _flatten(value, f"{where}.{key}", top=False).items()
+            flat = {f"{key}.{sub}": inner for sub, inner in items}
         else:
-            out[key] = value
+            flat = {key: value}
+        for name, inner in flat.items():
+            if name in out:
+                raise _fail(f"{where}.{name}", "given twice (as a quoted \"SECTION.KEY\" and "
+                                               "in a table); give it once")
+            out[name] = inner
     return out
+
+
+def _json_value(value: Any, where: str) -> None:
+    """A ``[fixed]`` value is plain TOML data (numbers, strings, booleans, lists, tables):
+    no date or time, which neither a parameter nor a point's hash can hold."""
+    if isinstance(value, Mapping):
+        for key, inner in value.items():
+            _json_value(inner, f"{where}.{key}")
+    elif isinstance(value, list):
+        for k, inner in enumerate(value):
+            _json_value(inner, f"{where}[{k}]")
+    elif not (value is None or isinstance(value, str | int | float)):
+        raise _fail(where, f"expected a number, a string, true/false, a list or a table, got "
+                           f"{value!r}")
 
 
 def _experiments(items: Any) -> tuple[ExperimentRun, ...]:
@@ -303,15 +409,18 @@ def _experiments(items: Any) -> tuple[ExperimentRun, ...]:
         if not isinstance(quick, bool):
             raise _fail(f"{where}.quick", f"expected true or false, got {quick!r}")
         options = item.get("set", {})
-        if isinstance(options, Mapping) and OPERATOR_OPTION in options:
+        if not isinstance(options, Mapping):
+            raise _fail(f"{where}.set", f"expected a table of options {{KEY = value}}, got "
+                                        f"{options!r}")
+        if OPERATOR_OPTION in options:
             raise _fail(f"{where}.set.{OPERATOR_OPTION}",
                         "the operator of K_s belongs to the point's parameter set, which its "
                         "certificate and experiments share: set \"fault.operator\" in [fixed] "
                         "or [axes] (auto, dense, fft, hmatrix)")
         known = get(name).options(quick)
-        if not isinstance(options, Mapping) or set(options) - set(known):
-            bad = sorted(set(options) - set(known)) if isinstance(options, Mapping) else []
-            raise _fail(f"{where}.set", f"unknown option {bad[0] if bad else options!r}; "
+        if set(options) - set(known):
+            bad = sorted(set(options) - set(known))
+            raise _fail(f"{where}.set", f"unknown option {bad[0]!r}; "
                                         f"expected options of {name}: {', '.join(sorted(known))}")
         try:
             override_options(known, options)
@@ -364,9 +473,12 @@ def spec_text(path: str | Path) -> tuple[str, Path, str]:
         return (resources.files("experiments").joinpath("data").joinpath(str(path)).read_text(),
                 Path.cwd(), f"<embedded {path}>")
     try:
-        return p.read_text(), p.resolve().parent, str(p)
+        return p.read_text(encoding="utf-8"), p.resolve().parent, str(p)
     except OSError as exc:
         raise _fail("spec", f"cannot read {str(p)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise _fail("spec", f"{str(p)!r} is not a UTF-8 text file (byte {exc.start}); "
+                            f"expected a TOML SPEC") from None
 
 
 def load_spec(path: str | Path) -> SweepSpec:
@@ -390,25 +502,48 @@ def load_spec(path: str | Path) -> SweepSpec:
         raise _fail("name", f"expected a string, got {name!r}")
     base = _base(raw.get("base"), spec_dir)
     fixed = _flatten(raw.get("fixed", {}), "fixed")
-    for key in fixed:
+    for key, value in fixed.items():
         _check_key(key, f"fixed.{key}")
+        _json_value(value, f"fixed.{key}")
     axes_raw = _flatten(raw.get("axes", {}), "axes")
     if not axes_raw:
         raise _fail("axes", "expected at least one axis (SECTION.KEY = values)")
+    for key in axes_raw:
+        if key in fixed:
+            raise _fail(f"axes.{key}", "also in [fixed]: a key is either fixed or an axis")
     axes = tuple(_axis(k, v, f"axes.{k}") for k, v in axes_raw.items())
+    total = math.prod(len(a.values) for a in axes)
+    if total > MAX_POINTS:
+        raise _fail("axes", f"expected at most {MAX_POINTS:,} points, got {total:,} ("
+                            f"{' x '.join(str(len(a.values)) for a in axes)}); split the sweep")
     run = raw.get("run", {})
-    if not isinstance(run, Mapping) or set(run) - _RUN_KEYS:
-        bad = sorted(set(run) - _RUN_KEYS) if isinstance(run, Mapping) else ["run"]
+    if not isinstance(run, Mapping):
+        raise _fail("run", f"expected a table (keys {', '.join(sorted(_RUN_KEYS))}), got "
+                           f"{run!r}")
+    if set(run) - _RUN_KEYS:
+        bad = sorted(set(run) - _RUN_KEYS)
         raise _fail(f"run.{bad[0]}", f"unknown key; expected {', '.join(sorted(_RUN_KEYS))}")
     timeout = run.get("timeout_s")
     retries = run.get("retries", 1)
     if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
         raise _fail("run.retries", f"expected a non-negative integer, got {retries!r}")
+    named = f" {base!r}" if base is not None else ""
     try:
         base_text, _ = read_parameter_text(base)
+    except ParameterError as exc:
+        raise _fail("base", f"the base parameter set{named} does not load: {exc}") from None
+    try:
         base_set = load_parameters(base, fixed)
     except ParameterError as exc:
-        raise _fail("base", f"the base parameter set does not load: {exc}") from None
+        if not fixed:
+            raise _fail("base", f"the base parameter set{named} does not load: {exc}") from None
+        try:                            # whose error: the base's, or one of [fixed]'s?
+            load_parameters(base)
+        except ParameterError as own:
+            raise _fail("base", f"the base parameter set{named} does not load: {own}") \
+                from None
+        raise _fail("fixed", f"the base parameter set{named} with [fixed] does not load: "
+                             f"{exc}") from None
     laws = {str(base_set.raw.get("friction", {}).get("law"))}
     laws |= {str(v) for a in axes if a.key == "friction.law" for v in a.values}
     for a in axes:
