@@ -32,7 +32,9 @@ metres of rock) to 1 GPa (far below the seismogenic depths)."""
 def plausibility_notes(params: ParameterSet) -> tuple[PlausibilityNote, ...]:
     """Notes on numbers of ``params`` that look like unit mistakes (module docstring).
 
-    * ``friction.d_c`` above :data:`SLIP_SCALE_FACTOR` x ``reference.d_max``;
+    * ``friction.d_c`` above :data:`SLIP_SCALE_FACTOR` x ``|reference.d_max|`` (not noted at
+      ``d_max = 0``, a valid reference r = 0 that holds the fault where it is: no slip to
+      compare with);
     * on a fault (a parameter set with an element grid), the effective normal stress sigma'
       outside :data:`CRUST_EFFECTIVE_STRESS_PA`.
 
@@ -47,13 +49,15 @@ def plausibility_notes(params: ParameterSet) -> tuple[PlausibilityNote, ...]:
     """
     notes: list[PlausibilityNote] = []
     d_c = getattr(params.friction, "d_c", None)
-    if d_c is not None:
+    slip = abs(params.d_max)        # d_max = 0 (r = 0: hold the fault) has no slip scale
+    ref = "reference.d_max" if params.d_max > 0 else "|reference.d_max|"
+    if d_c is not None and slip > 0:
         top = float(np.max(d_c))
-        if top > SLIP_SCALE_FACTOR * params.d_max:
+        if top > SLIP_SCALE_FACTOR * slip:
             notes.append(PlausibilityNote(
-                "friction.d_c", top, f"<= {SLIP_SCALE_FACTOR:g} x reference.d_max",
-                f"friction.d_c = {format_number(top)} m is {format_number(top / params.d_max, 3)}"
-                f" times reference.d_max = {format_number(params.d_max)} m, the slip of the "
+                "friction.d_c", top, f"<= {SLIP_SCALE_FACTOR:g} x {ref}",
+                f"friction.d_c = {format_number(top)} m is {format_number(top / slip, 3)}"
+                f" times {ref} = {format_number(slip)} m, the slip of the "
                 f"whole operation: the friction hardly weakens over it (a slip in mm written "
                 f"as m?)"))
     if params.element_z is not None:

@@ -162,3 +162,25 @@ def test_box_certificate_json_carries_the_notes_of_its_reference_corner(capsys):
     assert main(["check", valid, "--box", "friction.d_c=6:8", "--json"]) in (0, 1)
     (note,) = json.loads(capsys.readouterr().out)["notes"]
     assert note["field"] == "friction.d_c" and note["value"] == 6.0
+
+
+def test_plausibility_at_a_zero_or_negative_d_max(capsys):
+    """d_max = 0 is valid (r = 0: the reference holds the fault where it is, eq. ref); the note
+    on d_c divided by it (ZeroDivisionError in check, --json, --box).  A negative d_max is
+    compared by its size."""
+    import json
+
+    from passivity_cert.cli import main
+    from passivity_cert.model.parameters import load_parameters
+    from passivity_cert.plausibility import plausibility_notes
+
+    valid = str(Path(__file__).parent / "data" / "valid_two_block.toml")
+    assert plausibility_notes(load_parameters(valid, {"reference.d_max": 0.0})) == ()
+    (note,) = plausibility_notes(load_parameters(valid, {"reference.d_max": -0.001}))
+    assert "is 100 times |reference.d_max| = 0.001 m" in note.message
+    assert main(["check", valid, "--param", "reference.d_max=0"]) in (0, 1)
+    assert "note:" not in capsys.readouterr().out
+    assert main(["check", valid, "--json", "--param", "reference.d_max=0"]) in (0, 1)
+    assert json.loads(capsys.readouterr().out)["notes"] == []
+    assert main(["check", valid, "--box", "reference.d_max=0:1"]) in (0, 1)
+    assert "Traceback" not in capsys.readouterr().err
