@@ -48,10 +48,10 @@ def test_json_output_and_out_file(capsys, tmp_path):
 
 def test_json_certificate_names_its_source_and_overrides(capsys):
     code, out, _ = run(capsys, "check", "--json", "--param", "observer.epsilon=0.2",
-                       "--param", "name=5")
+                       "--param", 'name="5"')
     doc = json.loads(out)
     assert code == 1 and doc["source"] == "<embedded paper_fault.toml>" and doc["name"] == "5"
-    assert doc["overrides"] == {"observer.epsilon": 0.2, "name": 5}
+    assert doc["overrides"] == {"observer.epsilon": 0.2, "name": "5"}
 
 
 @pytest.mark.parametrize(("name", "failed"), [
@@ -342,8 +342,11 @@ def test_bad_param_exits_2_naming_it(capsys, item, message):
 
 
 def test_param_name_sets_the_name(capsys):
-    code, out, err = run(capsys, "check", DATA / "valid_two_block.toml", "--param", "name=5")
+    code, out, err = run(capsys, "check", DATA / "valid_two_block.toml", "--param", 'name="5"')
     assert code == 0 and err == "" and out.startswith("passivity certificate: 5  (")
+    for item in ("name=3", "name=null", "name=[1,2]"):      # as name = 3 in the file: exit 2
+        code, out, err = run(capsys, "check", DATA / "valid_two_block.toml", "--param", item)
+        assert code == 2 and out == "" and "name: expected a string, got" in err
 
 
 @pytest.mark.parametrize(("entry", "string"), [("epsilon = 0.1", 'epsilon = "0.1"'),

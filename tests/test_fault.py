@@ -223,6 +223,13 @@ def test_expand_sections_contract():
     ({"kernel": "paper_fault.toml"}, "fault.kernel", "as a .npy array"),
     ({"kernel": "cutde", "nz": 50, "depth": 1.0}, "fault.length", "1000:1"),
     ({"kernel": "cutde", "length": 1e-6}, "fault.depth", "1000:1"),
+    # integers beyond the float range: were TypeError (isfinite) / OverflowError (estimates)
+    ({"length": 10**400}, "fault.length", "integer beyond the float range"),
+    ({"shear_modulus": -10**400}, "fault.shear_modulus", "integer beyond the float range"),
+    ({"nx": 10**400}, "fault.nx", "never more than 10,000,000 elements"),
+    ({"nx": 4, "nz": 10**400}, "fault.nz", "nz = an integer of about 401 digits"),
+    ({"kernel_refine": 10**400}, "fault.kernel_refine", "at most 8, got an integer of"),
+    ({"wells_x": 10**400}, "fault.wells_x", "at most nx = 10 wells, got an integer of"),
 ])
 def test_invalid_generator_keys(section, key, message, monkeypatch):
     # the messages must not depend on this machine's free memory (the memory guard of a big
@@ -253,3 +260,19 @@ def test_generator_any_grid(nx, nz, length, aspect, data):
     slip = np.linalg.solve(fault.stiffness, fault.normal_stress)
     assert slip.mean() == pytest.approx(np.mean(fault.normal_stress) * length / 30e9, rel=1e-9)
     assert np.all(fault.normal_stress > 0)
+
+
+@pytest.mark.parametrize(("key", "value", "names"), [
+    ("nominal_shear_modulus", 1e308, "G = nominal_shear_modulus x shear_modulus"),
+    ("nominal_density", 1e306, "rho = nominal_density x density"),
+    ("density", 1e308, "mass M = rho L_y I"),
+    ("damping_ratio", 1e308, "viscosity H^or"),
+    ("nominal_damping", 1e308, "viscosity H^or"),
+])
+def test_an_overflowing_rock_value_is_named(key, value, names):
+    """nominal_shear_modulus = 1e308 was "fault.kernel: Eigenvalues did not converge"."""
+    raw = _default_raw()
+    raw["fault"].update(nx=4, nz=4, kernel="cutde", **{key: value})
+    with pytest.raises(ParameterError, match=re.escape(names)) as info:
+        parameters_from_dict(raw)
+    assert info.value.key == f"fault.{key}" and "overflows it to inf" in str(info.value)

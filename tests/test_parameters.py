@@ -1,6 +1,8 @@
 """Parameter loading: valid sets load; every kind of bad input names its key."""
 
 import copy
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -150,7 +152,16 @@ def test_binary_file_is_an_input_error_not_a_traceback(tmp_path):
 
 def test_name_is_overridable_and_stays_a_string():
     assert load_parameters(overrides={"name": "my_run"}).name == "my_run"
-    assert load_parameters(overrides={"name": 5}).name == "5"
+    assert load_parameters(overrides={"name": "5"}).name == "5"
+
+
+@pytest.mark.parametrize(("value", "kind"), [(5, "int (quote it: \"5\")"), (None, "null"),
+                                             ([1, 2], "list")])
+def test_name_override_is_validated_like_the_file(value, kind):
+    """--param name=3 / null / [1,2] are refused like name = 3 in the file (was: titled "3")."""
+    with pytest.raises(ParameterError, match="expected a string, got " + re.escape(kind)) as e:
+        load_parameters(overrides={"name": value})
+    assert e.value.key == "name"
 
 
 def test_sensor_layouts_and_broadcast_gains():
@@ -179,3 +190,74 @@ def test_pressure_bounds_must_be_ordered():
                                    "actuation.well_pressure_max": 1e6})
     with pytest.raises(ParameterError, match=r"actuation\.effective_stress_margin"):
         load_parameters(overrides={"actuation.effective_stress_margin": -1.0})
+
+
+VALID_FILE = Path(__file__).parent / "data" / "valid_two_block.toml"
+BIG = int("1" + "0" * 400)          # a TOML / JSON integer beyond the float range
+
+
+@pytest.mark.parametrize("law", [["slip_weakening"], {"x": 1}, 3])
+def test_friction_law_that_is_not_a_name_is_refused(law):
+    """A list or a table as friction.law was a TypeError (unhashable) in _friction_law."""
+    with pytest.raises(ParameterError, match="expected the law's name as a string") as e:
+        load_parameters(VALID_FILE, overrides={"friction.law": law})
+    assert e.value.key == "friction.law"
+
+
+@pytest.mark.parametrize(("key", "value", "index"), [
+    ("control.lambda_delta", BIG, ""), ("control.lambda_v", -BIG, ""),
+    ("friction.d_c", BIG, ""), ("observer.epsilon", BIG, ""),
+    ("friction.normal_stress", [BIG, 1.0], " at index [0]"),
+    ("plant.mass", [[2000.0, 500.0], [500.0, -BIG]], " at index [1, 1]"),
+])
+def test_integers_beyond_the_float_range_are_refused(key, value, index):
+    """Was OverflowError: int too large to convert to float in _numeric_array."""
+    with pytest.raises(ParameterError) as e:
+        load_parameters(VALID_FILE, overrides={key: value})
+    assert str(e.value) == (f"{key}: expected finite numbers, found an integer beyond the float "
+                            f"range (about 1.8e308){index}")
+
+
+def test_integers_beyond_the_float_range_in_a_file(tmp_path):
+    text = VALID_FILE.read_text()
+    path = tmp_path / "big.toml"
+    path.write_text(text.replace("lambda_v = 1.0e3", f"lambda_v = {BIG}"))
+    with pytest.raises(ParameterError, match=r"control\.lambda_v: .* beyond the float range"):
+        load_parameters(path)
+    path.write_text(text.replace("lambda_v = 1.0e3", "lambda_v = 1" + "0" * 5000))
+    with pytest.raises(ParameterError, match="file: not valid TOML: an integer of more than"):
+        load_parameters(path)           # int() refuses > 4300 digits: was a ValueError
+
+
+def test_byte_order_mark_is_named(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + VALID_FILE.read_bytes())
+    with pytest.raises(ParameterError, match="starts with a byte-order mark") as e:
+        load_parameters(path)
+    assert e.value.key == "file"
+
+
+def test_a_file_that_is_not_regular_is_refused_not_read_forever(tmp_path):
+    """A symlink to /dev/zero or a FIFO was read forever."""
+    import os
+
+    zero = tmp_path / "zero.toml"
+    zero.symlink_to("/dev/zero")
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    for path in (zero, fifo):
+        with pytest.raises(ParameterError, match="not a regular file") as e:
+            load_parameters(path)
+        assert e.value.key == "file"
+
+
+def test_a_parameter_file_above_the_size_cap_is_refused(tmp_path, monkeypatch):
+    from passivity_cert.model import parameters
+
+    assert parameters.MAX_PARAMETER_BYTES == 64 * 2**20
+    monkeypatch.setattr(parameters, "MAX_PARAMETER_BYTES", 2**20)
+    path = tmp_path / "big.toml"
+    path.write_text(VALID_FILE.read_text() + "#" * 2**20)
+    with pytest.raises(ParameterError, match="expected a parameter file of at most 1 MB") as e:
+        load_parameters(path)
+    assert e.value.key == "file"

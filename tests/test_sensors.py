@@ -111,6 +111,14 @@ def test_parameter_file_builds_c_m_with_units_and_noise():
     ({"kind": "gnss", "x": 1.0}, ".kind", "surface_velocity"),
     ({"kind": "patch_average", "blocks": [2]}, ".blocks", "[bx, bz]"),
     ({"kind": "fault_average", "x": 3.0}, ".x", "unknown key"),
+    # an integer beyond the float range: was OverflowError in _number
+    ({"kind": "surface_velocity", "x": 10**400, "y": 9.0, "component": "up"}, ".x",
+     "beyond the float range"),
+    # loaded with an all-NaN row of C_m (export wrote NaN, check crashed)
+    ({"kind": "surface_velocity", "x": 1e308, "y": 1e308, "component": "strike"}, ".x",
+     "row of C_m that is not finite"),
+    ({"kind": "borehole_strain", "x": 1200.0, "y": 50.0, "z": 1e308, "component": "xy"}, ".z",
+     "row of C_m that is not finite"),
 ])
 def test_bad_sensor_names_the_sensor_and_its_field(sensor, key, words):
     good = {"kind": "fault_average"}

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from passivity_cert.model import kernel as _kernel
 from passivity_cert.model import mirror as _mirror
 from passivity_cert.model import operators as _operators
-from passivity_cert.model.errors import ParameterError
+from passivity_cert.model.errors import FLOAT_RANGE, ParameterError, huge_integer
 from passivity_cert.model.operator_base import format_bytes, require_memory_bytes
 
 __all__ = [
@@ -57,6 +57,9 @@ CUTDE = "cutde"
 MAX_ELEMENTS = _operators.DENSE_LIMIT
 """Largest grid the generator accepts: the model's matrices are dense n x n."""
 MAX_REFINE = 8
+MAX_GRID_ELEMENTS = 10_000_000
+"""Largest nx * nz any build accepts, checked before the memory estimates: the mirror build's
+n x n matrices alone would need 6 PB (the machine's memory refuses far smaller grids)."""
 MAX_ASPECT_RATIO = 1000.0
 """Most elongated element the cutde kernel accepts (its self-stiffness is within 0.1 % of the
 closed form at 1000:1 and degrades beyond)."""
@@ -175,6 +178,15 @@ class FaultSpec:
         for key, value in section.items():
             values[key] = _CHECKS[key](f"fault.{key}", value)
         spec = cls(**values)
+        if spec.n > MAX_GRID_ELEMENTS:
+            raise ParameterError("fault.nx" if spec.nx >= spec.nz else "fault.nz",
+                                 f"expected nx * nz <= {MAX_ELEMENTS} (the dense build), and "
+                                 f"never more than {MAX_GRID_ELEMENTS:,} elements (the mirror "
+                                 f"build's n x n matrices would not fit in any memory), got "
+                                 f"nx = {_count(spec.nx)}, nz = {_count(spec.nz)}")
+        if spec.kernel_refine > MAX_REFINE:
+            raise ParameterError("fault.kernel_refine",
+                                 f"expected at most {MAX_REFINE}, got {_count(spec.kernel_refine)}")
         if spec.kernel != CUTDE and spec.operator not in (_operators.AUTO, _operators.DENSE):
             raise ParameterError("fault.operator", f"expected \"auto\" or \"dense\" with a "
                                                    f"stored kernel file (\"{spec.operator}\" "
@@ -193,14 +205,12 @@ class FaultSpec:
                                  f"kernel and an even nx for the mirror build "
                                  f"(passivity_cert.model.mirror), got {spec.nx} x {spec.nz} "
                                  f"with operator {spec.operator_kind!r}")
-        if spec.kernel_refine > MAX_REFINE:
-            raise ParameterError("fault.kernel_refine",
-                                 f"expected at most {MAX_REFINE}, got {spec.kernel_refine}")
         for axis in ("x", "z"):
             wells, cells = getattr(spec, f"wells_{axis}"), getattr(spec, f"n{axis}")
             if wells > cells:
                 raise ParameterError(f"fault.wells_{axis}",
-                                     f"expected at most n{axis} = {cells} wells, got {wells}")
+                                     f"expected at most n{axis} = {cells} wells, got "
+                                     f"{_count(wells)}")
         dx, dz = spec.length / spec.nx, spec.depth / spec.nz
         if spec.kernel == CUTDE and max(dx / dz, dz / dx) > MAX_ASPECT_RATIO:
             raise ParameterError("fault.length" if dx > dz else "fault.depth",
@@ -231,6 +241,16 @@ def _require_mirror_memory(spec: FaultSpec) -> None:
               f"{format_bytes(8 * spec.n**2)} and the build's work)", "fault.nx")
 
 
+def _count(value: int) -> str:
+    """An integer as an error message writes it: in full, or its magnitude when it has more
+    than 15 digits (a 400-digit count is not repeated)."""
+    if value < 10**15:
+        return str(value)
+    if huge_integer(value):
+        return f"an integer of about {int(value.bit_length() * 0.30103) + 1} digits"
+    return f"about {float(value):.3g}"
+
+
 def _positive_int(key: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
         raise ParameterError(key, f"expected a positive integer, got {value!r}")
@@ -238,6 +258,9 @@ def _positive_int(key: str, value: Any) -> int:
 
 
 def _number(key: str, value: Any) -> float:
+    if huge_integer(value):
+        raise ParameterError(key, f"expected a finite number, got an integer beyond the float "
+                                  f"range ({FLOAT_RANGE})")
     if (isinstance(value, bool) or not isinstance(value, numbers.Real)
             or not np.isfinite(value)):
         raise ParameterError(key, f"expected a finite number, got {value!r}")
@@ -380,16 +403,31 @@ def stiffness_matrices(kernel: NDArray[np.float64], normal_stress: NDArray[np.fl
     """
     n = kernel.shape[0]
     factor = stress_drop_factor(kernel, normal_stress, slab_length) if rescale else 1.0
-    stiffness = shear_modulus * factor * 0.5 * (kernel + kernel.T)
+    with np.errstate(over="ignore", invalid="ignore"):
+        stiffness = shear_modulus * factor * 0.5 * (kernel + kernel.T)
+    if not np.all(np.isfinite(stiffness)):
+        raise MatrixOverflow("stiffness")
     m = density * slab_length
     mass = m * np.eye(n)
     eigval, eigvec = np.linalg.eigh(stiffness)
     if eigval[0] <= 0:
         raise ValueError(f"stiffness matrix is not positive definite (lambda_min = "
                          f"{eigval[0]:.3g} Pa/m)")
-    viscosity = 2.0 * damping_ratio * np.sqrt(m) * (eigvec * np.sqrt(eigval)) @ eigvec.T
-    viscosity = 0.5 * (viscosity + viscosity.T)
+    with np.errstate(over="ignore", invalid="ignore"):
+        viscosity = 2.0 * damping_ratio * np.sqrt(m) * (eigvec * np.sqrt(eigval)) @ eigvec.T
+        viscosity = 0.5 * (viscosity + viscosity.T)
+    if not np.all(np.isfinite(viscosity)):
+        raise MatrixOverflow("viscosity")
     return mass, stiffness, viscosity, factor
+
+
+class MatrixOverflow(ValueError):
+    """A matrix of :func:`stiffness_matrices` overflows (``matrix``: ``"stiffness"`` or
+    ``"viscosity"``): the rock's values are too large for float64."""
+
+    def __init__(self, matrix: str) -> None:
+        super().__init__(f"the {matrix} matrix overflows to inf or NaN")
+        self.matrix = matrix
 
 
 def relation_matrix_blocks(nx: int, nz: int, wells_x: int, wells_z: int) -> NDArray[np.float64]:
@@ -445,21 +483,26 @@ def generate_fault(spec: FaultSpec) -> FaultModel:
         raise ParameterError("fault.stress_cap", f"expected a cap that leaves a positive "
                                                  f"effective normal stress sigma' at every "
                                                  f"element, got min sigma' = {sigma.min():g} Pa")
+    for nominal in (False, True):
+        _require_finite_rock(spec, nominal)
     if spec.mirror_build:
         return _mirror_fault(spec, x, z, sigma)
     ks, accuracy = _load_kernel(spec)
-    try:
-        mass, stiffness, viscosity, factor = stiffness_matrices(
-            ks, sigma, shear_modulus=spec.shear_modulus, density=spec.density,
-            slab_length=spec.slab_length, damping_ratio=spec.damping_ratio,
-            rescale=spec.rescale)
-        nominal_mass, nominal_stiffness, nominal_viscosity, _ = stiffness_matrices(
-            ks, sigma, shear_modulus=spec.nominal_shear_modulus * spec.shear_modulus,
-            density=spec.nominal_density * spec.density,
-            slab_length=spec.nominal_length * spec.slab_length,
-            damping_ratio=spec.nominal_damping * spec.damping_ratio, rescale=spec.rescale)
-    except ValueError as exc:
-        raise ParameterError("fault.kernel", str(exc)) from None
+    built = []
+    for nominal in (False, True):
+        G, rho, length, zeta = _rock(spec, nominal)
+        try:
+            built.append(stiffness_matrices(ks, sigma, shear_modulus=G, density=rho,
+                                            slab_length=length, damping_ratio=zeta,
+                                            rescale=spec.rescale))
+        except MatrixOverflow as exc:
+            keys = _rock_keys(spec, nominal)
+            key = keys[0] if exc.matrix == "stiffness" else keys[3]
+            raise _overflow(key, nominal, _WHAT[exc.matrix]) from None
+        except ValueError as exc:
+            raise ParameterError("fault.kernel", str(exc)) from None
+    (mass, stiffness, viscosity, factor), (nominal_mass, nominal_stiffness,
+                                           nominal_viscosity, _) = built
     n = spec.n
     return FaultModel(
         spec=spec, element_x=x, element_z=z, kernel=ks, rescale_factor=factor,
@@ -470,6 +513,55 @@ def generate_fault(spec: FaultSpec) -> FaultModel:
         nominal_viscosity=nominal_viscosity,
         operator=replace(spec.operator_choice, accuracy=accuracy),
     )
+
+
+def _rock(spec: FaultSpec, nominal: bool) -> tuple[float, float, float, float]:
+    """(G, rho, L_y, zeta) of the plant, or of the nominal model (the factors times them)."""
+    if not nominal:
+        return spec.shear_modulus, spec.density, spec.slab_length, spec.damping_ratio
+    with np.errstate(over="ignore"):
+        return (float(np.float64(spec.nominal_shear_modulus) * spec.shear_modulus),
+                float(np.float64(spec.nominal_density) * spec.density),
+                float(np.float64(spec.nominal_length) * spec.slab_length),
+                float(np.float64(spec.nominal_damping) * spec.damping_ratio))
+
+
+def _rock_keys(spec: FaultSpec, nominal: bool) -> tuple[str, str, str, str]:
+    """The ``[fault]`` keys of (G, rho, L_y, zeta) of :func:`_rock`."""
+    if nominal:
+        return ("nominal_shear_modulus", "nominal_density", "nominal_length",
+                "nominal_damping")
+    length = "length" if spec.out_of_plane_length is None else "out_of_plane_length"
+    return "shear_modulus", "density", length, "damping_ratio"
+
+
+_WHAT = {"stiffness": "stiffness K^or = G f K_s",
+         "viscosity": "viscosity H^or = 2 zeta sqrtm(M K^or)"}
+
+
+def _overflow(key: str, nominal: bool, what: str) -> ParameterError:
+    model = "the nominal model's" if nominal else "the plant's"
+    return ParameterError(f"fault.{key}", f"expected a value for which {model} {what} is "
+                                          f"finite, got one that overflows it to inf or NaN "
+                                          f"(an absurd magnitude?)")
+
+
+def _require_finite_rock(spec: FaultSpec, nominal: bool) -> None:
+    """Refuse a factor whose product with the plant's value (the nominal model) overflows,
+    and a mass rho L_y that does."""
+    G, rho, length, zeta = _rock(spec, nominal)
+    keys = _rock_keys(spec, nominal)
+    names = (("G", "rho", "L_y", "zeta") if not nominal else
+             tuple(f"{what} = {key} x {base}" for what, key, base in zip(
+                 ("G", "rho", "L_y", "zeta"), keys, _rock_keys(spec, False), strict=True)))
+    for key, name, value in zip(keys, names, (G, rho, length, zeta), strict=True):
+        if not np.isfinite(value):
+            raise _overflow(key, nominal, name)
+    with np.errstate(over="ignore"):
+        mass = np.float64(rho) * length
+    if not np.isfinite(mass):
+        key = keys[1] if rho / _rock(FaultSpec(), nominal)[1] >= length / 3000.0 else keys[2]
+        raise _overflow(key, nominal, "mass M = rho L_y I")
 
 
 def _read_only(arr: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -8,6 +8,8 @@ formulas are undefined); whether the paper's assumptions hold is the certificate
 from __future__ import annotations
 
 import json
+import stat
+import sys
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -18,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from passivity_cert.model.errors import ParameterError
+from passivity_cert.model.errors import FLOAT_RANGE, ParameterError, huge_integer
 from passivity_cert.model.fault import FaultSpec, generate_fault
 from passivity_cert.model.friction import LAWS, FrictionLaw, FrictionLawError
 from passivity_cert.model.operator_base import AUTO, DENSE, OPERATOR_CHOICES, OperatorChoice
@@ -32,7 +34,7 @@ from passivity_cert.model.sensors import (
 
 __all__ = ["DEFAULT_PARAMETERS", "ParameterSet", "apply_overrides",
            "embedded_sets", "load_parameters", "parameters_from_dict", "parse_assignments",
-           "read_parameter_text", "request_operator"]
+           "parse_toml", "read_parameter_text", "request_operator"]
 
 DEFAULT_PARAMETERS = "paper_fault.toml"
 
@@ -207,10 +209,7 @@ def load_parameters(path: str | Path | None = None,
         With the offending key and what was expected.
     """
     text, source = read_parameter_text(path)
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError("file", f"not valid TOML ({exc})") from None
+    raw = parse_toml(text)
     described = [f"{k} = {v!r}" for k, v in (overrides or {}).items()]
     if overrides:
         raw = apply_overrides(raw, overrides)
@@ -255,6 +254,10 @@ def request_operator(raw: Mapping[str, Any], operator: Any) -> dict[str, Any]:
     return apply_overrides(raw, {"fault.operator": operator})
 
 
+MAX_PARAMETER_BYTES = 64 * 2**20
+"""Largest parameter file read (bytes): the shipped sets are below 80 kB, and a larger n is
+written as a ``[fault]`` generator, not as stored matrices."""
+
 CANDIDATES_SUFFIX = "_candidates.toml"
 """Shipped files with this ending are sensor candidate sets (``docs/sensors.md`` section 5),
 not parameter sets."""
@@ -277,27 +280,71 @@ def read_parameter_text(path: str | Path | None) -> tuple[str, str]:
                 f"<embedded {name}>")
     p = Path(path)
     try:
-        return p.read_text(encoding="utf-8"), str(p)
+        kind = p.stat()
+        if not (stat.S_ISREG(kind.st_mode) or stat.S_ISDIR(kind.st_mode)):
+            raise ParameterError("file", f"cannot read {str(p)!r}: not a regular file (a "
+                                         f"device, pipe or socket); expected a TOML parameter "
+                                         f"set")
+        if kind.st_size > MAX_PARAMETER_BYTES:
+            raise ParameterError("file", f"cannot read {str(p)!r}: {kind.st_size:,} bytes; "
+                                         f"expected a parameter file of at most "
+                                         f"{MAX_PARAMETER_BYTES / 2**20:g} MB")
+        with p.open(encoding="utf-8") as stream:      # universal newlines, as read_text
+            text = stream.read(MAX_PARAMETER_BYTES + 1)
+        if len(text) > MAX_PARAMETER_BYTES:           # grew since stat
+            raise ParameterError("file", f"cannot read {str(p)!r}: expected a parameter file "
+                                         f"of at most {MAX_PARAMETER_BYTES / 2**20:g} MB")
     except OSError as exc:
         raise ParameterError("file", f"cannot read {str(p)!r}: {exc.strerror}") from None
     except UnicodeDecodeError as exc:
         raise ParameterError("file", f"{str(p)!r} is not a UTF-8 text file (byte "
                                      f"{exc.start}); expected a TOML parameter set") from None
+    if text.startswith("\ufeff"):
+        raise ParameterError("file", f"{str(p)!r} starts with a byte-order mark (U+FEFF), "
+                                     f"which TOML does not allow; expected UTF-8 without it "
+                                     f"(save the file as \"UTF-8\", not \"UTF-8 with BOM\")")
+    return text, str(p)
+
+
+def parse_toml(text: str, key: str = "file") -> dict[str, Any]:
+    """The parsed TOML ``text``; a syntax error, or an integer literal of more digits than
+    Python converts (``sys.get_int_max_str_digits()``, far beyond the float range), is a
+    ``ParameterError`` under ``key``."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(key, f"not valid TOML ({exc})") from None
+    except ValueError:          # int(): "Exceeds the limit (4300 digits) ..."
+        raise ParameterError(key, f"not valid TOML: an integer of more than "
+                                  f"{sys.get_int_max_str_digits()} digits; expected finite "
+                                  f"numbers ({FLOAT_RANGE} at most)") from None
+
+
+_TOML_SPECIAL_FLOATS = frozenset(f"{sign}{word}" for sign in ("", "+", "-")
+                                  for word in ("nan", "inf"))
 
 
 def parse_assignments(items: Sequence[str], flag: str) -> dict[str, Any]:
     """``["KEY=VALUE", ...]`` from a command line into a dict; VALUE is read as JSON when it
-    parses (numbers, true/false, lists), else kept as a string.  ``flag`` names the option in
-    the error (``ParameterError``)."""
+    parses (numbers, true/false, lists), else kept as a string; TOML's ``nan`` and ``inf``
+    (signed or not) are the floats they write in a file.  ``flag`` names the option in the
+    error (``ParameterError``)."""
     out: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ParameterError(flag, f"expected KEY=VALUE, got {item!r}")
+        if text in _TOML_SPECIAL_FLOATS:
+            out[key] = float(text)
+            continue
         try:
             out[key] = json.loads(text)
         except json.JSONDecodeError:
             out[key] = text
+        except ValueError:      # int(): "Exceeds the limit (4300 digits) ..."
+            raise ParameterError(key, f"expected finite numbers, found an integer of more "
+                                      f"than {sys.get_int_max_str_digits()} digits (beyond "
+                                      f"the float range, {FLOAT_RANGE})") from None
     return out
 
 
@@ -306,14 +353,15 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
 
     The result is validated like any file (an unknown key or a bad value is a
     ``ParameterError`` naming it); here only the ``section.key`` form is checked.  The one
-    top-level key, ``name``, is replaced as given (a value that is not a string is written
-    back as its text: ``--param name=5`` names the set "5").
+    top-level key, ``name``, is replaced as given and validated like the file's: a string
+    (``--param name=5`` reads 5 as a number and is refused like ``name = 5`` in a file;
+    ``--param 'name="5"'`` names the set "5").
     """
     out = {key: dict(value) if isinstance(value, Mapping) else value
            for key, value in raw.items()}
     for dotted, value in overrides.items():
         if dotted == "name":            # the one top-level key: the set's name, a string
-            out["name"] = value if isinstance(value, str) else json.dumps(value)
+            out["name"] = value
             continue
         section, sep, key = str(dotted).partition(".")
         if not sep or not key or "." in key:
@@ -339,7 +387,10 @@ def parameters_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Para
                                   f"{', '.join(SECTIONS)}")
     name = raw.get("name", Path(source).stem)
     if not isinstance(name, str):
-        raise ParameterError("name", f"expected a string, got {type(name).__name__}")
+        kind = "null" if name is None else type(name).__name__
+        quote = (f" (quote it: \"{name}\")" if isinstance(name, int | float)
+                 and not isinstance(name, bool) else "")
+        raise ParameterError("name", f"expected a string, got {kind}{quote}")
     sec = {s: _section(raw, s) for s in SECTIONS}
 
     mass = _matrix(sec, "plant", "mass")
@@ -581,7 +632,7 @@ def _same_matrix(value: Any, matrix: NDArray[np.float64]) -> bool:
     """Whether a written value is exactly ``matrix`` (False for anything not numeric)."""
     try:
         return bool(np.array_equal(np.asarray(value, dtype=float), matrix))
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         return False
 
 
@@ -609,6 +660,11 @@ def _numeric_array(value: Any, key: str, allow_nan: bool = False) -> NDArray[np.
         raise ParameterError(key, "expected numbers, got a boolean")
     if isinstance(value, str) or (isinstance(value, list) and _has(value, str)):
         raise ParameterError(key, "expected numbers, got a string (write 0.1, not \"0.1\")")
+    huge = _find_huge(value)
+    if huge is not None:
+        where = f" at index {huge}" if huge else ""
+        raise ParameterError(key, f"expected finite numbers, found an integer beyond the float "
+                                  f"range ({FLOAT_RANGE}){where}")
     try:
         arr = value if _read_only_float(value) else np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -621,6 +677,18 @@ def _numeric_array(value: Any, key: str, allow_nan: bool = False) -> NDArray[np.
     if arr is value and not np.any(np.signbit(arr) & (arr == 0)):
         return arr          # read-only, no signed zero: kept as is (no copy of an n x n matrix)
     return arr + 0.0        # a signed zero (-0.0) is 0: reports never print "-0"
+
+
+def _find_huge(value: Any) -> list[int] | None:
+    """The index of the first integer of a (nested) list too large for a float ([] for
+    ``value`` itself), None if there is none."""
+    if isinstance(value, list):
+        for i, item in enumerate(value):
+            inner = _find_huge(item)
+            if inner is not None:
+                return [i, *inner]
+        return None
+    return [] if huge_integer(value) else None
 
 
 def _has(value: Any, kind: type) -> bool:
@@ -710,6 +778,9 @@ def _friction_law(sec: Mapping[str, Any], n: int) -> FrictionLaw:
     law = sec.get("law")
     if law is None:
         raise ParameterError("friction.law", f"missing required key; one of {', '.join(LAWS)}")
+    if not isinstance(law, str):
+        raise ParameterError("friction.law", f"expected the law's name as a string, one of "
+                                             f"{', '.join(LAWS)}, got {law!r}")
     if law not in LAW_KEYS:
         raise ParameterError("friction.law", f"unknown law {law!r}; expected one of "
                                              f"{', '.join(LAWS)}")

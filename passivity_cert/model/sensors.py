@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from passivity_cert.model.errors import ParameterError
+from passivity_cert.model.errors import FLOAT_RANGE, ParameterError, huge_integer
 from passivity_cert.model.kernel import fault_triangles
 
 __all__ = [
@@ -157,6 +157,9 @@ class SensorRows:
 
 
 def _number(key: str, value: Any, unit: str = "m") -> float:
+    if huge_integer(value):
+        raise ParameterError(key, f"expected a finite number ({unit}), got an integer beyond "
+                                  f"the float range ({FLOAT_RANGE})")
     if (isinstance(value, bool) or not isinstance(value, numbers.Real)
             or not math.isfinite(value)):
         raise ParameterError(key, f"expected a finite number ({unit}), got {value!r}")
@@ -295,6 +298,18 @@ def _elastic_rows(sensors: Sequence[Sensor], geometry: FaultGeometry) -> NDArray
     return out
 
 
+def _far_field(sensor: Sensor) -> str:
+    """``key.x``, ``key.y`` or ``key.z`` of a point sensor: its largest coordinate."""
+    coords = {name: abs(getattr(sensor, name) or 0.0) for name in ("x", "y", "z")}
+    return f"{sensor.key}.{max(coords, key=coords.__getitem__)}"
+
+
+def _where(sensor: Sensor) -> str:
+    """``(x, y)`` or ``(x, y, z)`` of a point sensor, as messages write it."""
+    coords = [sensor.x, sensor.y] + ([sensor.z] if sensor.z is not None else [])
+    return "(" + ", ".join(f"{c:g}" for c in coords) + ")"
+
+
 def sensor_rows(sensors: Sequence[Sensor], geometry: FaultGeometry | None,
                 element_x: NDArray[np.float64] | None = None,
                 element_z: NDArray[np.float64] | None = None, n: int | None = None
@@ -330,6 +345,12 @@ def sensor_rows(sensors: Sequence[Sensor], geometry: FaultGeometry | None,
             block = block_average_rows(element_x, element_z, s.blocks, f"{s.key}.blocks")
         else:
             block = next(elastic)[None, :]
+            if not np.all(np.isfinite(block)):
+                raise ParameterError(_far_field(s), f"the {s.kind} at {_where(s)} m gives a "
+                                                    f"row of C_m that is not finite (NaN or "
+                                                    f"inf: the elastic kernel overflows so "
+                                                    f"far out); expected a position nearer "
+                                                    f"the fault")
         rows.append(block)
         noise += [s.noise_std] * block.shape[0]
         owner += [i] * block.shape[0]
