@@ -41,6 +41,10 @@ __all__ = ["add_version_option", "main", "package_version"]
 PROG = "passivity-cert"
 EXIT_PASS, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
 EXIT_BROKEN_PIPE = 141
+MAX_SPLIT = 12
+"""Deepest ``check --box ... --split DEPTH``: up to 2^DEPTH leaves, each decided again, so the
+cost doubles per level (the two-block example: 4 s at depth 10, 37 s at 14; the paper's fault
+44 s at depth 3)."""
 
 
 def package_version() -> str:
@@ -65,10 +69,34 @@ def add_version_option(parser: argparse.ArgumentParser) -> None:
 
 
 def _check_output(args: argparse.Namespace) -> None:
-    """Reject a bad ``--out`` before any work (``design`` can take minutes at n = 100):
-    the input parameter file, a directory, or a file in a missing or unwritable directory."""
-    if args.out:
-        output_file(args.out, input_file=args.file)
+    """Reject a bad ``--out`` (and ``design``'s ``--plot``) before any work (``design`` can
+    take minutes at n = 100): an empty name, the input parameter file, a directory, or a file
+    in a missing or unwritable directory."""
+    for option, path in (("--out", args.out), ("--plot", getattr(args, "plot", None))):
+        if path == "":
+            raise OutputPathError(f"{option} '': expected a file name, got an empty string")
+        if path is not None:
+            output_file(path, option=option, input_file=args.file)
+
+
+def _check_design_options(args: argparse.Namespace) -> None:
+    """Refuse ``design`` options that the chosen mode would silently ignore."""
+    if args.reference and args.sensors is not None:
+        raise ParameterError("--reference", "designs the well layout, not the sensors: do not "
+                                            "combine it with --sensors")
+    if args.sensors is None or args.reference:
+        for option, value in (("--max-sensors", args.max_sensors),
+                              ("--target-margin", args.target_margin),
+                              ("--plot", args.plot)):
+            if value is not None:
+                raise ParameterError(option, "needs --sensors CANDIDATES.toml (it applies to "
+                                             "the sensor placement only)")
+    if args.max_sensors is not None and args.max_sensors < 1:
+        raise ParameterError("--max-sensors", f"expected a positive number of sensors, got "
+                                              f"{args.max_sensors}")
+    if args.target_margin is not None and not math.isfinite(args.target_margin):
+        raise ParameterError("--target-margin", f"expected a finite margin (Pa/m), got "
+                                                f"{args.target_margin}")
 
 
 def _write(path: str, text: str) -> None:
@@ -116,16 +144,22 @@ def _cmd_check_box(args: argparse.Namespace) -> int:
 
     if not args.box:
         raise ParameterError("--split", "needs a box (--box SECTION.KEY=LOW:HIGH)")
-    if args.split < 0:
-        raise ParameterError("--split", f"expected a depth >= 0, got {args.split}")
+    if not 0 <= args.split <= MAX_SPLIT:
+        raise ParameterError("--split", f"expected a depth from 0 to {MAX_SPLIT} (up to "
+                                        f"2^{MAX_SPLIT} = {2**MAX_SPLIT} sub-boxes; the cost "
+                                        f"doubles per level), got {args.split}")
     try:
         box = parse_box(args.box)
     except ParameterError as exc:
         if exc.key.startswith("--"):
             raise
         raise ParameterError("--box", str(exc)) from None
-    result = certify_box(args.file, box, overrides=parse_assignments(args.param, "--param"),
-                         split=args.split)
+    overrides = parse_assignments(args.param, "--param")
+    for axis in box.axes:
+        if axis.key in overrides:
+            raise ParameterError("--param", f"{axis.key} is also given by --box {axis.key}="
+                                            f"LOW:HIGH (the box spans it): give one of them")
+    result = certify_box(args.file, box, overrides=overrides, split=args.split)
     if args.out:
         _write(args.out, result.to_json() + "\n")
     sys.stdout.write(result.to_json() + "\n" if args.json else render_box(result))
@@ -171,7 +205,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     from passivity_cert.design.observer_gains import design_observer
     from passivity_cert.design.sliding_gains import design_sliding_observer
 
-    if args.sensors:
+    if args.sensors is not None:
         return _cmd_place(args)
     params = _load(args)
     try:
@@ -216,11 +250,18 @@ def _cmd_place(args: argparse.Namespace) -> int:
     from passivity_cert.design.placement import fault_geometry, load_candidates, place_sensors
 
     plot = args.plot or str(Path(args.out).with_suffix("")) + "_layout.png"
-    output_file(plot, input_file=args.file)
+    output_file(plot, option="--plot", input_file=args.file)
     params = _load(args)
-    candidates = load_candidates(args.sensors, params, fault_geometry(params))
+    try:
+        candidates = load_candidates(args.sensors, params, fault_geometry(params))
+    except ParameterError as exc:
+        if exc.key.startswith("--"):
+            raise
+        raise ParameterError("--sensors", f"invalid candidates file {args.sensors}: "
+                                          f"{exc}") from None
+    max_sensors = DEFAULT_MAX_SENSORS if args.max_sensors is None else args.max_sensors
     result = place_sensors(params, _source_document(args), candidates,
-                           max_sensors=args.max_sensors, target=args.target_margin,
+                           max_sensors=max_sensors, target=args.target_margin,
                            log=sys.stderr)
     verdict = "CERTIFIED" if result.passed else "NOT CERTIFIED"
     header = "\n".join([*_leading_comments(args),
@@ -348,8 +389,8 @@ def _parser() -> argparse.ArgumentParser:
                        help="certify every parameter set with KEY in [LOW, HIGH] at once "
                             "(repeatable: a box; docs/box_certificates.md)")
     check.add_argument("--split", type=int, default=0, metavar="DEPTH",
-                       help="with --box: bisect a box that is not certified down to DEPTH "
-                            "levels and report the certified sub-boxes")
+                       help=f"with --box: bisect a box that is not certified down to DEPTH "
+                            f"levels (at most {MAX_SPLIT}) and report the certified sub-boxes")
     check.add_argument("--robust", choices=("group",),
                        help="group: certify the research group's uncertainty box (nominal "
                             "model +-10 %% in G, rho, L_y, -20 %% in zeta) and bisect on its "
@@ -371,7 +412,7 @@ def _parser() -> argparse.ArgumentParser:
                         help="choose the fewest sensors of this candidate set for which the "
                              "whole certificate passes, design their gains and write the "
                              "parameter set with them (docs/sensors.md section 5)")
-    design.add_argument("--max-sensors", type=int, default=DEFAULT_MAX_SENSORS, metavar="N",
+    design.add_argument("--max-sensors", type=int, default=None, metavar="N",
                         help=f"with --sensors: most sensors chosen (default "
                              f"{DEFAULT_MAX_SENSORS})")
     design.add_argument("--target-margin", type=float, default=None, metavar="PA_PER_M",
@@ -400,6 +441,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``passivity-cert``; returns the exit code."""
     args = _parser().parse_args(argv)
     try:
+        if args.command == "design":
+            _check_design_options(args)
         _check_output(args)
         return args.func(args)
     except ParameterError as exc:

@@ -390,3 +390,84 @@ def test_closed_stdout_pipe_is_no_traceback():
                           stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
     os.close(write)
     assert proc.returncode == 141 and "Traceback" not in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("command", ["check", "export", "design"])
+def test_empty_out_is_refused_on_every_command(capsys, command):
+    """check --out '' was silently ignored (exit 0); design refused it only after its work."""
+    code, out, err = run(capsys, command, DATA / "valid_two_block.toml", "--out", "")
+    assert code == 2 and out == "" and err.count("\n") == 1
+    assert "error: --out '': expected a file name, got an empty string" in err
+
+
+@pytest.mark.parametrize("options", [["--max-sensors", "3"], ["--target-margin", "5"],
+                                     ["--plot", "p.png"], ["--reference", "--max-sensors", "3"]])
+def test_placement_options_without_sensors_are_refused(capsys, tmp_path, options):
+    out = tmp_path / "F.toml"
+    code, _, err = run(capsys, "design", DATA / "valid_two_block.toml", "--out", out, *options)
+    assert code == 2 and f"error: {options[-2]}: needs --sensors CANDIDATES.toml" in err
+    assert not out.exists()
+
+
+def test_box_and_param_on_the_same_key_are_refused(capsys):
+    """The --param was silently dropped (the box spans the key)."""
+    code, _, err = run(capsys, "check", DATA / "valid_two_block.toml", "--box",
+                       "control.lambda_delta=1e7:2e7", "--param", "control.lambda_delta=5e6")
+    assert code == 2 and ("error: --param: control.lambda_delta is also given by --box "
+                          "control.lambda_delta=LOW:HIGH") in err
+
+
+@pytest.mark.parametrize("depth", ["13", "40", "-1"])
+def test_split_depth_is_bounded(capsys, depth):
+    from passivity_cert.cli import MAX_SPLIT
+
+    assert MAX_SPLIT == 12
+    code, _, err = run(capsys, "check", DATA / "valid_two_block.toml", "--box",
+                       "control.lambda_delta=1e6:1e7", "--split", depth)
+    assert code == 2 and f"error: --split: expected a depth from 0 to 12 (up to 2^12 = 4096 " \
+                         f"sub-boxes; the cost doubles per level), got {depth}" in err
+
+
+def test_a_bad_candidates_file_is_named_not_the_parameter_set(capsys, tmp_path):
+    empty = tmp_path / "empty_candidates.toml"
+    empty.write_text("")
+    out = tmp_path / "F.toml"
+    for candidates, words in ((DATA / "valid_two_block.toml", "actuation: unknown key"),
+                              (empty, "lists no sensor")):
+        code, _, err = run(capsys, "design", "paper_fault.toml", "--sensors", candidates,
+                           "--out", out)
+        assert code == 2 and f"error: --sensors: invalid candidates file {candidates}: " in err
+        assert words in err and "invalid parameter set" not in err
+
+
+def test_a_bad_plot_path_is_named_plot_not_out(capsys, tmp_path):
+    code, _, err = run(capsys, "design", "paper_fault.toml", "--sensors",
+                       "paper_fault_candidates.toml", "--out", tmp_path / "F.toml",
+                       "--plot", "/nonexistent/p.png")
+    assert code == 2 and "error: --plot '/nonexistent/p.png': cannot write: its directory" in err
+
+
+def test_param_nan_and_inf_are_toml_floats(capsys):
+    """--param observer.epsilon=nan said 'expected numbers, got a string'."""
+    for value in ("nan", "inf", "-inf"):
+        code, _, err = run(capsys, "check", DATA / "valid_two_block.toml", "--param",
+                           f"observer.epsilon={value}")
+        assert code == 2 and "observer.epsilon: expected finite numbers, found NaN or inf" in err
+    code, _, _ = run(capsys, "check", DATA / "valid_two_block.toml", "--param",
+                     "observer.output_noise=nan")        # NaN allowed there, as in a file
+    assert code == 0
+
+
+@pytest.mark.parametrize("law", ['["coulomb"]', '{"x":1}'])
+def test_param_friction_law_not_a_name_exits_2(capsys, tmp_path, law):
+    for command in ("check", "design"):
+        code, _, err = run(capsys, command, DATA / "valid_two_block.toml", "--out",
+                           tmp_path / "F.toml", "--param", f"friction.law={law}")
+        assert code == 2 and "friction.law: expected the law's name as a string" in err
+        assert "Traceback" not in err
+
+
+def test_huge_integer_param_exits_2(capsys):
+    for item in ("plant.mass=[[1" + "0" * 400 + ",0],[0,1]]", "control.lambda_v=1" + "0" * 5000):
+        code, _, err = run(capsys, "check", DATA / "valid_two_block.toml", "--param", item)
+        assert code == 2 and "beyond the float range" in err and err.count("\n") == 1
