@@ -163,9 +163,6 @@ def test_a_parameter_error_of_the_base_is_exit_2_naming_base(tmp_path, capsys, m
         assert "friction.law" in err
 
 
-@pytest.mark.xfail(raises=TypeError, strict=False,
-                   reason="the parameter loader raises TypeError for a list friction law until "
-                          "its own fix (another branch) turns it into a ParameterError")
 def test_a_list_friction_law_in_the_base_is_exit_2(tmp_path, capsys):
     path = write_spec(tmp_path, f'base = "{_list_law_base(tmp_path)}"\n[axes]\n'
                                 f'"control.lambda_delta" = [1e8]\n')
