@@ -24,7 +24,7 @@ from experiments import cache
 from passivity_cert.model.errors import ParameterError
 from passivity_cert.model.operator_base import DENSE, FFT, HMATRIX
 from passivity_cert.model.parameters import ParameterSet, load_parameters
-from passivity_cert.outpaths import output_directory
+from passivity_cert.outpaths import nonempty_path, output_directory
 from passivity_cert.report import format_number
 from passivity_cert.results import jsonable as _jsonable
 
@@ -542,12 +542,10 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
     passivity_cert.outpaths.OutputPathError
         When ``out`` cannot be used as the output directory.
     ExperimentError
-        For an invalid option, ``--set operator`` included, or an empty ``out`` (nothing is
-        created).
+        For an invalid option, ``--set operator`` included (nothing is created).
     """
-    if isinstance(out, str) and not out.strip():
-        raise ExperimentError(f"--out: expected a directory, got {out!r} (an empty path would "
-                              f"write into the working directory)")
+    if out is not None:
+        nonempty_path(out)
     overrides = dict(overrides or {})
     p = _load_params(experiment, params, param_overrides, overrides.pop(OPERATOR_OPTION, None))
     options = override_options(experiment.options(quick), overrides)

@@ -15,19 +15,18 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from experiments.runner import add_progress_option, show_progress
 from paper_figs.build import DEFAULT_OUT, FIGURES, VARIANTS, BuildError, build
 from passivity_cert.cli import add_version_option
-from passivity_cert.outpaths import OutputPathError
+from passivity_cert.outpaths import OutputPathError, nonempty_path
 
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m paper_figs",
                                  description="Regenerate every figure of the paper.")
     add_version_option(ap)
-    ap.add_argument("--out", type=Path, default=None,
+    ap.add_argument("--out", default=None,
                     help=f"output directory; its parent must exist (default {DEFAULT_OUT}, "
                          f"created with its parents)")
     ap.add_argument("--quick", action="store_true",
@@ -48,7 +47,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     status = 0
     try:
-        made = build(args.out, quick=args.quick, only=args.only,
+        out = None if args.out is None else nonempty_path(args.out)
+        made = build(out, quick=args.quick, only=args.only,
                      progress=show_progress(args.progress))
     except OutputPathError as exc:
         print(f"error: {exc}", file=sys.stderr)

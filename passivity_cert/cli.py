@@ -73,8 +73,6 @@ def _check_output(args: argparse.Namespace) -> None:
     take minutes at n = 100): an empty name, the input parameter file, a directory, or a file
     in a missing or unwritable directory."""
     for option, path in (("--out", args.out), ("--plot", getattr(args, "plot", None))):
-        if path == "":
-            raise OutputPathError(f"{option} '': expected a file name, got an empty string")
         if path is not None:
             output_file(path, option=option, input_file=args.file)
 

@@ -18,11 +18,29 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["OutputPathError", "output_directory", "output_file"]
+__all__ = ["OutputPathError", "nonempty_path", "output_directory", "output_file"]
 
 
 class OutputPathError(ValueError):
     """An output path that cannot be used; the message names the option and the path."""
+
+
+def nonempty_path(path: str | os.PathLike[str], option: str = "--out") -> Path:
+    """``path`` as a :class:`~pathlib.Path`, refused when empty or blank.
+
+    ``Path("")`` is the working directory, so ``--out ''`` would write there; a command must
+    hand over the option's text as given (argparse's ``type=Path`` has already turned ``''``
+    into ``.``).
+
+    Raises
+    ------
+    OutputPathError
+        When ``path`` is empty or only blanks.
+    """
+    if not str(path).strip():
+        raise OutputPathError(f"{option} {str(path)!r}: expected a path, got an empty string "
+                              f"(it would write into the working directory)")
+    return Path(path)
 
 
 def output_file(path: str | os.PathLike[str], *, option: str = "--out",
@@ -46,9 +64,10 @@ def output_file(path: str | os.PathLike[str], *, option: str = "--out",
     Raises
     ------
     OutputPathError
-        When ``path`` is the input file, a directory, or in a missing or unwritable directory.
+        When ``path`` is empty, the input file, a directory, or in a missing or unwritable
+        directory.
     """
-    target = Path(path)
+    target = nonempty_path(path, option)
     prefix = f"{option} {str(path)!r}"
     if input_file is not None and target.resolve() == Path(input_file).resolve():
         raise OutputPathError(f"{prefix} is the input parameter file; choose another path")
@@ -90,7 +109,7 @@ def output_directory(path: str | os.PathLike[str], *, option: str = "--out",
         When ``path`` (or one of its parents) is an existing non-directory, when an explicit
         path's parent does not exist, or when the directory cannot be created or written.
     """
-    target = Path(path)
+    target = nonempty_path(path, option)
     prefix = f"{option} {str(path)!r}" + (" (the default)" if default else "")
     for part in (target, *target.parents):
         if part.exists() and not part.is_dir():

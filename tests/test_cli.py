@@ -397,7 +397,7 @@ def test_empty_out_is_refused_on_every_command(capsys, command):
     """check --out '' was silently ignored (exit 0); design refused it only after its work."""
     code, out, err = run(capsys, command, DATA / "valid_two_block.toml", "--out", "")
     assert code == 2 and out == "" and err.count("\n") == 1
-    assert "error: --out '': expected a file name, got an empty string" in err
+    assert "error: --out '': expected a path, got an empty string" in err
 
 
 @pytest.mark.parametrize("options", [["--max-sensors", "3"], ["--target-margin", "5"],

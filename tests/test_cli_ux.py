@@ -69,6 +69,23 @@ def test_out_in_a_missing_directory_is_refused_and_not_created(capsys, tmp_path,
     assert not (tmp_path / "nonexistent_dir").exists()
 
 
+@pytest.mark.parametrize("out", ["", "  "])
+@pytest.mark.parametrize("command", list(MAINS))
+def test_an_empty_out_is_refused_and_nothing_is_written(capsys, tmp_path, monkeypatch, command,
+                                                        out, no_simulation):
+    """``Path("")`` is the working directory: every command refuses an empty --out through
+    one rule (``passivity_cert.outpaths.nonempty_path``) and writes nothing there."""
+    monkeypatch.chdir(tmp_path)
+    if command == "sweep":
+        (tmp_path / "dc_gradient_sweep.toml").write_text("[axes]\n\"friction.d_c\" = [0.1]\n")
+    before = set(tmp_path.iterdir())
+    assert MAINS[command](_cli(command, out)) == 2
+    _, err = capsys.readouterr()
+    _one_line_error(err)
+    assert f"--out {out!r}: expected a path, got an empty string" in err
+    assert set(tmp_path.iterdir()) == before
+
+
 @pytest.mark.parametrize("command", ["experiments", "paper_figs", "sweep"])
 def test_out_naming_an_existing_file_is_an_input_error(capsys, tmp_path, command,
                                                        no_simulation):

@@ -84,7 +84,7 @@ def test_observer_perturbations_need_the_observer(capsys, no_simulation, option)
 def test_empty_out_exits_2_naming_out(capsys, no_simulation):
     """``--out ''`` would be the working directory (``Path("") == Path(".")``)."""
     assert experiments_cli.main(["controlled", "--quick", "--out", ""]) == 2
-    assert capsys.readouterr().err.startswith("error: --out: expected a directory")
+    assert capsys.readouterr().err.startswith("error: --out '': expected a path, got an empty")
     assert not any(no_simulation.iterdir())
 
 

@@ -197,5 +197,6 @@ def test_an_empty_out_is_exit_2_and_writes_nothing(tmp_path, capsys, monkeypatch
     monkeypatch.chdir(work)
     assert main([str(path), "--out", out]) == 2
     err = capsys.readouterr().err
-    assert err == "error: --out: expected a directory, got an empty path\n"
+    assert err == (f"error: --out {out!r}: expected a path, got an empty string (it would write "
+                   f"into the working directory)\n")
     assert list(work.iterdir()) == []

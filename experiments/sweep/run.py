@@ -36,7 +36,7 @@ from experiments.sweep.point import evaluate
 from experiments.sweep.spec import CONTROLLED, Point, SweepSpec, SweepSpecError, load_spec
 from experiments.sweep.store import RowStore
 from passivity_cert.cli import add_version_option
-from passivity_cert.outpaths import OutputPathError, output_directory
+from passivity_cert.outpaths import OutputPathError, nonempty_path, output_directory
 
 __all__ = ["SweepOutcome", "main", "run_sweep", "scheduler_address"]
 
@@ -355,8 +355,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.workers is not None and args.workers < 1:
         print("error: --workers: expected a positive integer", file=sys.stderr)
         return EXIT_INPUT
-    if not args.out.strip():            # Path("") is ".": the working directory
-        print("error: --out: expected a directory, got an empty path", file=sys.stderr)
+    try:
+        nonempty_path(args.out)
+    except OutputPathError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     if args.scheduler is not None:
         try:
