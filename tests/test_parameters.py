@@ -251,6 +251,23 @@ def test_a_file_that_is_not_regular_is_refused_not_read_forever(tmp_path):
         assert e.value.key == "file"
 
 
+def test_candidates_and_sweep_specs_share_the_file_rule(tmp_path):
+    """The candidates file of ``design --sensors`` and a sweep SPEC are read by the same
+    ``read_toml_text``: a FIFO was read forever by both."""
+    import os
+
+    from experiments.sweep.spec import SweepSpecError, load_spec
+    from passivity_cert.design.placement import load_candidates
+
+    fifo = tmp_path / "fifo_candidates.toml"
+    os.mkfifo(fifo)
+    with pytest.raises(ParameterError, match=r"not a regular file.*candidates file") as e:
+        load_candidates(fifo, load_parameters(VALID_FILE), None)
+    assert e.value.key == "--sensors"
+    with pytest.raises(SweepSpecError, match=r"^spec: cannot read .*not a regular file"):
+        load_spec(fifo)
+
+
 def test_a_parameter_file_above_the_size_cap_is_refused(tmp_path, monkeypatch):
     from passivity_cert.model import parameters
 
@@ -258,6 +275,6 @@ def test_a_parameter_file_above_the_size_cap_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(parameters, "MAX_PARAMETER_BYTES", 2**20)
     path = tmp_path / "big.toml"
     path.write_text(VALID_FILE.read_text() + "#" * 2**20)
-    with pytest.raises(ParameterError, match="expected a parameter file of at most 1 MB") as e:
+    with pytest.raises(ParameterError, match="expected a TOML parameter set of at most 1 MB") as e:
         load_parameters(path)
     assert e.value.key == "file"

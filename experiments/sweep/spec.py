@@ -32,6 +32,7 @@ from passivity_cert.model.parameters import (
     embedded_sets,
     load_parameters,
     read_parameter_text,
+    read_toml_text,
 )
 
 __all__ = ["CONTROLLED", "MAX_AXIS_VALUES", "MAX_POINTS", "Axis", "ExperimentRun", "Point",
@@ -473,12 +474,9 @@ def spec_text(path: str | Path) -> tuple[str, Path, str]:
         return (resources.files("experiments").joinpath("data").joinpath(str(path)).read_text(),
                 Path.cwd(), f"<embedded {path}>")
     try:
-        return p.read_text(encoding="utf-8"), p.resolve().parent, str(p)
-    except OSError as exc:
-        raise _fail("spec", f"cannot read {str(p)!r}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise _fail("spec", f"{str(p)!r} is not a UTF-8 text file (byte {exc.start}); "
-                            f"expected a TOML SPEC") from None
+        return read_toml_text(p, "spec", "a TOML SPEC"), p.resolve().parent, str(p)
+    except ParameterError as exc:
+        raise SweepSpecError(str(exc)) from None
 
 
 def load_spec(path: str | Path) -> SweepSpec:

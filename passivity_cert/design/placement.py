@@ -332,7 +332,7 @@ def load_candidates(path: str | Path, params: ParameterSet,
     raises :class:`ParameterError`."""
     from importlib import resources
 
-    from passivity_cert.model.parameters import CANDIDATES_SUFFIX
+    from passivity_cert.model.parameters import CANDIDATES_SUFFIX, read_toml_text
 
     where = Path(path)
     if (str(path) == where.name and not where.exists()
@@ -340,11 +340,10 @@ def load_candidates(path: str | Path, params: ParameterSet,
         shipped = resources.files("passivity_cert.data").joinpath(where.name)
         if shipped.is_file():
             where = Path(str(shipped))
+    text = read_toml_text(where, "--sensors", "a TOML candidates file")
     try:
-        document = tomllib.loads(where.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ParameterError("--sensors", f"cannot read {str(path)!r}: {exc.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        document = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
         raise ParameterError("--sensors", f"{str(path)!r} is not valid TOML ({exc})") from None
     return expand_candidates(document, params, geometry)
 

@@ -34,7 +34,7 @@ from passivity_cert.model.sensors import (
 
 __all__ = ["DEFAULT_PARAMETERS", "ParameterSet", "apply_overrides",
            "embedded_sets", "load_parameters", "parameters_from_dict", "parse_assignments",
-           "parse_toml", "read_parameter_text", "request_operator"]
+           "parse_toml", "read_parameter_text", "read_toml_text", "request_operator"]
 
 DEFAULT_PARAMETERS = "paper_fault.toml"
 
@@ -278,32 +278,40 @@ def read_parameter_text(path: str | Path | None) -> tuple[str, str]:
         name = DEFAULT_PARAMETERS if path is None else str(path)
         return (resources.files("passivity_cert.data").joinpath(name).read_text(),
                 f"<embedded {name}>")
+    return read_toml_text(path, "file", "a TOML parameter set"), str(Path(path))
+
+
+def read_toml_text(path: str | Path, key: str, expected: str) -> str:
+    """The text of a TOML input file (a parameter set, a candidates file, a sweep SPEC),
+    refused as a ``ParameterError`` under ``key`` when it cannot be read as one: not a
+    regular file (a device or pipe would be read forever), more than
+    ``MAX_PARAMETER_BYTES``, not UTF-8, or starting with a byte-order mark; ``expected``
+    names what the file should be."""
     p = Path(path)
     try:
         kind = p.stat()
         if not (stat.S_ISREG(kind.st_mode) or stat.S_ISDIR(kind.st_mode)):
-            raise ParameterError("file", f"cannot read {str(p)!r}: not a regular file (a "
-                                         f"device, pipe or socket); expected a TOML parameter "
-                                         f"set")
+            raise ParameterError(key, f"cannot read {str(p)!r}: not a regular file (a "
+                                      f"device, pipe or socket); expected {expected}")
         if kind.st_size > MAX_PARAMETER_BYTES:
-            raise ParameterError("file", f"cannot read {str(p)!r}: {kind.st_size:,} bytes; "
-                                         f"expected a parameter file of at most "
-                                         f"{MAX_PARAMETER_BYTES / 2**20:g} MB")
+            raise ParameterError(key, f"cannot read {str(p)!r}: {kind.st_size:,} bytes; "
+                                      f"expected {expected} of at most "
+                                      f"{MAX_PARAMETER_BYTES / 2**20:g} MB")
         with p.open(encoding="utf-8") as stream:      # universal newlines, as read_text
             text = stream.read(MAX_PARAMETER_BYTES + 1)
         if len(text) > MAX_PARAMETER_BYTES:           # grew since stat
-            raise ParameterError("file", f"cannot read {str(p)!r}: expected a parameter file "
-                                         f"of at most {MAX_PARAMETER_BYTES / 2**20:g} MB")
+            raise ParameterError(key, f"cannot read {str(p)!r}: expected {expected} of at "
+                                      f"most {MAX_PARAMETER_BYTES / 2**20:g} MB")
     except OSError as exc:
-        raise ParameterError("file", f"cannot read {str(p)!r}: {exc.strerror}") from None
+        raise ParameterError(key, f"cannot read {str(p)!r}: {exc.strerror}") from None
     except UnicodeDecodeError as exc:
-        raise ParameterError("file", f"{str(p)!r} is not a UTF-8 text file (byte "
-                                     f"{exc.start}); expected a TOML parameter set") from None
+        raise ParameterError(key, f"{str(p)!r} is not a UTF-8 text file (byte "
+                                  f"{exc.start}); expected {expected}") from None
     if text.startswith("\ufeff"):
-        raise ParameterError("file", f"{str(p)!r} starts with a byte-order mark (U+FEFF), "
-                                     f"which TOML does not allow; expected UTF-8 without it "
-                                     f"(save the file as \"UTF-8\", not \"UTF-8 with BOM\")")
-    return text, str(p)
+        raise ParameterError(key, f"{str(p)!r} starts with a byte-order mark (U+FEFF), "
+                                  f"which TOML does not allow; expected UTF-8 without it "
+                                  f"(save the file as \"UTF-8\", not \"UTF-8 with BOM\")")
+    return text
 
 
 def parse_toml(text: str, key: str = "file") -> dict[str, Any]:
