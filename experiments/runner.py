@@ -390,13 +390,13 @@ def _label(value: Any, default: Any) -> str | None:
 
 
 def _designs(value: Any, default: Any) -> str | None:
-    from experiments.observer_discrimination import UNCERTIFIED, designs
-
-    known = designs()
+    """The default lists the embedded designs, the uncertified one (the main result) first
+    (``experiments.observer_discrimination.designs``)."""
+    known = list(default)
     expected = (f"a list of distinct designs among {', '.join(map(json.dumps, known))}, "
-                f"{json.dumps(UNCERTIFIED)} included (the main result)")
+                f"{json.dumps(known[0])} included (the main result)")
     if (isinstance(value, list) and all(isinstance(v, str) and v in known for v in value)
-            and len(set(value)) == len(value) and UNCERTIFIED in value):
+            and len(set(value)) == len(value) and known[0] in value):
         return None
     return expected
 

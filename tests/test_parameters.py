@@ -269,10 +269,10 @@ def test_candidates_and_sweep_specs_share_the_file_rule(tmp_path):
 
 
 def test_a_parameter_file_above_the_size_cap_is_refused(tmp_path, monkeypatch):
-    from passivity_cert.model import parameters
+    from passivity_cert.model import toml_files
 
-    assert parameters.MAX_PARAMETER_BYTES == 64 * 2**20
-    monkeypatch.setattr(parameters, "MAX_PARAMETER_BYTES", 2**20)
+    assert toml_files.MAX_PARAMETER_BYTES == 64 * 2**20
+    monkeypatch.setattr(toml_files, "MAX_PARAMETER_BYTES", 2**20)
     path = tmp_path / "big.toml"
     path.write_text(VALID_FILE.read_text() + "#" * 2**20)
     with pytest.raises(ParameterError, match="expected a TOML parameter set of at most 1 MB") as e:

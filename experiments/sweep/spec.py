@@ -32,8 +32,8 @@ from passivity_cert.model.parameters import (
     embedded_sets,
     load_parameters,
     read_parameter_text,
-    read_toml_text,
 )
+from passivity_cert.model.toml_files import parse_toml, read_toml_text
 
 __all__ = ["CONTROLLED", "MAX_AXIS_VALUES", "MAX_POINTS", "Axis", "ExperimentRun", "Point",
            "SweepSpec", "SweepSpecError", "embedded_specs", "load_spec", "spec_text"]
@@ -489,9 +489,9 @@ def load_spec(path: str | Path) -> SweepSpec:
     """
     text, spec_dir, source = spec_text(path)
     try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise _fail("spec", f"not valid TOML ({exc})") from None
+        raw = parse_toml(text, "spec")
+    except ParameterError as exc:
+        raise SweepSpecError(str(exc)) from None
     unknown = set(raw) - {"name", "base", "fixed", "axes", "run"}
     if unknown:
         raise _fail(sorted(unknown)[0], "unknown key; expected name, base, fixed, axes, run")

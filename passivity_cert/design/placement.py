@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -332,7 +331,8 @@ def load_candidates(path: str | Path, params: ParameterSet,
     raises :class:`ParameterError`."""
     from importlib import resources
 
-    from passivity_cert.model.parameters import CANDIDATES_SUFFIX, read_toml_text
+    from passivity_cert.model.parameters import CANDIDATES_SUFFIX
+    from passivity_cert.model.toml_files import parse_toml, read_toml_text
 
     where = Path(path)
     if (str(path) == where.name and not where.exists()
@@ -340,11 +340,8 @@ def load_candidates(path: str | Path, params: ParameterSet,
         shipped = resources.files("passivity_cert.data").joinpath(where.name)
         if shipped.is_file():
             where = Path(str(shipped))
-    text = read_toml_text(where, "--sensors", "a TOML candidates file")
-    try:
-        document = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError("--sensors", f"{str(path)!r} is not valid TOML ({exc})") from None
+    document = parse_toml(read_toml_text(where, "--sensors", "a TOML candidates file"),
+                          "--sensors")
     return expand_candidates(document, params, geometry)
 
 
