@@ -307,21 +307,35 @@ def certify_box(path: str | Path | None, box: ParameterBox, *,
 
 def _split(prover: _Prover, model: BoxModel, cert: Certificate, depth: int,
            max_depth: int) -> list[SubBox]:
-    """The leaves below one box (module docstring)."""
-    if cert.certified or depth == max_depth:
-        return [SubBox(model.box, cert.certified, cert.failed)]
-    read = frozenset().union(*(READS.get(c.id, frozenset(a.kind for a in model.box.axes))
-                               for c in cert.failed))
-    keys = [a.key for a in model.box.axes if a.kind in read and a.hi > a.lo]
-    if not keys:
-        return [SubBox(model.box, False, cert.failed)]
-    key = max(keys, key=model.box.relative_width)
-    inherited = {c.id: c for c in cert.checks if c.passed}
+    """The leaves below one box (module docstring), depth first, the lower half first.
+
+    Iterative (an explicit stack, not recursion), so any depth runs without reaching Python's
+    recursion limit; a key whose interval has no floating-point midpoint strictly inside is
+    not bisected (its halves would repeat the box)."""
     out: list[SubBox] = []
-    for half in model.box.bisect(key):
-        sub = BoxModel(prover.sets, half)
-        sub_cert, _ = prover.certify(sub, inherited)
-        out.extend(_split(prover, sub, sub_cert, depth + 1, max_depth))
+    # (box, certificate or None, the checks its parent passed, depth)
+    stack: list[tuple[Any, Certificate | None, dict[str, Check], int]] = [
+        (model, cert, {}, depth)]
+    while stack:
+        node, node_cert, inherited, level = stack.pop()
+        if node_cert is None:
+            node = BoxModel(prover.sets, node)
+            node_cert, _ = prover.certify(node, inherited)
+        if node_cert.certified or level == max_depth:
+            out.append(SubBox(node.box, node_cert.certified, node_cert.failed))
+            continue
+        read = frozenset().union(*(READS.get(c.id, frozenset(a.kind for a in node.box.axes))
+                                   for c in node_cert.failed))
+        keys = [a.key for a in node.box.axes if a.kind in read and a.lo < 0.5 * (a.lo + a.hi)
+                < a.hi]
+        if not keys:
+            out.append(SubBox(node.box, False, node_cert.failed))
+            continue
+        key = max(keys, key=node.box.relative_width)
+        passed = {c.id: c for c in node_cert.checks if c.passed}
+        lower_half, upper_half = node.box.bisect(key)
+        stack.append((upper_half, None, passed, level + 1))
+        stack.append((lower_half, None, passed, level + 1))
     return out
 
 

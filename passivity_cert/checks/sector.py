@@ -72,6 +72,28 @@ class ElementGroup:
     extra: tuple[float, ...]
 
 
+def _unique_rows(table: NDArray[np.float64]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.intp], NDArray[np.intp]]:
+    """``np.unique(table, axis=0, return_index=True, return_inverse=True)`` for a float table:
+    the distinct rows in lexicographic order, the first row of each, the row of each row.
+
+    A stable lexicographic sort of the columns and a comparison of neighbours, without
+    ``np.unique``'s structured-dtype view, whose comparison turns any exception raised inside
+    it (a RecursionError near Python's limit, an interrupt) into a misleading TypeError."""
+    table = np.asarray(table, dtype=float)
+    n = table.shape[0]
+    if n == 0:
+        return table[:0], np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    order = np.lexsort(table.T[::-1]) if table.shape[1] else np.arange(n)
+    ordered = table[order]
+    new = np.ones(n, dtype=bool)
+    new[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    group = np.cumsum(new) - 1
+    inverse = np.empty(n, dtype=np.intp)
+    inverse[order] = group
+    return ordered[new], order[new].astype(np.intp), inverse
+
+
 def element_groups(params: ParameterSet, extra: NDArray[np.float64] | None = None,
                    ) -> tuple[list[ElementGroup], NDArray[np.intp]]:
     """Group the elements by their friction inputs (law parameters, delta_0, A, sigma').
@@ -96,7 +118,7 @@ def element_groups(params: ParameterSet, extra: NDArray[np.float64] | None = Non
     table = np.column_stack([np.broadcast_to(c, (n,)) for c in parts])
     if extra is not None:
         table = np.column_stack([table, extra])
-    rows, first, inverse = np.unique(table, axis=0, return_index=True, return_inverse=True)
+    rows, first, inverse = _unique_rows(table)
     k = len(names)
     groups = []
     with precision():                       # A sigma' is a product: at the working precision
