@@ -52,6 +52,7 @@ from passivity_cert.checks.observer import (
     scaled_gains,
     unobservable_modes,
 )
+from passivity_cert.checks.overflow import all_finite, first_nonfinite, overflow_failure
 from passivity_cert.checks.sliding_injection import certified_injection, stabilizing_injection
 from passivity_cert.model.friction import Coulomb, LinearSlipWeakening, SlipWeakening, StaticKinetic
 from passivity_cert.model.parameters import ParameterSet
@@ -194,6 +195,42 @@ def sliding_error_enclosure(params: ParameterSet, s: float, L1: NDArray[np.float
     return EnclosedMatrix(value, inflate(inflate(radius)))
 
 
+def sliding_error_overflow(params: ParameterSet, s: float = 1.0,
+                           L1: NDArray[np.float64] | None = None,
+                           L2: NDArray[np.float64] | None = None, *, gains: bool = True,
+                           high_gain: bool = True) -> str:
+    """The first ingredient of :func:`sliding_error_enclosure` that overflows (inf or NaN),
+    for a failure that names it; called only once the matrix is known not to be finite."""
+    K = np.asarray(params.nominal_stiffness, dtype=float)
+    u = UNIT_ROUNDOFF / (1 - UNIT_ROUNDOFF)
+
+    def stiffness() -> NDArray[np.float64]:
+        w0 = onset_weakening(params)
+        return K + np.diag(s * w0.value), inflate(s * w0.radius + u * np.abs(s * w0.value))
+
+    quantities = [
+        ("the onset weakening slope W0 = mu'(delta_0) A sigma' (friction.dmu / friction.d_c "
+         "times area and normal stress)", lambda: onset_weakening(params)),
+        ("M0^-1 (the inverse nominal mass)", lambda: divided_by_mass(params, np.eye(params.n))),
+        ("M0^-1 H0^or (the nominal viscosity divided by the mass)",
+         lambda: divided_by_mass(params, params.nominal_viscosity)),
+        ("K0^or + s W0 (the error's stiffness)", stiffness)]
+    if gains:
+        Cm = np.asarray(params.output, dtype=float)
+        quantities += [
+            ("lambda1 L1 = L1 / epsilon", lambda: scaled_gains(params, L1, L2, high_gain)[0]),
+            ("lambda2 L2 = L2 / epsilon^2", lambda: scaled_gains(params, L1, L2, high_gain)[1]),
+            ("K0^or lambda1 L1 C_m (the position injection's force)",
+             lambda: low_rank_product(K, scaled_gains(params, L1, L2, high_gain)[0], Cm)),
+            ("lambda2 L2 C_m (the velocity injection)",
+             lambda: low_rank_product(None, scaled_gains(params, L1, L2, high_gain)[1], Cm))]
+    name = first_nonfinite(quantities)
+    label = "B(s W0)" if gains else "B(W0) without gain"
+    if name is None:
+        return f"the sliding error matrix {label} (a sum of finite blocks, or its rounding bound)"
+    return f"{name} (in the sliding error matrix {label})"
+
+
 def sliding_output_matrix(params: ParameterSet) -> NDArray[np.float64]:
     """``C = [0, C_m]``: the output of the sliding error ``z = (f, x~3)`` (force error unseen)."""
     return np.hstack([np.zeros((params.m, params.n)), np.asarray(params.output, dtype=float)])
@@ -294,8 +331,14 @@ def check_observer_sliding_detectable(params: ParameterSet) -> Check:
     except TypeError as exc:
         return Check(id=DETECTABLE_ID, status=Status.FAIL, margin=Margin(-math.inf, -math.inf,
                      "PBH measure"), method=method, detail=f"no linearisation: {exc}")
+    if not all_finite(A.value, A.radius):
+        return overflow_failure(DETECTABLE_ID, sliding_error_overflow(params, gains=False),
+                                "PBH measure")
     Ab, exps = balance_matrix(A.value)
     schur = scipy.linalg.schur(Ab, output="real")     # one reduction for both uses below
+    if not all_finite(*schur):
+        return overflow_failure(DETECTABLE_ID, "the real Schur form of the balanced B(W0)",
+                                "PBH measure")
     modes = sliding_modes(params, schur)
     k = modes.eigenvalues.size
     smallest = float(np.min(modes.velocity_measure)) if k else math.inf
@@ -492,13 +535,29 @@ class _Rebalance(Exception):
     """The common balancing cannot be applied at some s: redo the proof unbalanced."""
 
 
+class _Overflow(Exception):
+    """``matrix(s)`` (or a quantity formed from it) has an inf or NaN entry."""
+
+    def __init__(self, s: float, what: str) -> None:
+        super().__init__(what)
+        self.s, self.what = s, what
+
+
+def _finite_or_raise(s: float, what: str, *arrays: Any) -> None:
+    if not all_finite(*arrays):
+        raise _Overflow(s, what)
+
+
 def certify_segment(matrix: Any, *, max_anchors: int = MAX_ANCHORS,
                     exponents: NDArray[np.int64] | None = None) -> SegmentCertificate:
     """Prove ``matrix(s)`` Hurwitz for every s in [0, 1], ``matrix`` affine in s.
 
     ``matrix(s)`` returns an :class:`~passivity_cert.verify.rigorous.EnclosedMatrix` (enclosing the
-    exact matrix at that s).  Every matrix is balanced by the same power-of-two similarity (of
-    the midpoint matrix; ``exponents`` fixes it, zeros when it cannot be applied at every s).
+    exact matrix at that s).  A matrix, its radius or a spectrum or Lyapunov matrix formed
+    from them with an inf or NaN entry (floating-point overflow) fails the proof with the
+    witness ``{"overflow": what, "s": s}``.  Every matrix is balanced by the same
+    power-of-two similarity (of the midpoint matrix; ``exponents`` fixes it, zeros when it
+    cannot be applied at every s).
     [0, 1] is covered from the left by sub-intervals [a, b]: an anchor c gets the Lyapunov
     matrix P of ``(B(c) + alpha I)^T P + P (B(c) + alpha I) = -I`` (alpha a fraction
     ``ANCHOR_DECAY_FRACTION`` of its decay rate); since
@@ -514,11 +573,24 @@ def certify_segment(matrix: Any, *, max_anchors: int = MAX_ANCHORS,
     def at(s: float) -> EnclosedMatrix:
         if s not in ends:
             ends[s] = matrix(s)
+            _finite_or_raise(s, "B(s)", ends[s].value, ends[s].radius)
         return ends[s]
 
     exps = exponents
-    if exps is None:
-        _, _, exps = balanced_enclosure(at(0.5).value, at(0.5).radius)
+    try:
+        if exps is None:
+            _, _, exps = balanced_enclosure(at(0.5).value, at(0.5).radius)
+        return _cover_balanced(at, exps, max_anchors)
+    except _Overflow as exc:
+        return SegmentCertificate(
+            Status.FAIL, math.nan, (), f"not proved: {exc.what} at s = {exc.s:g} has an inf "
+            f"or NaN entry (floating-point overflow)",
+            witness={"overflow": exc.what, "s": exc.s})
+
+
+def _cover_balanced(at: Any, exps: NDArray[np.int64], max_anchors: int) -> SegmentCertificate:
+    """:func:`_cover` with every matrix balanced by ``exps`` (unbalanced again when that
+    cannot be applied at some s)."""
 
     def balanced(s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         enc = at(s)
@@ -530,7 +602,9 @@ def certify_segment(matrix: Any, *, max_anchors: int = MAX_ANCHORS,
     try:
         return _cover(at, balanced, max_anchors)
     except _Rebalance:
-        return certify_segment(matrix, max_anchors=max_anchors, exponents=np.zeros_like(exps))
+        if not np.any(exps):
+            raise
+        return _cover_balanced(at, np.zeros_like(exps), max_anchors)
 
 
 def _not_hurwitz(at: Any, s: float, w: NDArray[np.complex128],
@@ -547,6 +621,7 @@ def _cover(at: Any, balanced: Any, max_anchors: int) -> SegmentCertificate:
     proved: list[tuple[float, float, float]] = []
     for s in SCREEN_POINTS:                      # a matrix that is not Hurwitz fails at once
         w = np.linalg.eigvals(balanced(s)[0])
+        _finite_or_raise(s, "the eigenvalues of B(s)", w)
         if not np.max(w.real) < 0:
             return _not_hurwitz(at, s, w, proved)
     slope = balanced(1.0)[0] - balanced(0.0)[0]
@@ -556,6 +631,7 @@ def _cover(at: Any, balanced: Any, max_anchors: int) -> SegmentCertificate:
             break
         c = min(lo + 0.5 * width, 1.0)
         lyap = ShiftedLyapunov(balanced(c)[0])
+        _finite_or_raise(c, "the eigenvalues of B(s)", lyap.eigenvalues())
         decay = -float(np.max(lyap.eigenvalues().real))
         if not decay > 0:
             return _not_hurwitz(at, c, lyap.eigenvalues(), proved)
@@ -565,6 +641,7 @@ def _cover(at: Any, balanced: Any, max_anchors: int) -> SegmentCertificate:
             width *= 0.5
             continue
         T = slope.T @ P
+        _finite_or_raise(c, "the Lyapunov matrix P of B(s) or dB^T P", P, T + T.T)
         mu = np.linalg.eigvalsh(T + T.T)           # S(c + t) = I - t (T + T^T)
         reach_right = 1.0 / mu[-1] if mu[-1] > 0 else math.inf
         reach_left = -1.0 / mu[0] if mu[0] < 0 else math.inf
@@ -634,6 +711,13 @@ def check_observer_sliding_hurwitz(params: ParameterSet, L1: NDArray[np.float64]
                      "1/s"), method="input check", detail=f"no linearisation: {exc}",
                      values=values)
     values["intervals"] = [list(iv) for iv in cert.intervals]
+    if cert.witness is not None and "overflow" in cert.witness:
+        s_at = cert.witness["s"] * weakening_scale
+        what = (sliding_error_overflow(params, s_at, L1, L2, high_gain=high_gain)
+                if cert.witness["overflow"] == "B(s)" else
+                f"{cert.witness['overflow']} (B(s W0), the sliding error matrix with gains)")
+        return overflow_failure(HURWITZ_ID, what, "1/s", values=values,
+                                witness={"s": s_at})
     if cert.passed:
         return Check(id=HURWITZ_ID, status=Status.PASS, margin=Margin(cert.alpha, 1.0, "1/s"),
                      method=cert.method, values=values,
@@ -702,6 +786,12 @@ def check_observer_friction_well_posed(params: ParameterSet,
                              f"friction problem is well posed at every step size"))
     name = failed[0]
     res = results[name]
+    if res is None or res.method == "input check":        # an inf or NaN entry
+        which = {"stiffness K0^or B": "the estimate's stiffness K0^or (I - lambda1 L1 C_m)",
+                 "damping D": "the estimate's damping D = H0^or + M0 lambda2 L2 C_m"}[name]
+        how = "" if res is None else f" ({res.reason})"
+        return overflow_failure(WELL_POSED_ID, f"{which} or its rounding bound{how}", "Pa/m",
+                                witness={"matrix": name})
     witness: dict[str, Any] = {"matrix": name}
     estimate = math.nan
     if res is not None:

@@ -596,6 +596,11 @@ def verification_answers(A: ArrayLike, *, shift: float = 0.0,
         sym_err = inflate(UNIT_ROUNDOFF * np.abs(H))
         rad = sym_err if rad is None else inflate((rad + rad.T) / 2 + sym_err)
         A = H
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(rad))):
+            return _either(PDVerification(
+                Status.FAIL, math.nan, shift, "input check",
+                "overflow: the symmetric part (A + A^T)/2 or its rounding bound has an inf or "
+                "NaN entry (A + A^T overflows in floating point)"))
     elif rad is not None and not exactly_symmetric(rad):
         rad = np.minimum(rad, rad.T)          # X is symmetric: both bounds hold for X_ij
     rho = spectral_radius_bound(rad) if rad is not None else 0.0
