@@ -427,6 +427,18 @@ def _bounds(data: EquilibriumData, tube: Tube, s_lo: float, s_hi: float, r: arb
                          well_hi=well_hi, slip_lo=ends(z_mid[:n], z_rad[:n])[0])
 
 
+def _overflowed(bounds: SegmentBounds) -> str | None:
+    """The first quantity of a segment's bounds that is inf or NaN (None: all finite)."""
+    for name, values in (("the effective stresses", (bounds.stress_lo, bounds.stress_hi)),
+                         ("the well pressures p_inf = p + C_h^-1 (dp/dr) r3",
+                          (bounds.well_lo, bounds.well_hi)),
+                         ("the slips", (bounds.slip_lo,)),
+                         ("the reference slip", (bounds.r_lo, bounds.r_hi))):
+        if not all(np.all(np.isfinite(v)) for v in values):
+            return name
+    return None
+
+
 def floors(data: EquilibriumData) -> Vector:
     """Least radius of the boxes per unknown: 1e-12 of the slip and stress scales."""
     sig_mid, _ = data.stress_mid_rad
@@ -537,6 +549,14 @@ class _Walker:
             return {**bad, "status": "violated", "s_interval": [s_a, s_b],
                     "r_interval_m": [bounds.r_lo, bounds.r_hi]}
         unsure = self.undecided(bounds)
+        overflow = None if unsure is None or not final else _overflowed(bounds)
+        if overflow is not None:   # undecided by an inf or NaN at the deepest level: stop
+            return {"status": "not proved", "condition": unsure["condition"],
+                    "what": f"the computation overflowed: the bound of {overflow} is not "
+                            f"finite in floating point (extreme or subnormal inputs, e.g. "
+                            f"actuation.diffusion or reference.t_op)",
+                    "overflow": overflow, "s_interval": [s_a, s_b],
+                    "r_interval_m": [bounds.r_lo, bounds.r_hi]}
         if unsure is not None:
             if not final:
                 return f"bounds undecided on the segment ({unsure['condition']})"
