@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable
 from contextlib import AbstractContextManager, nullcontext
@@ -22,7 +23,7 @@ from passivity_cert.model import fault as _fault
 from passivity_cert.model.mirror import mirror_partner
 from passivity_cert.model.parameters import ParameterSet
 from passivity_cert.plausibility import plausibility_notes
-from passivity_cert.results import Certificate, Check
+from passivity_cert.results import Certificate, Check, Margin, Status
 from passivity_cert.verify.memory import shared_verifications
 from passivity_cert.verify.mirror import mirrored_verifications
 
@@ -42,6 +43,19 @@ def _guarded(check_id: str, needs: str, run: Callable[[], Check]) -> Callable[[]
                                        witness={"singular_input": needs})
 
     return guarded
+
+
+def _safety_net(check_id: str, run: Callable[[], Check]) -> Check:
+    """The check's verdict; an exception it raises (a case its own input checks missed) is a
+    failure naming the check and the exception, never a traceback and never a pass."""
+    try:
+        return run()
+    except Exception as exc:                    # reported as the check's failure
+        reason = f"{type(exc).__name__}: {exc}"
+        return Check(id=check_id, status=Status.FAIL, margin=Margin(-math.inf, -math.inf),
+                     method="not evaluated (the check raised an exception)",
+                     detail=f"not certified: {check_id} raised {reason}",
+                     witness={"exception": type(exc).__name__, "message": str(exc)})
 
 
 _NOMINAL_MASS = "a nonsingular nominal mass (observer.nominal_mass, default plant.mass)"
@@ -184,7 +198,7 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None,
     def evaluate(check_id: str, run: Callable[[], Check]) -> Check:
         if check_id not in decided:
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                decided[check_id] = run()
+                decided[check_id] = _safety_net(check_id, run)
         return decided[check_id]
 
     results: list[Check] = []

@@ -69,3 +69,29 @@ def test_symmetric_part_that_overflows_is_an_input_failure():
     with np.errstate(over="ignore"):
         res = verify_positive_definite(A, symmetrize=True)
     assert not res.passed and res.method == "input check" and "overflow" in res.reason
+
+
+def test_a_check_that_raises_is_a_named_failure(monkeypatch):
+    """The safety net of certify: an exception from a check is its failure, not a traceback."""
+    from passivity_cert.checks import sector
+
+    def broken(*_args, **_kwargs):
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(sector, "check_cond1_lambda_v", broken)
+    cert = certify(load_parameters(TWO_BLOCK))
+    check = cert["cond1_lambda_v"]
+    assert not cert.certified and not check.passed
+    assert check.detail == ("not certified: cond1_lambda_v raised ZeroDivisionError: float "
+                            "division by zero")
+    assert cert["cond1_lambda_delta"].passed
+
+
+def test_box_whose_weakening_overflows_is_not_certified():
+    from passivity_cert.box.certify import certify_box
+    from passivity_cert.box.keys import parse_box
+
+    result = certify_box(TWO_BLOCK, parse_box(["friction.d_c=1e-320:1e-319"]))
+    check = result.certificate["observer_sliding_detectable"]
+    assert not result.certificate.certified and not check.passed
+    assert "overflowed" in check.detail and "onset weakening" in check.detail

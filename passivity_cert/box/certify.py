@@ -29,6 +29,7 @@ import math
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +37,7 @@ from passivity_cert.box import elastic as box_elastic
 from passivity_cert.box import friction as box_friction
 from passivity_cert.box import observer as box_observer
 from passivity_cert.box.keys import BoxModel, ParameterBox, VertexSets
-from passivity_cert.certify import CHECK_IDS, certify
+from passivity_cert.certify import CHECK_IDS, _safety_net, certify
 from passivity_cert.checks.feasibility import check_pressure_feasibility_box
 from passivity_cert.plausibility import plausibility_notes
 from passivity_cert.report import render_certificate
@@ -228,7 +229,7 @@ class _Prover:
 
     def _proved(self, model: BoxModel, check_id: str, method: Callable[[BoxModel], Check]
                 ) -> Check:
-        check = method(model)
+        check = _safety_net(check_id, partial(method, model))
         if check.passed or check.witness is not None:
             return check
         for values in model.vertices:

@@ -35,6 +35,7 @@ from flint import arb
 from passivity_cert.box.keys import BoxModel
 from passivity_cert.certify import certify
 from passivity_cert.checks.observer import certify_dissipation, output_matrix
+from passivity_cert.checks.overflow import all_finite, overflow_failure
 from passivity_cert.checks.sector import element_groups
 from passivity_cert.checks.sliding_observer import (
     DETECTABLE_ID,
@@ -43,6 +44,7 @@ from passivity_cert.checks.sliding_observer import (
     certify_segment,
     check_observer_sliding_hurwitz,
     sliding_error_enclosure,
+    sliding_error_overflow,
     stabilizing_injection,
 )
 from passivity_cert.model.friction import (
@@ -240,6 +242,9 @@ def check_sliding_detectable(model: BoxModel) -> Check:
     lo, hi = max(lower(fam.kappa), 0.0), upper(fam.kappa)
     params = fam.params
     A = sliding_error_enclosure(params, hi, gains=False)
+    if not all_finite(A.value, A.radius):
+        return overflow_failure(DETECTABLE_ID, sliding_error_overflow(params, hi, gains=False),
+                                "1/s", witness={"kappa": hi})
     Ab, exps = balance_matrix(A.value)
     L = stabilizing_injection(Ab, np.ldexp(output_matrix(params), exps[None, :]))
     method = (f"box: {_family_text(fam)}; B(kappa W0(v)) is affine in kappa: one output "
