@@ -15,7 +15,8 @@ import numpy as np
 
 from passivity_cert.results import Check, Margin, Status
 
-__all__ = ["OVERFLOW_METHOD", "all_finite", "first_nonfinite", "overflow_failure"]
+__all__ = ["OVERFLOW_METHOD", "Overflow", "all_finite", "finite_or_raise", "first_nonfinite",
+           "overflow_failure"]
 
 OVERFLOW_METHOD = "overflow check (floating point)"
 
@@ -23,6 +24,21 @@ OVERFLOW_METHOD = "overflow check (floating point)"
 def all_finite(*arrays: Any) -> bool:
     """Whether every entry of every array (None skipped) is finite."""
     return all(a is None or bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+class Overflow(Exception):
+    """A quantity formed at the parameter value ``s`` (e.g. ``matrix(s)`` of a segment proof)
+    has an inf or NaN entry; ``what`` names it."""
+
+    def __init__(self, s: float, what: str) -> None:
+        super().__init__(what)
+        self.s, self.what = s, what
+
+
+def finite_or_raise(s: float, what: str, *arrays: Any) -> None:
+    """Raise :class:`Overflow` when an entry of ``arrays`` (None skipped) is not finite."""
+    if not all_finite(*arrays):
+        raise Overflow(s, what)
 
 
 def first_nonfinite(quantities: Iterable[tuple[str, Callable[[], Any]]]) -> str | None:

@@ -52,7 +52,13 @@ from passivity_cert.checks.observer import (
     scaled_gains,
     unobservable_modes,
 )
-from passivity_cert.checks.overflow import all_finite, first_nonfinite, overflow_failure
+from passivity_cert.checks.overflow import (
+    Overflow,
+    all_finite,
+    finite_or_raise,
+    first_nonfinite,
+    overflow_failure,
+)
 from passivity_cert.checks.sliding_injection import certified_injection, stabilizing_injection
 from passivity_cert.model.friction import Coulomb, LinearSlipWeakening, SlipWeakening, StaticKinetic
 from passivity_cert.model.parameters import ParameterSet
@@ -535,19 +541,6 @@ class _Rebalance(Exception):
     """The common balancing cannot be applied at some s: redo the proof unbalanced."""
 
 
-class _Overflow(Exception):
-    """``matrix(s)`` (or a quantity formed from it) has an inf or NaN entry."""
-
-    def __init__(self, s: float, what: str) -> None:
-        super().__init__(what)
-        self.s, self.what = s, what
-
-
-def _finite_or_raise(s: float, what: str, *arrays: Any) -> None:
-    if not all_finite(*arrays):
-        raise _Overflow(s, what)
-
-
 def certify_segment(matrix: Any, *, max_anchors: int = MAX_ANCHORS,
                     exponents: NDArray[np.int64] | None = None) -> SegmentCertificate:
     """Prove ``matrix(s)`` Hurwitz for every s in [0, 1], ``matrix`` affine in s.
@@ -573,7 +566,7 @@ def certify_segment(matrix: Any, *, max_anchors: int = MAX_ANCHORS,
     def at(s: float) -> EnclosedMatrix:
         if s not in ends:
             ends[s] = matrix(s)
-            _finite_or_raise(s, "B(s)", ends[s].value, ends[s].radius)
+            finite_or_raise(s, "B(s)", ends[s].value, ends[s].radius)
         return ends[s]
 
     exps = exponents
@@ -581,7 +574,7 @@ def certify_segment(matrix: Any, *, max_anchors: int = MAX_ANCHORS,
         if exps is None:
             _, _, exps = balanced_enclosure(at(0.5).value, at(0.5).radius)
         return _cover_balanced(at, exps, max_anchors)
-    except _Overflow as exc:
+    except Overflow as exc:
         return SegmentCertificate(
             Status.FAIL, math.nan, (), f"not proved: {exc.what} at s = {exc.s:g} has an inf "
             f"or NaN entry (floating-point overflow)",
@@ -621,7 +614,7 @@ def _cover(at: Any, balanced: Any, max_anchors: int) -> SegmentCertificate:
     proved: list[tuple[float, float, float]] = []
     for s in SCREEN_POINTS:                      # a matrix that is not Hurwitz fails at once
         w = np.linalg.eigvals(balanced(s)[0])
-        _finite_or_raise(s, "the eigenvalues of B(s)", w)
+        finite_or_raise(s, "the eigenvalues of B(s)", w)
         if not np.max(w.real) < 0:
             return _not_hurwitz(at, s, w, proved)
     slope = balanced(1.0)[0] - balanced(0.0)[0]
@@ -631,7 +624,7 @@ def _cover(at: Any, balanced: Any, max_anchors: int) -> SegmentCertificate:
             break
         c = min(lo + 0.5 * width, 1.0)
         lyap = ShiftedLyapunov(balanced(c)[0])
-        _finite_or_raise(c, "the eigenvalues of B(s)", lyap.eigenvalues())
+        finite_or_raise(c, "the eigenvalues of B(s)", lyap.eigenvalues())
         decay = -float(np.max(lyap.eigenvalues().real))
         if not decay > 0:
             return _not_hurwitz(at, c, lyap.eigenvalues(), proved)
@@ -641,7 +634,7 @@ def _cover(at: Any, balanced: Any, max_anchors: int) -> SegmentCertificate:
             width *= 0.5
             continue
         T = slope.T @ P
-        _finite_or_raise(c, "the Lyapunov matrix P of B(s) or dB^T P", P, T + T.T)
+        finite_or_raise(c, "the Lyapunov matrix P of B(s) or dB^T P", P, T + T.T)
         mu = np.linalg.eigvalsh(T + T.T)           # S(c + t) = I - t (T + T^T)
         reach_right = 1.0 / mu[-1] if mu[-1] > 0 else math.inf
         reach_left = -1.0 / mu[0] if mu[0] < 0 else math.inf
