@@ -124,6 +124,21 @@ def run_parameters(params: ParameterSet, opts: dict[str, Any]) -> ParameterSet:
         raise ExperimentError(f"--set asymmetry: {exc}") from None
 
 
+def check_parameters(params: ParameterSet, opts: dict[str, Any]) -> None:
+    """The option ``asymmetry`` checked against ``params`` before anything is created
+    (``perturbations.asymmetry_preconditions``: mirror geometry, a law with d_c).
+
+    Raises
+    ------
+    ExperimentError
+        As :func:`run_parameters` would, later.
+    """
+    try:
+        perturbations.asymmetry_preconditions(params, float(opts["asymmetry"]))
+    except ValueError as exc:
+        raise ExperimentError(f"--set asymmetry: {exc}") from None
+
+
 def closed_loop(params: ParameterSet, opts: dict[str, Any], context: RunContext,
                 sensors: ParameterSet | None = None):
     """The closed loop of Theorem 3 on ``run_parameters(params, opts)`` with its perturbations.
@@ -497,5 +512,5 @@ EXPERIMENT = Experiment(
     name="controlled",
     description="Theorem 3 / Section 6: observer, actuator, integral action, 360 days",
     options=options, simulate=simulate, summarize=summarize, figures=figures,
-    main_result="closed_loop",
+    main_result="closed_loop", check_parameters=check_parameters,
 )

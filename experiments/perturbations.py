@@ -27,7 +27,7 @@ from experiments.analysis import mirror_permutation
 from passivity_cert.model.parameters import ParameterSet, apply_overrides, parameters_from_dict
 
 __all__ = ["DEFAULT_NOISE_STD", "NOISE_PERIODS_S", "EstimateError", "asymmetric_parameters",
-           "initial_estimate", "noise_std", "sensor_noise"]
+           "asymmetry_preconditions", "initial_estimate", "noise_std", "sensor_noise"]
 
 DEFAULT_NOISE_STD = 1e-11
 """Standard deviation (m/s) of a sensor's slip-rate noise when the parameter set gives none:
@@ -117,6 +117,32 @@ def initial_estimate(params: ParameterSet, size_m: float,
                          float(ranked.velocity_measure[j]), share)
 
 
+def asymmetry_preconditions(params: ParameterSet, size: float) -> NDArray[np.int64] | None:
+    """What :func:`asymmetric_parameters` needs of ``params`` and ``size``, checked without
+    building the perturbed set: the mirror permutation, None for ``size = 0``.
+
+    Raises
+    ------
+    ValueError
+        For a size outside [0, 1), a set changed behind its document, a friction law without
+        ``d_c``, or a set without mirror geometry.
+    """
+    if not 0.0 <= size < 1.0:
+        raise ValueError(f"asymmetry: expected a relative size in [0, 1), got {size!r}")
+    if size == 0.0:
+        return None
+    stale = _stale_field(params)
+    if stale is not None:
+        raise ValueError(f"asymmetry: the parameter set's {stale} differs from its document "
+                         f"(params.raw), from which the perturbed set is built: change a set "
+                         f"through its document (apply_overrides, parameters_from_dict, or "
+                         f"--param), not dataclasses.replace")
+    if not hasattr(params.friction, "d_c"):
+        raise ValueError(f"asymmetry: the friction law {type(params.friction).__name__} has no "
+                         f"d_c to perturb")
+    return mirror_permutation(params)
+
+
 def asymmetric_parameters(params: ParameterSet, size: float, seed: int) -> ParameterSet:
     """``params`` with a seeded antisymmetric relative heterogeneity of sigma' and d_c.
 
@@ -139,20 +165,9 @@ def asymmetric_parameters(params: ParameterSet, size: float, seed: int) -> Param
     seed : int
         Seed of the two random fields.
     """
-    if not 0.0 <= size < 1.0:
-        raise ValueError(f"asymmetry: expected a relative size in [0, 1), got {size!r}")
-    if size == 0.0:
+    mirror = asymmetry_preconditions(params, size)
+    if mirror is None:
         return params
-    stale = _stale_field(params)
-    if stale is not None:
-        raise ValueError(f"asymmetry: the parameter set's {stale} differs from its document "
-                         f"(params.raw), from which the perturbed set is built: change a set "
-                         f"through its document (apply_overrides, parameters_from_dict, or "
-                         f"--param), not dataclasses.replace")
-    if not hasattr(params.friction, "d_c"):
-        raise ValueError(f"asymmetry: the friction law {type(params.friction).__name__} has no "
-                         f"d_c to perturb")
-    mirror = mirror_permutation(params)
     rng = np.random.default_rng(seed)
     fields = []
     for _ in range(2):

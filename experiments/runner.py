@@ -133,6 +133,9 @@ class Experiment:
     operators : tuple of str
         The operator kinds of K_s the experiment can run on (``--set operator``): every kind,
         or only ``"dense"`` for one that simulates parameter sets of its own (stored kernels).
+    check_parameters : callable or None
+        ``check_parameters(params, options)``: the option checks that need the parameter set
+        and cost little (raising :class:`ExperimentError`), run before anything is created.
     """
 
     name: str
@@ -146,6 +149,7 @@ class Experiment:
     default_parameters: Path | None = None
     finished: tuple[str, ...] = ("success",)
     operators: tuple[str, ...] = (DENSE, FFT, HMATRIX)
+    check_parameters: Callable[[ParameterSet, dict[str, Any]], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -549,6 +553,8 @@ def run(experiment: Experiment, params: ParameterSet | str | Path | None = None,
     overrides = dict(overrides or {})
     p = _load_params(experiment, params, param_overrides, overrides.pop(OPERATOR_OPTION, None))
     options = override_options(experiment.options(quick), overrides)
+    if experiment.check_parameters is not None:
+        experiment.check_parameters(p, options)
     out_dir = output_directory(default_out(experiment, quick, params) if out is None else out,
                                default=out is None)
     key = cache.content_key(experiment.name, p, options)

@@ -117,3 +117,18 @@ def test_one_function_serves_the_sweep_spec():
     for bad in ({"atol": {"slip": math.nan}}, {"noise_seed": 1.5}, {"law": "foo"}):
         with pytest.raises(ExperimentError, match=f"--set {next(iter(bad))}: expected"):
             override_options(options, bad)
+
+
+def test_an_option_the_parameter_set_cannot_take_is_refused_before_anything_is_created(
+        capsys, no_simulation):
+    """``asymmetry`` on a set without mirror geometry (the two-block set) was exit 2 only once
+    the results directory existed: ``Experiment.check_parameters`` runs before it."""
+    from pathlib import Path
+
+    two_block = Path(__file__).parent / "data" / "valid_two_block.toml"
+    assert experiments_cli.main(["controlled", "--quick", "--params", str(two_block),
+                                 "--set", "asymmetry=0.01"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --set asymmetry: geometry: the parameter set has no "
+                          "element_x") and err.count("\n") == 1
+    assert not any(no_simulation.iterdir())
