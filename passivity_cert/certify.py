@@ -27,7 +27,7 @@ from passivity_cert.results import Certificate, Check, Margin, Status
 from passivity_cert.verify.memory import shared_verifications
 from passivity_cert.verify.mirror import mirrored_verifications
 
-__all__ = ["CHECK_IDS", "FEASIBILITY_LIMIT", "certify"]
+__all__ = ["CHECK_IDS", "FEASIBILITY_LIMIT", "certify", "safety_net"]
 
 
 def _guarded(check_id: str, needs: str, run: Callable[[], Check]) -> Callable[[], Check]:
@@ -45,7 +45,7 @@ def _guarded(check_id: str, needs: str, run: Callable[[], Check]) -> Callable[[]
     return guarded
 
 
-def _safety_net(check_id: str, run: Callable[[], Check]) -> Check:
+def safety_net(check_id: str, run: Callable[[], Check]) -> Check:
     """The check's verdict; an exception it raises (a case its own input checks missed) is a
     failure naming the check and the exception, never a traceback and never a pass."""
     try:
@@ -198,7 +198,7 @@ def certify(params: ParameterSet, *, checks: str | Iterable[str] | None = None,
     def evaluate(check_id: str, run: Callable[[], Check]) -> Check:
         if check_id not in decided:
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                decided[check_id] = _safety_net(check_id, run)
+                decided[check_id] = safety_net(check_id, run)
         return decided[check_id]
 
     results: list[Check] = []

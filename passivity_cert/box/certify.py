@@ -37,7 +37,7 @@ from passivity_cert.box import elastic as box_elastic
 from passivity_cert.box import friction as box_friction
 from passivity_cert.box import observer as box_observer
 from passivity_cert.box.keys import BoxModel, ParameterBox, VertexSets
-from passivity_cert.certify import CHECK_IDS, _safety_net, certify
+from passivity_cert.certify import CHECK_IDS, certify, safety_net
 from passivity_cert.checks.feasibility import check_pressure_feasibility_box
 from passivity_cert.plausibility import plausibility_notes
 from passivity_cert.report import render_certificate
@@ -229,7 +229,7 @@ class _Prover:
 
     def _proved(self, model: BoxModel, check_id: str, method: Callable[[BoxModel], Check]
                 ) -> Check:
-        check = _safety_net(check_id, partial(method, model))
+        check = safety_net(check_id, partial(method, model))
         if check.passed or check.witness is not None:
             return check
         for values in model.vertices:
